@@ -1,0 +1,21 @@
+"""jaxchute: a differentiable JAX solver for the Bocquet-Errami-Lubensky model of granular
+flow down an inclined plane (PRL 89, 184301, 2002).
+
+jaxchute needs float64: call `jax.config.update("jax_enable_x64", True)` first (every entry
+point raises a clear error otherwise).
+"""
+
+import importlib.metadata
+
+from ._options import Options as Options
+from ._params import Params as Params
+from ._results import RESULTS as RESULTS
+from ._states import FlowingStates as FlowingStates
+from ._states import Solution as Solution
+from ._states import flowing_states as flowing_states
+from ._states import solve as solve
+
+try:
+    __version__ = importlib.metadata.version("jaxchute")
+except importlib.metadata.PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0"

@@ -1,0 +1,49 @@
+"""Validation of the physical inputs: eager errors outside jit, a traced mask inside."""
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._config import check_float64, is_concrete
+from ._params import Params, params_valid
+
+
+def _check_scalar_range(name, value, ok, allowed):
+    if is_concrete(value):
+        v = np.asarray(value, dtype=float)
+        bad = ~(np.isfinite(v) & ok(v))
+        if np.any(bad):
+            raise ValueError(
+                f"Argument `{name}` = {v[bad].ravel()[0]!r} is out of range: need {allowed}"
+            )
+
+
+def check_H(H):
+    _check_scalar_range("H", H, lambda v: v > 0, "H > 0 (grain diameters), finite")
+
+
+def check_theta(theta_deg):
+    _check_scalar_range(
+        "theta_deg", theta_deg, lambda v: (v > 0) & (v < 90), "0 < theta_deg < 90, finite"
+    )
+
+
+def check_params(params):
+    if not isinstance(params, Params):
+        raise TypeError(f"Argument `params` must be a jaxchute.Params, got {type(params)}")
+
+
+def prepare(H, theta_deg, params):
+    """Eager checks and conversion to float64 arrays (traced values pass through)."""
+    check_float64()
+    check_params(params)
+    H = jnp.asarray(H, dtype=float)
+    theta_deg = jnp.asarray(theta_deg, dtype=float)
+    check_H(H)
+    check_theta(theta_deg)
+    return H, theta_deg
+
+
+def inputs_valid(H, theta_deg, params):
+    ok_H = jnp.isfinite(H) & (H > 0)
+    ok_theta = jnp.isfinite(theta_deg) & (theta_deg > 0) & (theta_deg < 90)
+    return ok_H & ok_theta & params_valid(params)

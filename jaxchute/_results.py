@@ -1,0 +1,26 @@
+"""The one enumeration of statuses carried by every public result."""
+
+import equinox as eqx
+
+
+class RESULTS(eqx.Enumeration):
+    """Status of a jaxchute computation.
+
+    Compare with `==`, e.g. `sol.result == jc.RESULTS.successful`. Under `jax.vmap` every
+    lane carries its own status, so one failed point never poisons the batch.
+    """
+
+    successful = "converged"
+    jammed = "jammed: no linearly stable flowing state exists at this (H, theta); only t = 0"
+    not_converged = (
+        "the Newton iteration did not converge; try a finer root scan (`Options.n_scan`) or "
+        "looser tolerances"
+    )
+    integration_failed = (
+        "the ODE integration failed or ran out of steps; try increasing `Options.max_steps`"
+    )
+    ill_conditioned = (
+        "single shooting is ill-conditioned at this thickness (the residual is "
+        "exponentially sensitive to the top temperature); results are not trustworthy"
+    )
+    invalid_input = "invalid input: theta outside (0, 90) deg, H <= 0, NaN, or a parameter out of range"

@@ -1,0 +1,171 @@
+"""Shooting from the free top: the residual F(tH) and its roots.
+
+Integration runs on zeta = 1 - z/H in [0, 1] (top to bottom), so H enters only through
+`args` and never changes a shape: a new (H, theta) never recompiles.
+
+F(tH) is the scaled bottom heat flux q(0)/sqrt(tH) of the trajectory started at the top with
+t(H) = tH, q(H) = 0, p(H) = p0. Where the trajectory reaches t = 0 inside the layer, an event
+stops it there and F is the flux at that depth. That flux is strictly positive (w = sqrt t can
+only decrease towards the bottom with q > 0) and equals q(0) when the event depth reaches the
+bottom, so F is continuous in tH and has no spurious roots there.
+"""
+
+import functools as ft
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+from ._model import top_pressure, vector_field
+from ._options import Options
+
+
+def _make_term(velocity: bool):
+    def rhs(zeta, y, args):
+        H, theta, params, w_scale = args
+        dp, dw, dq, dv = vector_field(y[0], y[1], y[2], w_scale, theta, params)
+        out = (-H * dp, -H * dw, -H * dq)
+        if velocity:
+            out = out + (-H * dv,)
+        return out
+
+    return dfx.ODETerm(rhs)
+
+
+def _t_zero_event():
+    # Terminate where w = sqrt(t) reaches 0 inside the layer; Newton locates the depth.
+    return dfx.Event(
+        cond_fn=lambda t, y, args, **kwargs: y[1],
+        root_finder=optx.Newton(rtol=1e-12, atol=1e-12),
+    )
+
+
+def integrate_from_top(
+    x, H, theta, params, options: Options, *, saveat, velocity=False, adjoint=None
+):
+    """Integrate the steady equations from the top with log t(H) = x.
+
+    Returns the diffrax solution; its state is (p, w/sqrt(tH), q/sqrt(tH)[, -v + v(H)]).
+    """
+    w_scale = jnp.exp(0.5 * x)
+    y0 = (top_pressure(theta, params), jnp.ones_like(x), jnp.zeros_like(x))
+    if velocity:
+        y0 = y0 + (jnp.zeros_like(x),)
+    return dfx.diffeqsolve(
+        _make_term(velocity),
+        options.solver,
+        t0=0.0,
+        t1=1.0,
+        dt0=None,
+        y0=y0,
+        args=(H, theta, params, w_scale),
+        saveat=saveat,
+        stepsize_controller=dfx.PIDController(rtol=options.rtol, atol=options.atol),
+        event=_t_zero_event(),
+        max_steps=options.max_steps,
+        adjoint=dfx.ForwardMode() if adjoint is None else adjoint,
+        throw=False,
+    )
+
+
+class Residual(eqx.Module):
+    """F(tH) at one trial top temperature."""
+
+    value: jax.Array  # q(end)/sqrt(tH)
+    reached_bottom: jax.Array  # False where t = 0 was reached inside the layer
+    ok: jax.Array  # the integration succeeded (steps not exhausted)
+
+
+def residual(x, H, theta, params, options: Options) -> Residual:
+    """The shooting residual at log top temperature x (theta in radians)."""
+    sol = integrate_from_top(x, H, theta, params, options, saveat=dfx.SaveAt(t1=True))
+    ok = (sol.result == dfx.RESULTS.successful) | (sol.result == dfx.RESULTS.event_occurred)
+    reached = sol.ts[-1] >= 1.0 - 1e-12
+    return Residual(value=sol.ys[2][-1], reached_bottom=reached & ok, ok=ok)
+
+
+def residual_value(x, H, theta, params, options):
+    return residual(x, H, theta, params, options).value
+
+
+def _value_and_slope(x, H, theta, params, options):
+    f = ft.partial(residual_value, H=H, theta=theta, params=params, options=options)
+    value, slope = jax.jvp(f, (x,), (jnp.ones_like(x),))
+    return value, slope
+
+
+class Root(eqx.Module):
+    x: jax.Array  # log tH
+    value: jax.Array  # F at x
+    converged: jax.Array
+
+
+def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-12) -> Root:
+    """Newton's method on log tH safeguarded by the bracket [lo, hi] (F changes sign on it).
+
+    A Newton step that would leave the bracket, or that does not shrink the step fast enough,
+    is replaced by bisection (`rtsafe`), so every trial point stays inside the physical domain
+    and inside the bracket. Newton's derivative comes from forward-mode autodiff through the
+    integration.
+    """
+    lo, hi = jax.lax.stop_gradient((lo, hi))
+
+    def body(state):
+        k, lo, hi, f_lo, x, fx, dfx_, dx_old, done = state
+        newton = x - fx / dfx_
+        use_bisect = (
+            ~jnp.isfinite(newton)
+            | (newton <= lo)
+            | (newton >= hi)
+            | (jnp.abs(2.0 * fx) > jnp.abs(dx_old * dfx_))
+        )
+        x_new = jnp.where(use_bisect, 0.5 * (lo + hi), newton)
+        f_new, df_new = _value_and_slope(x_new, H, theta, params, options)
+        same = jnp.sign(f_new) == jnp.sign(f_lo)
+        lo2 = jnp.where(same, x_new, lo)
+        f_lo2 = jnp.where(same, f_new, f_lo)
+        hi2 = jnp.where(same, hi, x_new)
+        step = jnp.abs(x_new - x)
+        done2 = (step < xtol * (1.0 + jnp.abs(x_new))) | (f_new == 0) | (hi2 - lo2 < xtol)
+        return k + 1, lo2, hi2, f_lo2, x_new, f_new, df_new, step, done2
+
+    def cond(state):
+        return (state[0] < options.newton_iters) & ~state[-1]
+
+    x0 = 0.5 * (lo + hi)
+    f0, df0 = _value_and_slope(x0, H, theta, params, options)
+    same = jnp.sign(f0) == jnp.sign(f_lo)
+    lo, hi, f_lo = jnp.where(same, x0, lo), jnp.where(same, hi, x0), jnp.where(same, f0, f_lo)
+    init = (0, lo, hi, f_lo, x0, f0, df0, hi - lo, f0 == 0)
+    k, lo, hi, f_lo, x, fx, _, _, done = jax.lax.while_loop(cond, body, init)
+    return Root(x=x, value=fx, converged=done & jnp.isfinite(fx))
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def implicit_root(x_star, H, theta, params, options):
+    """Identity on a converged root x* of F; its derivative is the implicit function
+    theorem's: dx* = -(dF/d(H, theta, params) . d(H, theta, params)) / (dF/dx).
+
+    The gradient of F is formed explicitly (forward mode through diffrax), so the tangent is
+    linear in the inputs' tangents and reverse mode (`jax.grad`) transposes it; Newton's
+    iterations are never differentiated.
+    """
+    return x_star
+
+
+@implicit_root.defjvp
+def _implicit_root_jvp(options, primals, tangents):
+    x_star, H, theta, params = primals
+    _, dH, dtheta, dparams = tangents
+    x_star = jax.lax.stop_gradient(x_star)
+    grads = jax.jacfwd(
+        lambda H_, th_, pa_: residual_value(x_star, H_, th_, pa_, options), argnums=(0, 1, 2)
+    )(H, theta, params)
+    _, slope = _value_and_slope(x_star, H, theta, params, options)
+    dF = jax.tree_util.tree_reduce(
+        jnp.add,
+        jax.tree_util.tree_map(lambda g, d: g * d, grads, (dH, dtheta, dparams)),
+    )
+    return x_star, -dF / slope

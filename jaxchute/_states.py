@@ -1,0 +1,229 @@
+"""Every flowing state at one (H, theta), their stability, and the stable state's profiles."""
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from ._inputs import inputs_valid, prepare
+from ._model import density, shear_stress, top_pressure
+from ._options import Options
+from ._params import Params
+from ._results import RESULTS
+from ._shooting import bracketed_newton, implicit_root, integrate_from_top, residual
+from ._stability import leading_eigenvalue
+
+
+class FlowingStates(eqx.Module):
+    """All positive roots of the shooting residual at one (H, theta).
+
+    Arrays have length `max_roots`, padded with NaN (False for `stable`) beyond `n_roots`.
+    """
+
+    tH: Float[Array, " max_roots"]  # top temperatures t(H), ascending
+    n_roots: Int[Array, ""]
+    stable: Bool[Array, " max_roots"]
+    max_eigenvalue: Float[Array, " max_roots"]  # largest real part of the linearised spectrum
+    residual: Float[Array, " max_roots"]  # F at each root (~0)
+    result: RESULTS
+
+
+def _scan_grid(options: Options):
+    return jnp.linspace(jnp.log(options.tH_min), jnp.log(options.tH_max), options.n_scan)
+
+
+def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: int):
+    valid = inputs_valid(H, theta_deg, params)
+    theta = jnp.deg2rad(theta_deg)
+    xs = _scan_grid(options)
+    scan = jax.vmap(lambda x: residual(x, H, theta, params, options))(xs)
+    f = scan.value
+    usable = scan.ok & jnp.isfinite(f)
+    change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
+    n_change = jnp.sum(change)
+    (idx,) = jnp.nonzero(change, size=max_roots, fill_value=0)
+    lane = jnp.arange(max_roots) < n_change
+
+    roots = jax.vmap(
+        lambda i: bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options)
+    )(idx)
+    at_root = jax.vmap(lambda x: residual(x, H, theta, params, options))(roots.x)
+    good = lane & roots.converged & at_root.reached_bottom & valid
+    lam = jax.vmap(lambda x: leading_eigenvalue(x, H, theta, params, options))(roots.x)
+    stable = good & (lam < 0)
+
+    # Compact the good roots to the front, keeping ascending order.
+    order = jnp.argsort(jnp.where(good, roots.x, jnp.inf))
+    good_sorted = good[order]
+    nan = jnp.nan
+    tH = jnp.where(good_sorted, jnp.exp(roots.x[order]), nan)
+    result = RESULTS.where(
+        ~valid,
+        RESULTS.invalid_input,
+        RESULTS.where(
+            jnp.any(lane & ~roots.converged) | ~jnp.all(scan.ok),
+            RESULTS.where(jnp.all(scan.ok), RESULTS.not_converged, RESULTS.integration_failed),
+            RESULTS.where(jnp.any(stable), RESULTS.successful, RESULTS.jammed),
+        ),
+    )
+    return FlowingStates(
+        tH=tH,
+        n_roots=jnp.sum(good),
+        stable=stable[order] & good_sorted,
+        max_eigenvalue=jnp.where(good_sorted, lam[order], nan),
+        residual=jnp.where(good_sorted, roots.value[order], nan),
+        result=result,
+    )
+
+
+_flowing_states_jit = eqx.filter_jit(_flowing_states)
+
+
+def _throw_if_failed(result, throw):
+    if throw:
+        failed = (result != RESULTS.successful) & (result != RESULTS.jammed)
+        return result.error_if(result, failed)
+    return result
+
+
+def flowing_states(
+    H,
+    theta_deg,
+    params: Params = Params(),
+    *,
+    max_roots: int = 8,
+    options: Options = Options(),
+    throw: bool = True,
+) -> FlowingStates:
+    """Every steady flowing state at thickness `H` and inclination `theta_deg`.
+
+    The top temperature t(H) is scanned over `options.n_scan` log-spaced values from
+    `options.tH_min` to `options.tH_max`; each sign change of the shooting residual is refined
+    by bracketed Newton, and each root's linear stability is computed.
+
+    **Arguments:**
+
+    - `H`: layer thickness in grain diameters, scalar, > 0. Traced: new values never recompile.
+    - `theta_deg`: inclination in degrees, scalar, in (0, 90).
+    - `params`: a `jaxchute.Params`.
+    - `max_roots`: length of the padded outputs (static).
+    - `options`: numerical `jaxchute.Options` (static).
+    - `throw`: if True, a failed solve (`not_converged`, `integration_failed`,
+      `invalid_input`) raises; a jammed point never raises. Use `throw=False` under `jax.vmap`
+      and mask on `result`.
+
+    **Returns:** a `FlowingStates`: `tH` (ascending, NaN padded), `n_roots`, `stable`,
+    `max_eigenvalue`, `residual`, `result`.
+
+    Works under `jax.jit` and `jax.vmap` (vmap over H and theta_deg).
+    """
+    H, theta_deg = prepare(H, theta_deg, params)
+    states = _flowing_states_jit(H, theta_deg, params, options, max_roots)
+    return eqx.tree_at(lambda s: s.result, states, _throw_if_failed(states.result, throw))
+
+
+class Solution(eqx.Module):
+    """The stable flowing state at one (H, theta), with its profiles on `z` (bottom to top).
+
+    `v` is None when solved with `velocity=False`. A jammed point has `flowing=False`,
+    `tH = NaN` and the jammed profiles: t = 0, phi = 1, hydrostatic p.
+    """
+
+    flowing: Bool[Array, ""]
+    tH: Float[Array, ""]
+    z: Float[Array, " n_points"]
+    t: Float[Array, " n_points"]
+    phi: Float[Array, " n_points"]
+    p: Float[Array, " n_points"]
+    sigma: Float[Array, " n_points"]
+    v: Float[Array, " n_points"] | None
+    max_eigenvalue: Float[Array, ""]
+    states: FlowingStates
+    result: RESULTS
+
+
+def _solve(H, theta_deg, params, options, max_roots, n_points, velocity):
+    states = _flowing_states(H, theta_deg, params, options, max_roots)
+    theta = jnp.deg2rad(theta_deg)
+    flowing = jnp.any(states.stable)
+    i = jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf))
+    x_sel = jnp.where(flowing, jnp.log(jnp.where(flowing, states.tH[i], 1.0)), 0.0)
+    x = implicit_root(jax.lax.stop_gradient(x_sel), H, theta, params, options)
+
+    s = jnp.linspace(0.0, 1.0, n_points)  # z/H, ascending
+    zeta = 1.0 - s[::-1]
+    sol = integrate_from_top(
+        x,
+        H,
+        theta,
+        params,
+        options,
+        saveat=dfx.SaveAt(ts=zeta),
+        velocity=velocity,
+        adjoint=dfx.RecursiveCheckpointAdjoint(),
+    )
+    w = sol.ys[1][::-1] * jnp.exp(0.5 * x)
+    z = s * H
+    p_flow = sol.ys[0][::-1]
+    t_flow = w * w
+    p_jam = top_pressure(theta, params) + jnp.cos(theta) * (H - z)
+    p = jnp.where(flowing, p_flow, p_jam)
+    t = jnp.where(flowing, t_flow, 0.0)
+    phi = jnp.where(flowing, density(p_flow, t_flow), 1.0)
+    v = None
+    if velocity:
+        u = sol.ys[3][::-1]
+        v = jnp.where(flowing, u - u[0], 0.0)
+    tH = jnp.where(flowing, jnp.exp(x), jnp.nan)
+    return Solution(
+        flowing=flowing,
+        tH=tH,
+        z=z,
+        t=t,
+        phi=phi,
+        p=p,
+        sigma=shear_stress(p, theta, params),
+        v=v,
+        max_eigenvalue=jnp.where(flowing, states.max_eigenvalue[i], jnp.nan),
+        states=states,
+        result=states.result,
+    )
+
+
+_solve_jit = eqx.filter_jit(_solve)
+
+
+def solve(
+    H,
+    theta_deg,
+    params: Params = Params(),
+    *,
+    n_points: int = 201,
+    velocity: bool = True,
+    max_roots: int = 8,
+    options: Options = Options(),
+    throw: bool = True,
+) -> Solution:
+    """The linearly stable flowing state at (H, theta_deg) and its profiles.
+
+    **Arguments:**
+
+    - `H`: layer thickness in grain diameters (scalar, > 0, traced).
+    - `theta_deg`: inclination in degrees (scalar, in (0, 90), traced).
+    - `params`: a `jaxchute.Params`.
+    - `n_points`: number of profile points, uniformly spaced from z = 0 to z = H (static).
+    - `velocity`: integrate the velocity profile (static); with False no velocity is
+      integrated and `Solution.v` is None.
+    - `max_roots`, `options`, `throw`: as in `flowing_states`.
+
+    **Returns:** a `Solution` with `flowing`, `tH`, `z`, `t`, `phi`, `p`, `sigma`, `v`
+    (velocity in units of `k sqrt(g d)`), `max_eigenvalue`, all `states`, and `result`.
+
+    Gradients of `tH` and of the profiles with respect to H, theta_deg and every `Params`
+    leaf come from the implicit function theorem at the root (Newton is not differentiated);
+    `tH` supports forward and reverse mode, the profiles reverse mode (`jax.grad`, `jax.vjp`).
+    """
+    H, theta_deg = prepare(H, theta_deg, params)
+    sol = _solve_jit(H, theta_deg, params, options, max_roots, n_points, velocity)
+    return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw))
