@@ -13,7 +13,7 @@ def _check_scalar_range(name, value, ok, allowed):
         bad = ~(np.isfinite(v) & ok(v))
         if np.any(bad):
             raise ValueError(
-                f"Argument `{name}` = {v[bad].ravel()[0]!r} is out of range: need {allowed}"
+                f"Argument `{name}` = {float(v[bad].ravel()[0])!r} is out of range: need {allowed}"
             )
 
 

@@ -164,8 +164,14 @@ def _implicit_root_jvp(options, primals, tangents):
         lambda H_, th_, pa_: residual_value(x_star, H_, th_, pa_, options), argnums=(0, 1, 2)
     )(H, theta, params)
     _, slope = _value_and_slope(x_star, H, theta, params, options)
-    dF = jax.tree_util.tree_reduce(
-        jnp.add,
-        jax.tree_util.tree_map(lambda g, d: g * d, grads, (dH, dtheta, dparams)),
+    # Where x* is not a regular root (a masked lane: jammed, failed), the tangent is zero
+    # rather than inf/NaN; the coefficients are sanitised too, so that reverse mode, which
+    # multiplies them by a zero cotangent, stays finite.
+    ok = jnp.isfinite(slope) & (slope != 0)
+    coef = jax.tree_util.tree_map(
+        lambda g: jnp.where(ok & jnp.isfinite(g), -g / jnp.where(ok, slope, 1.0), 0.0), grads
     )
-    return x_star, -dF / slope
+    dx = jax.tree_util.tree_reduce(
+        jnp.add, jax.tree_util.tree_map(lambda c, d: c * d, coef, (dH, dtheta, dparams))
+    )
+    return x_star, dx

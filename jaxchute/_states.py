@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ._inputs import inputs_valid, prepare
+from ._inputs import _check_scalar_range, inputs_valid, prepare
 from ._model import density, shear_stress, top_pressure
 from ._options import Options
 from ._params import Params
@@ -143,48 +143,106 @@ class Solution(eqx.Module):
     result: RESULTS
 
 
-def _solve(H, theta_deg, params, options, max_roots, n_points, velocity):
-    states = _flowing_states(H, theta_deg, params, options, max_roots)
-    theta = jnp.deg2rad(theta_deg)
-    flowing = jnp.any(states.stable)
-    i = jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf))
-    x_sel = jnp.where(flowing, jnp.log(jnp.where(flowing, states.tH[i], 1.0)), 0.0)
-    x = implicit_root(jax.lax.stop_gradient(x_sel), H, theta, params, options)
+class Profiles(eqx.Module):
+    """Profiles of one steady state on `z`, ascending from 0 (bottom) to H (top)."""
 
+    z: Float[Array, " n_points"]
+    t: Float[Array, " n_points"]
+    phi: Float[Array, " n_points"]
+    p: Float[Array, " n_points"]
+    sigma: Float[Array, " n_points"]
+    v: Float[Array, " n_points"] | None
+
+
+def _profiles(x, H, theta, params, options, n_points, velocity):
     s = jnp.linspace(0.0, 1.0, n_points)  # z/H, ascending
-    zeta = 1.0 - s[::-1]
     sol = integrate_from_top(
         x,
         H,
         theta,
         params,
         options,
-        saveat=dfx.SaveAt(ts=zeta),
+        saveat=dfx.SaveAt(ts=1.0 - s[::-1]),
         velocity=velocity,
         adjoint=dfx.RecursiveCheckpointAdjoint(),
     )
     w = sol.ys[1][::-1] * jnp.exp(0.5 * x)
-    z = s * H
-    p_flow = sol.ys[0][::-1]
-    t_flow = w * w
-    p_jam = top_pressure(theta, params) + jnp.cos(theta) * (H - z)
-    p = jnp.where(flowing, p_flow, p_jam)
-    t = jnp.where(flowing, t_flow, 0.0)
-    phi = jnp.where(flowing, density(p_flow, t_flow), 1.0)
+    p = sol.ys[0][::-1]
+    t = w * w
     v = None
     if velocity:
         u = sol.ys[3][::-1]
-        v = jnp.where(flowing, u - u[0], 0.0)
-    tH = jnp.where(flowing, jnp.exp(x), jnp.nan)
-    return Solution(
-        flowing=flowing,
-        tH=tH,
+        v = u - u[0]
+    return Profiles(
+        z=s * H, t=t, phi=density(p, t), p=p, sigma=shear_stress(p, theta, params), v=v
+    )
+
+
+def _jammed_profiles(H, theta, params, n_points, velocity):
+    z = jnp.linspace(0.0, 1.0, n_points) * H
+    p = top_pressure(theta, params) + jnp.cos(theta) * (H - z)
+    zeros = jnp.zeros_like(z)
+    return Profiles(
         z=z,
-        t=t,
-        phi=phi,
+        t=zeros,
+        phi=jnp.ones_like(z),
         p=p,
         sigma=shear_stress(p, theta, params),
-        v=v,
+        v=zeros if velocity else None,
+    )
+
+
+_profiles_jit = eqx.filter_jit(
+    lambda tH, H, theta_deg, params, options, n_points, velocity: _profiles(
+        jnp.log(tH), H, jnp.deg2rad(theta_deg), params, options, n_points, velocity
+    )
+)
+
+
+def profiles(
+    tH,
+    H,
+    theta_deg,
+    params: Params = Params(),
+    *,
+    n_points: int = 201,
+    velocity: bool = True,
+    options: Options = Options(),
+) -> Profiles:
+    """Profiles of the steady state with top temperature `tH` (e.g. any root of
+    `flowing_states`), integrated from the top.
+
+    **Arguments:** `tH` (> 0), `H`, `theta_deg`, `params` as in `solve`; `n_points` profile
+    points from z = 0 to z = H (static); `velocity` (static) integrates v with v(0) = 0.
+
+    **Returns:** a `Profiles` with `z`, `t`, `phi`, `p`, `sigma`, `v`. The bottom boundary
+    condition is only satisfied when `tH` is a root.
+    """
+    H, theta_deg = prepare(H, theta_deg, params)
+    tH = jnp.asarray(tH, dtype=float)
+    _check_scalar_range("tH", tH, lambda v: v > 0, "tH > 0")
+    return _profiles_jit(tH, H, theta_deg, params, options, n_points, velocity)
+
+
+def _solve(H, theta_deg, params, options, max_roots, n_points, velocity):
+    states = _flowing_states(H, theta_deg, params, options, max_roots)
+    theta = jnp.deg2rad(theta_deg)
+    flowing = jnp.any(states.stable)
+    i = jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf))
+    x_sel = jnp.log(jnp.where(flowing, states.tH[i], 1.0))
+    x = implicit_root(jax.lax.stop_gradient(x_sel), H, theta, params, options)
+    flow = _profiles(x, H, theta, params, options, n_points, velocity)
+    jam = _jammed_profiles(H, theta, params, n_points, velocity)
+    prof = jax.tree_util.tree_map(lambda a, b: jnp.where(flowing, a, b), flow, jam)
+    return Solution(
+        flowing=flowing,
+        tH=jnp.where(flowing, jnp.exp(x), jnp.nan),
+        z=prof.z,
+        t=prof.t,
+        phi=prof.phi,
+        p=prof.p,
+        sigma=prof.sigma,
+        v=prof.v,
         max_eigenvalue=jnp.where(flowing, states.max_eigenvalue[i], jnp.nan),
         states=states,
         result=states.result,

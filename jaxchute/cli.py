@@ -1,0 +1,194 @@
+"""The `jaxchute` command line. Uses only the public API."""
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+FIG2_H = 40.0
+FIG2_TEMPERATURE_ANGLES = (20.55, 20.90, 21.50, 22.50)
+FIG2_DENSITY_ANGLES = (20.55, 20.90, 22.50, 24.50, 26.50)
+A_V_NOTE = (
+    "A_v is the coefficient of vmax = (2/3) A_v sqrt(sin theta) H**1.5 (velocities in units of "
+    "k sqrt(g d), k = rho_c d^3/eta0). The paper calls it A_Bag and quotes A ~ 0.2; its two "
+    "formulas cannot share one A_Bag (MODEL.md, correction 2), so this is the vmax-law "
+    "coefficient, not the A_Bag of sigma = A_Bag gamma_dot**2."
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 2
+        sys.stderr.write(f"jaxchute: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _setup():
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    cache = os.environ.get("JAXCHUTE_CACHE", os.path.expanduser("~/.cache/jaxchute/jax"))
+    if cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    import jaxchute
+
+    return jaxchute
+
+
+def _progress(msg):
+    sys.stderr.write(f"[jaxchute] {msg}\n")
+    sys.stderr.flush()
+
+
+def _params_from(args, jc):
+    return jc.Params(
+        a=args.a, b=args.b, beta=args.beta, alpha0=args.alpha0, z0=args.z0, k=args.k,
+        momentum=args.momentum,
+    )
+
+
+def _add_params(p):
+    g = p.add_argument_group("model parameters (paper defaults)")
+    g.add_argument("--a", type=float, default=1.3)
+    g.add_argument("--b", type=float, default=0.111)
+    g.add_argument("--beta", type=float, default=1.5)
+    g.add_argument("--alpha0", type=float, default=0.05)
+    g.add_argument("--z0", type=float, default=0.5)
+    g.add_argument("--k", type=float, default=1.0)
+    g.add_argument("--momentum", choices=("consistent", "printed"), default="consistent")
+
+
+def _write_csv(path, columns):
+    names = list(columns)
+    rows = zip(*[np.asarray(columns[n]) for n in names])
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        for r in rows:
+            w.writerow([f"{x:.12g}" for x in r])
+
+
+def _profile_columns(sol):
+    cols = {"z": sol.z, "t": sol.t, "phi": sol.phi, "p": sol.p, "sigma": sol.sigma}
+    if sol.v is not None:
+        cols["v"] = sol.v
+    return cols
+
+
+def cmd_state(args):
+    jc = _setup()
+    from jaxchute import plot
+
+    params = _params_from(args, jc)
+    t0 = time.perf_counter()
+    states = jc.flowing_states(args.H, args.theta, params, throw=False)
+    n = int(states.n_roots)
+    print(f"H = {args.H:g}, theta = {args.theta:g} deg: {n} flowing-state root(s); "
+          f"status: {states.result}")
+    print(f"{'tH':>12} {'t(0)':>12} {'phi(0)':>9} {'phi(H)':>9} {'vmax':>12} {'max Re lam':>11} stable")
+    for i in range(n):
+        pr = jc.profiles(states.tH[i], args.H, args.theta, params)
+        print(f"{float(states.tH[i]):12.6e} {float(pr.t[0]):12.6e} {float(pr.phi[0]):9.6f} "
+              f"{float(pr.phi[-1]):9.6f} {float(pr.v[-1]):12.6e} "
+              f"{float(states.max_eigenvalue[i]):11.4e} {'yes' if states.stable[i] else 'no'}")
+    sol = jc.solve(args.H, args.theta, params, throw=False)
+    print("jammed (only t = 0 is stable)" if not sol.flowing else
+          f"stable flowing state: tH = {float(sol.tH):.10g}, vmax = {float(sol.v[-1]):.10g}")
+    _progress(f"done in {time.perf_counter() - t0:.1f} s (including compilation)")
+    if args.out and sol.flowing:
+        os.makedirs(args.out, exist_ok=True)
+        stem = os.path.join(args.out, f"state_H{args.H:g}_theta{args.theta:g}")
+        _write_csv(stem + ".csv", _profile_columns(sol))
+        plot.profiles_figure([sol], [f"{args.theta:g} deg"], stem + ".png",
+                             f"Stable state, H = {args.H:g}, theta = {args.theta:g} deg")
+        print(f"wrote {stem}.csv and {stem}.png")
+    return 0
+
+
+def cmd_reproduce(args):
+    jc = _setup()
+    from jaxchute import plot
+
+    os.makedirs(args.out, exist_ok=True)
+    params = jc.Params()
+    H = FIG2_H
+    angles = sorted(set(FIG2_TEMPERATURE_ANGLES + FIG2_DENSITY_ANGLES))
+    sols, summary = {}, {"H": H, "params": {k: float(getattr(params, k)) for k in
+                                            ("a", "b", "beta", "alpha0", "z0", "k")},
+                         "A_v_note": A_V_NOTE, "states": []}
+    t_start = time.perf_counter()
+    for j, th in enumerate(angles):
+        t0 = time.perf_counter()
+        sol = jc.solve(H, th, params, throw=False)
+        sols[th] = sol
+        _progress(f"[{j + 1}/{len(angles)}] H = {H:g}, theta = {th:g} deg: "
+                  f"{'flowing' if sol.flowing else 'JAMMED'} ({time.perf_counter() - t0:.1f} s)")
+        st = sol.states
+        n = int(st.n_roots)
+        entry = {"theta_deg": th, "flowing": bool(sol.flowing), "status": str(sol.result),
+                 "roots_tH": [float(x) for x in st.tH[:n]],
+                 "roots_stable": [bool(x) for x in st.stable[:n]],
+                 "roots_max_eigenvalue": [float(x) for x in st.max_eigenvalue[:n]]}
+        if sol.flowing:
+            s = np.asarray(sol.z) / H
+            v = np.asarray(sol.v)
+            vmax = float(v[-1])
+            entry.update(
+                tH=float(sol.tH), t0=float(sol.t[0]), phi0=float(sol.phi[0]),
+                phiH=float(sol.phi[-1]), vmax=vmax,
+                A_v=vmax / ((2.0 / 3.0) * np.sqrt(np.sin(np.deg2rad(th))) * H**1.5),
+                bagnold_max_abs_dev=float(np.max(np.abs(v / vmax - (1 - (1 - s) ** 1.5)))),
+                max_eigenvalue=float(sol.max_eigenvalue))
+        summary["states"].append(entry)
+        cols = _profile_columns(sol)
+        _write_csv(os.path.join(args.out, f"fig2_profile_theta{th:g}.csv"), cols)
+    flowing = lambda ths: [(th, sols[th]) for th in ths if bool(sols[th].flowing)]  # noqa: E731
+    plot.fig2_figure(flowing(FIG2_TEMPERATURE_ANGLES), flowing(FIG2_DENSITY_ANGLES), H,
+                     os.path.join(args.out, "fig2_profiles.png"))
+    plot.velocity_figure(flowing(angles), H, os.path.join(args.out, "velocity_bagnold.png"))
+    summary["wall_time_s"] = time.perf_counter() - t_start
+    with open(os.path.join(args.out, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    print(f"{'theta':>6} {'tH':>10} {'t(0)':>10} {'phi(0)':>8} {'phi(H)':>8} {'vmax':>10} {'A_v':>7}")
+    for e in summary["states"]:
+        if e["flowing"]:
+            print(f"{e['theta_deg']:6.2f} {e['tH']:10.5f} {e['t0']:10.5f} {e['phi0']:8.5f} "
+                  f"{e['phiH']:8.5f} {e['vmax']:10.4f} {e['A_v']:7.4f}")
+        else:
+            print(f"{e['theta_deg']:6.2f} jammed")
+    print(f"wrote {args.out}/fig2_profiles.png, velocity_bagnold.png, summary.json and CSVs")
+    return 0
+
+
+def build_parser():
+    p = _Parser(prog="jaxchute", description="Granular chute flow: the Bocquet-Errami-"
+                "Lubensky kinetic-hydrodynamic model (PRL 89, 184301, 2002).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("state", help="every flowing state at one (H, theta)")
+    s.add_argument("--H", type=float, required=True, help="thickness in grain diameters")
+    s.add_argument("--theta", type=float, required=True, help="inclination in degrees")
+    s.add_argument("--out", help="directory for the stable state's CSV and PNG")
+    _add_params(s)
+    s.set_defaults(func=cmd_state)
+    r = sub.add_parser("reproduce", help="the paper's figures at its parameters")
+    r.add_argument("--out", default="results", help="output directory (default: results)")
+    r.set_defaults(func=cmd_reproduce)
+    return p
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as e:
+        sys.stderr.write(f"jaxchute: error: {e}\n")
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
