@@ -11,8 +11,8 @@ from ._options import Options as Options
 from ._params import Params as Params
 from ._results import RESULTS as RESULTS
 from ._states import FlowingStates as FlowingStates
-from ._states import Solution as Solution
 from ._states import Profiles as Profiles
+from ._states import Solution as Solution
 from ._states import flowing_states as flowing_states
 from ._states import profiles as profiles
 from ._states import solve as solve

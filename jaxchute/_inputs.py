@@ -1,5 +1,6 @@
 """Validation of the physical inputs: eager errors outside jit, a traced mask inside."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -33,14 +34,19 @@ def check_params(params):
 
 
 def prepare(H, theta_deg, params):
-    """Eager checks and conversion to float64 arrays (traced values pass through)."""
+    """Eager checks and conversion to float64 arrays (traced values pass through).
+
+    Returns (H, theta_deg, params); params leaves are made arrays too, since a Python float
+    put in by `eqx.tree_at` would otherwise be static under jit and recompile per value.
+    """
     check_float64()
     check_params(params)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
     H = jnp.asarray(H, dtype=float)
     theta_deg = jnp.asarray(theta_deg, dtype=float)
     check_H(H)
     check_theta(theta_deg)
-    return H, theta_deg
+    return H, theta_deg, params
 
 
 def inputs_valid(H, theta_deg, params):

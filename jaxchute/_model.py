@@ -54,9 +54,11 @@ def inv_g_over_w(p, w, params):
     1/(g w) = (1 + alpha0**(beta-1)) * alpha/w * ratio(alpha), alpha/w = w/(p + w^2)."""
     t = w * w
     alpha = t / (p + t)
-    return (1.0 + jnp.power(params.alpha0, params.beta - 1.0)) * free_volume_ratio(
-        alpha, params
-    ) / (p + t)
+    return (
+        (1.0 + jnp.power(params.alpha0, params.beta - 1.0))
+        * free_volume_ratio(alpha, params)
+        / (p + t)
+    )
 
 
 def top_pressure(theta, params):

@@ -23,4 +23,6 @@ class RESULTS(eqx.Enumeration):
         "single shooting is ill-conditioned at this thickness (the residual is "
         "exponentially sensitive to the top temperature); results are not trustworthy"
     )
-    invalid_input = "invalid input: theta outside (0, 90) deg, H <= 0, NaN, or a parameter out of range"
+    invalid_input = (
+        "invalid input: theta outside (0, 90) deg, H <= 0, NaN, or a parameter out of range"
+    )

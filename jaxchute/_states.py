@@ -118,7 +118,7 @@ def flowing_states(
 
     Works under `jax.jit` and `jax.vmap` (vmap over H and theta_deg).
     """
-    H, theta_deg = prepare(H, theta_deg, params)
+    H, theta_deg, params = prepare(H, theta_deg, params)
     states = _flowing_states_jit(H, theta_deg, params, options, max_roots)
     return eqx.tree_at(lambda s: s.result, states, _throw_if_failed(states.result, throw))
 
@@ -218,7 +218,7 @@ def profiles(
     **Returns:** a `Profiles` with `z`, `t`, `phi`, `p`, `sigma`, `v`. The bottom boundary
     condition is only satisfied when `tH` is a root.
     """
-    H, theta_deg = prepare(H, theta_deg, params)
+    H, theta_deg, params = prepare(H, theta_deg, params)
     tH = jnp.asarray(tH, dtype=float)
     _check_scalar_range("tH", tH, lambda v: v > 0, "tH > 0")
     return _profiles_jit(tH, H, theta_deg, params, options, n_points, velocity)
@@ -282,6 +282,6 @@ def solve(
     leaf come from the implicit function theorem at the root (Newton is not differentiated);
     `tH` supports forward and reverse mode, the profiles reverse mode (`jax.grad`, `jax.vjp`).
     """
-    H, theta_deg = prepare(H, theta_deg, params)
+    H, theta_deg, params = prepare(H, theta_deg, params)
     sol = _solve_jit(H, theta_deg, params, options, max_roots, n_points, velocity)
     return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw))

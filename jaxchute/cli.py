@@ -46,7 +46,12 @@ def _progress(msg):
 
 def _params_from(args, jc):
     return jc.Params(
-        a=args.a, b=args.b, beta=args.beta, alpha0=args.alpha0, z0=args.z0, k=args.k,
+        a=args.a,
+        b=args.b,
+        beta=args.beta,
+        alpha0=args.alpha0,
+        z0=args.z0,
+        k=args.k,
         momentum=args.momentum,
     )
 
@@ -87,24 +92,36 @@ def cmd_state(args):
     t0 = time.perf_counter()
     states = jc.flowing_states(args.H, args.theta, params, throw=False)
     n = int(states.n_roots)
-    print(f"H = {args.H:g}, theta = {args.theta:g} deg: {n} flowing-state root(s); "
-          f"status: {states.result}")
-    print(f"{'tH':>12} {'t(0)':>12} {'phi(0)':>9} {'phi(H)':>9} {'vmax':>12} {'max Re lam':>11} stable")
+    print(
+        f"H = {args.H:g}, theta = {args.theta:g} deg: {n} flowing-state root(s); "
+        f"status: {states.result}"
+    )
+    head = ("tH", "t(0)", "phi(0)", "phi(H)", "vmax", "max Re lam")
+    print(" ".join(f"{h:>{w}}" for h, w in zip(head, (12, 12, 9, 9, 12, 11))) + " stable")
     for i in range(n):
         pr = jc.profiles(states.tH[i], args.H, args.theta, params)
-        print(f"{float(states.tH[i]):12.6e} {float(pr.t[0]):12.6e} {float(pr.phi[0]):9.6f} "
-              f"{float(pr.phi[-1]):9.6f} {float(pr.v[-1]):12.6e} "
-              f"{float(states.max_eigenvalue[i]):11.4e} {'yes' if states.stable[i] else 'no'}")
+        print(
+            f"{float(states.tH[i]):12.6e} {float(pr.t[0]):12.6e} {float(pr.phi[0]):9.6f} "
+            f"{float(pr.phi[-1]):9.6f} {float(pr.v[-1]):12.6e} "
+            f"{float(states.max_eigenvalue[i]):11.4e} {'yes' if states.stable[i] else 'no'}"
+        )
     sol = jc.solve(args.H, args.theta, params, throw=False)
-    print("jammed (only t = 0 is stable)" if not sol.flowing else
-          f"stable flowing state: tH = {float(sol.tH):.10g}, vmax = {float(sol.v[-1]):.10g}")
+    print(
+        "jammed (only t = 0 is stable)"
+        if not sol.flowing
+        else f"stable flowing state: tH = {float(sol.tH):.10g}, vmax = {float(sol.v[-1]):.10g}"
+    )
     _progress(f"done in {time.perf_counter() - t0:.1f} s (including compilation)")
     if args.out and sol.flowing:
         os.makedirs(args.out, exist_ok=True)
         stem = os.path.join(args.out, f"state_H{args.H:g}_theta{args.theta:g}")
         _write_csv(stem + ".csv", _profile_columns(sol))
-        plot.profiles_figure([sol], [f"{args.theta:g} deg"], stem + ".png",
-                             f"Stable state, H = {args.H:g}, theta = {args.theta:g} deg")
+        plot.profiles_figure(
+            [sol],
+            [f"{args.theta:g} deg"],
+            stem + ".png",
+            f"Stable state, H = {args.H:g}, theta = {args.theta:g} deg",
+        )
         print(f"wrote {stem}.csv and {stem}.png")
     return 0
 
@@ -117,47 +134,73 @@ def cmd_reproduce(args):
     params = jc.Params()
     H = FIG2_H
     angles = sorted(set(FIG2_TEMPERATURE_ANGLES + FIG2_DENSITY_ANGLES))
-    sols, summary = {}, {"H": H, "params": {k: float(getattr(params, k)) for k in
-                                            ("a", "b", "beta", "alpha0", "z0", "k")},
-                         "A_v_note": A_V_NOTE, "states": []}
+    sols, summary = (
+        {},
+        {
+            "H": H,
+            "params": {
+                k: float(getattr(params, k)) for k in ("a", "b", "beta", "alpha0", "z0", "k")
+            },
+            "A_v_note": A_V_NOTE,
+            "states": [],
+        },
+    )
     t_start = time.perf_counter()
     for j, th in enumerate(angles):
         t0 = time.perf_counter()
         sol = jc.solve(H, th, params, throw=False)
         sols[th] = sol
-        _progress(f"[{j + 1}/{len(angles)}] H = {H:g}, theta = {th:g} deg: "
-                  f"{'flowing' if sol.flowing else 'JAMMED'} ({time.perf_counter() - t0:.1f} s)")
+        _progress(
+            f"[{j + 1}/{len(angles)}] H = {H:g}, theta = {th:g} deg: "
+            f"{'flowing' if sol.flowing else 'JAMMED'} ({time.perf_counter() - t0:.1f} s)"
+        )
         st = sol.states
         n = int(st.n_roots)
-        entry = {"theta_deg": th, "flowing": bool(sol.flowing), "status": str(sol.result),
-                 "roots_tH": [float(x) for x in st.tH[:n]],
-                 "roots_stable": [bool(x) for x in st.stable[:n]],
-                 "roots_max_eigenvalue": [float(x) for x in st.max_eigenvalue[:n]]}
+        entry = {
+            "theta_deg": th,
+            "flowing": bool(sol.flowing),
+            "status": str(sol.result),
+            "roots_tH": [float(x) for x in st.tH[:n]],
+            "roots_stable": [bool(x) for x in st.stable[:n]],
+            "roots_max_eigenvalue": [float(x) for x in st.max_eigenvalue[:n]],
+        }
         if sol.flowing:
             s = np.asarray(sol.z) / H
             v = np.asarray(sol.v)
             vmax = float(v[-1])
             entry.update(
-                tH=float(sol.tH), t0=float(sol.t[0]), phi0=float(sol.phi[0]),
-                phiH=float(sol.phi[-1]), vmax=vmax,
+                tH=float(sol.tH),
+                t0=float(sol.t[0]),
+                phi0=float(sol.phi[0]),
+                phiH=float(sol.phi[-1]),
+                vmax=vmax,
                 A_v=vmax / ((2.0 / 3.0) * np.sqrt(np.sin(np.deg2rad(th))) * H**1.5),
                 bagnold_max_abs_dev=float(np.max(np.abs(v / vmax - (1 - (1 - s) ** 1.5)))),
-                max_eigenvalue=float(sol.max_eigenvalue))
+                max_eigenvalue=float(sol.max_eigenvalue),
+            )
         summary["states"].append(entry)
         cols = _profile_columns(sol)
         _write_csv(os.path.join(args.out, f"fig2_profile_theta{th:g}.csv"), cols)
     flowing = lambda ths: [(th, sols[th]) for th in ths if bool(sols[th].flowing)]  # noqa: E731
-    plot.fig2_figure(flowing(FIG2_TEMPERATURE_ANGLES), flowing(FIG2_DENSITY_ANGLES), H,
-                     os.path.join(args.out, "fig2_profiles.png"))
+    plot.fig2_figure(
+        flowing(FIG2_TEMPERATURE_ANGLES),
+        flowing(FIG2_DENSITY_ANGLES),
+        H,
+        os.path.join(args.out, "fig2_profiles.png"),
+    )
     plot.velocity_figure(flowing(angles), H, os.path.join(args.out, "velocity_bagnold.png"))
     summary["wall_time_s"] = time.perf_counter() - t_start
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
-    print(f"{'theta':>6} {'tH':>10} {'t(0)':>10} {'phi(0)':>8} {'phi(H)':>8} {'vmax':>10} {'A_v':>7}")
+    print(
+        f"{'theta':>6} {'tH':>10} {'t(0)':>10} {'phi(0)':>8} {'phi(H)':>8} {'vmax':>10} {'A_v':>7}"
+    )
     for e in summary["states"]:
         if e["flowing"]:
-            print(f"{e['theta_deg']:6.2f} {e['tH']:10.5f} {e['t0']:10.5f} {e['phi0']:8.5f} "
-                  f"{e['phiH']:8.5f} {e['vmax']:10.4f} {e['A_v']:7.4f}")
+            print(
+                f"{e['theta_deg']:6.2f} {e['tH']:10.5f} {e['t0']:10.5f} {e['phi0']:8.5f} "
+                f"{e['phiH']:8.5f} {e['vmax']:10.4f} {e['A_v']:7.4f}"
+            )
         else:
             print(f"{e['theta_deg']:6.2f} jammed")
     print(f"wrote {args.out}/fig2_profiles.png, velocity_bagnold.png, summary.json and CSVs")
@@ -165,8 +208,11 @@ def cmd_reproduce(args):
 
 
 def build_parser():
-    p = _Parser(prog="jaxchute", description="Granular chute flow: the Bocquet-Errami-"
-                "Lubensky kinetic-hydrodynamic model (PRL 89, 184301, 2002).")
+    p = _Parser(
+        prog="jaxchute",
+        description="Granular chute flow: the Bocquet-Errami-"
+        "Lubensky kinetic-hydrodynamic model (PRL 89, 184301, 2002).",
+    )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("state", help="every flowing state at one (H, theta)")
     s.add_argument("--H", type=float, required=True, help="thickness in grain diameters")

@@ -1,0 +1,98 @@
+"""An independent implementation of the model in its original variables (p, t, q), with
+scipy: no jaxchute code path. Used as the reference in tests."""
+
+import numpy as np
+from scipy.integrate import solve_bvp, solve_ivp
+from scipy.optimize import brentq
+
+DEFAULT = dict(a=1.3, b=0.111, beta=1.5, alpha0=0.05, z0=0.5, k=1.0)
+
+
+def g_of_alpha(alpha, beta, alpha0):
+    return (
+        (alpha ** (beta - 1) + alpha0 ** (beta - 1))
+        * alpha ** (-beta)
+        / (1 + alpha0 ** (beta - 1))
+    )
+
+
+def inv_g(alpha, beta, alpha0):
+    """1/g, finite as alpha -> 0."""
+    return (1 + alpha0 ** (beta - 1)) * alpha**beta / (alpha ** (beta - 1) + alpha0 ** (beta - 1))
+
+
+def rhs(z, y, theta, par, printed=False):
+    """y = (p, t, q) with q = (p + t)/sqrt(t) dt/dz; works on arrays (for solve_bvp)."""
+    p, t, q = y
+    t = np.maximum(t, 1e-30)  # trial steps past t = 0 (the event stops the trajectory there)
+    c = np.cos(theta)
+    sigma = np.tan(theta) * (p - par["z0"] * c)
+    alpha = t / (p + t)
+    ig = inv_g(alpha, par["beta"], par["alpha0"])
+    dp = -c * (t if printed else p) / (p + t)
+    dt = q * np.sqrt(t) / (p + t)
+    dq = -par["a"] * sigma**2 * ig / np.sqrt(t) + par["b"] * p * np.sqrt(t)
+    return np.array([dp, dt, dq])
+
+
+def shoot(tH, H, theta, par=DEFAULT, printed=False, rtol=1e-11):
+    """q(0) from the top with t(H) = tH. A trajectory that reaches t = 0 inside the layer is
+    stopped there and gives the flux at that depth (positive, and continuous in tH)."""
+
+    def hit(z, y, *a):
+        return y[1] - 1e-14 * tH
+
+    hit.terminal = True
+    sol = solve_ivp(
+        rhs,
+        [H, 0.0],
+        [par["z0"] * np.cos(theta), tH, 0.0],
+        method="DOP853",
+        rtol=rtol,
+        atol=1e-14 * max(tH, 1e-3),
+        events=hit,
+        args=(theta, par, printed),
+    )
+    if sol.status == 1:
+        return sol.y_events[0][0][2]
+    return sol.y[2, -1]
+
+
+def roots(H, theta, par=DEFAULT, printed=False, n=400, lo=1e-10, hi=1e3):
+    """All sign changes of the shooting residual on a dense log scan, refined by brentq."""
+    ts = np.logspace(np.log10(lo), np.log10(hi), n)
+    F = np.array([shoot(x, H, theta, par, printed) for x in ts])
+    out = []
+    for i in range(n - 1):
+        if np.isfinite(F[i]) and np.isfinite(F[i + 1]) and np.sign(F[i]) != np.sign(F[i + 1]):
+            out.append(
+                brentq(
+                    lambda x: shoot(x, H, theta, par, printed),
+                    ts[i],
+                    ts[i + 1],
+                    xtol=1e-15,
+                    rtol=1e-13,
+                )
+            )
+    return np.array(out)
+
+
+def bvp(H, theta, z_guess, t_guess, p_guess, par=DEFAULT, tol=1e-10):
+    """The flowing state by collocation (scipy solve_bvp) from an initial guess."""
+
+    def bc(ya, yb):
+        return np.array([ya[2], yb[2], yb[0] - par["z0"] * np.cos(theta)])
+
+    q_guess = np.gradient(t_guess, z_guess) * (p_guess + t_guess) / np.sqrt(t_guess)
+    y0 = np.vstack([p_guess, t_guess, q_guess])
+    sol = solve_bvp(
+        lambda z, y: rhs(z, y, theta, par),
+        bc,
+        z_guess,
+        y0,
+        tol=tol,
+        max_nodes=200000,
+        bc_tol=1e-12,
+    )
+    assert sol.success, sol.message
+    return sol

@@ -1,0 +1,75 @@
+"""Bad input: eager ValueErrors naming the value outside jit, an error status inside jit."""
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+import jaxchute as jc
+
+
+@pytest.mark.parametrize(
+    "H,theta,match",
+    [
+        (40.0, 0.0, "theta_deg"),
+        (40.0, 90.0, "theta_deg"),
+        (40.0, -5.0, "theta_deg"),
+        (40.0, float("nan"), "theta_deg"),
+        (0.0, 22.0, "`H` = 0.0"),
+        (-3.0, 22.0, "`H` = -3.0"),
+        (float("nan"), 22.0, "`H`"),
+    ],
+)
+def test_bad_H_theta_raise(H, theta, match):
+    with pytest.raises(ValueError, match=match):
+        jc.solve(H, theta)
+    with pytest.raises(ValueError, match=match):
+        jc.flowing_states(H, theta)
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("a", 0.0),
+        ("a", -1.0),
+        ("b", -0.1),
+        ("z0", 0.0),
+        ("alpha0", 0.0),
+        ("alpha0", 1.0),
+        ("beta", 0.9),
+        ("k", 0.0),
+        ("a", float("nan")),
+    ],
+)
+def test_bad_params_raise(field, value):
+    with pytest.raises(ValueError, match=f"Params.{field}"):
+        jc.Params(**{field: value})
+
+
+def test_bad_momentum_option():
+    with pytest.raises(ValueError, match="momentum"):
+        jc.Params(momentum="paper")
+
+
+def test_float32_is_refused():
+    jax.config.update("jax_enable_x64", False)
+    try:
+        with pytest.raises(ValueError, match="float64"):
+            jc.solve(40.0, 22.0)
+    finally:
+        jax.config.update("jax_enable_x64", True)
+
+
+def test_inside_jit_bad_values_give_status_not_exception():
+    @jax.jit
+    def run(H, theta, a):
+        return jc.flowing_states(H, theta, jc.Params(a=a), throw=False)
+
+    out = run(jnp.array(-1.0), jnp.array(22.0), jnp.array(1.3))
+    assert out.result == jc.RESULTS.invalid_input
+    assert int(out.n_roots) == 0
+    out = run(jnp.array(40.0), jnp.array(95.0), jnp.array(1.3))
+    assert out.result == jc.RESULTS.invalid_input
+    out = run(jnp.array(40.0), jnp.array(22.5), jnp.array(-1.3))
+    assert out.result == jc.RESULTS.invalid_input
+    out = run(jnp.array(40.0), jnp.array(22.5), jnp.array(1.3))
+    assert out.result == jc.RESULTS.successful

@@ -1,0 +1,169 @@
+"""Flowing states and the stable state's profiles, against an independent scipy model."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference as ref
+
+import jaxchute as jc
+
+FIG2 = (20.55, 20.90, 21.50, 22.50, 24.50, 26.50)
+
+
+@pytest.mark.parametrize("H,theta", [(40.0, 22.5), (40.0, 26.5), (60.0, 22.0)])
+def test_roots_match_dense_scipy_scan(H, theta, paper):
+    states = jc.flowing_states(H, theta, paper)
+    n = int(states.n_roots)
+    expected = ref.roots(H, np.deg2rad(theta))
+    assert n == len(expected)
+    np.testing.assert_allclose(np.asarray(states.tH[:n]), expected, rtol=1e-7)
+    assert np.all(np.isnan(np.asarray(states.tH[n:])))
+    # the residual vanishes at every root, and every root is a sign change of F
+    assert np.all(np.abs(np.asarray(states.residual[:n])) < 1e-8)
+    for tH in np.asarray(states.tH[:n]):
+        lo = ref.shoot(tH * (1 - 1e-6), H, np.deg2rad(theta))
+        hi = ref.shoot(tH * (1 + 1e-6), H, np.deg2rad(theta))
+        assert np.sign(lo) != np.sign(hi)
+
+
+def test_small_roots_found(paper):
+    """(40, 26.5 deg) has six roots, the smallest below 1e-4 with a nearly jammed bottom."""
+    states = jc.flowing_states(40.0, 26.5, paper)
+    assert int(states.n_roots) == 6
+    assert float(states.tH[0]) < 1e-4
+
+
+def test_exactly_one_stable_state_at_fig2_angles(fig2_solutions):
+    for th in FIG2:
+        sol = fig2_solutions[th]
+        assert bool(sol.flowing), th
+        assert int(jnp.sum(sol.states.stable)) == 1, th
+        assert float(sol.max_eigenvalue) < 0
+        assert sol.result == jc.RESULTS.successful
+        # the stable state is the upper root of the pair: the largest root here
+        n = int(sol.states.n_roots)
+        assert float(sol.tH) == float(sol.states.tH[n - 1])
+
+
+def test_thin_layer_is_jammed(paper):
+    sol = jc.solve(5.0, 21.0, paper)
+    assert not bool(sol.flowing)
+    assert sol.result == jc.RESULTS.jammed
+    assert int(sol.states.n_roots) == 0
+    assert len(ref.roots(5.0, np.deg2rad(21.0), n=200)) == 0
+    assert np.isnan(float(sol.tH))
+    # jammed profiles: t = 0, phi = 1, hydrostatic pressure, v = 0
+    theta = np.deg2rad(21.0)
+    z = np.asarray(sol.z)
+    np.testing.assert_array_equal(np.asarray(sol.t), 0.0)
+    np.testing.assert_array_equal(np.asarray(sol.phi), 1.0)
+    np.testing.assert_allclose(np.asarray(sol.p), 0.5 * np.cos(theta) + np.cos(theta) * (5.0 - z))
+    np.testing.assert_array_equal(np.asarray(sol.v), 0.0)
+
+
+def test_printed_momentum_equation_does_not_flow_at_fig2_angle():
+    """MODEL.md correction 1: as printed, H = 40 does not flow at 20.55 deg."""
+    sol = jc.solve(40.0, 20.55, jc.Params(momentum="printed"))
+    assert not bool(sol.flowing)
+    consistent = jc.solve(40.0, 20.55, jc.Params())
+    assert bool(consistent.flowing)
+
+
+@pytest.mark.parametrize("theta", [20.90, 22.50, 26.50])
+def test_profiles_match_solve_bvp(theta, fig2_solutions, paper):
+    sol = fig2_solutions[theta]
+    z = np.asarray(sol.z)
+    t = np.asarray(sol.t)
+    p = np.asarray(sol.p)
+    # perturbed initial guess: the collocation solution must find the state by itself
+    bump = 1 + 0.05 * np.sin(np.pi * z / 40.0)
+    bvp = ref.bvp(40.0, np.deg2rad(theta), z, t * bump, p * bump)
+    p_ref, t_ref, _ = bvp.sol(z)
+    np.testing.assert_allclose(t, t_ref, rtol=1e-6)
+    np.testing.assert_allclose(p, p_ref, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(sol.phi), p_ref / (p_ref + t_ref), rtol=1e-6)
+    # velocity: dv/dz = k sigma/(g sqrt t), v(0) = 0, integrated on the dense BVP mesh
+    zz = np.linspace(0, 40.0, 20001)
+    pp, tt, _ = bvp.sol(zz)
+    alpha = tt / (pp + tt)
+    sigma = np.tan(np.deg2rad(theta)) * (pp - 0.5 * np.cos(np.deg2rad(theta)))
+    dv = sigma / (ref.g_of_alpha(alpha, 1.5, 0.05) * np.sqrt(tt))
+    vmax = np.sum(0.5 * (dv[1:] + dv[:-1]) * np.diff(zz))
+    np.testing.assert_allclose(float(sol.v[-1]), vmax, rtol=1e-6)
+    assert float(sol.v[0]) == 0.0
+
+
+def test_gradients_match_finite_differences(paper):
+    """d tH / d(H, theta, every parameter) by the implicit function theorem vs central FD."""
+    H, theta = 40.0, 21.5
+
+    def tH(H, theta, params):
+        return jc.solve(H, theta, params, velocity=False, n_points=3).tH
+
+    grads = jax.grad(tH, argnums=(0, 1, 2))(H, theta, paper)
+    named = {"H": (grads[0], H), "theta": (grads[1], theta)}
+    for name in ("a", "b", "beta", "alpha0", "z0"):
+        named[name] = (getattr(grads[2], name), float(getattr(paper, name)))
+    for name, (g, x0) in named.items():
+        h = 1e-4 * abs(x0)
+
+        def f(x, name=name):
+            if name == "H":
+                return float(tH(x, theta, paper))
+            if name == "theta":
+                return float(tH(H, x, paper))
+            return float(tH(H, theta, eqx.tree_at(lambda p: getattr(p, name), paper, x)))
+
+        fd = (f(x0 + h) - f(x0 - h)) / (2 * h)
+        np.testing.assert_allclose(float(g), fd, rtol=1e-5, err_msg=name)
+    # k only scales velocities: tH does not depend on it
+    assert float(grads[2].k) == 0.0
+
+
+def test_profile_gradients_match_finite_differences(paper):
+    """Reverse-mode gradients of profile values (vmax, phi(0), t(0)) w.r.t. theta and a."""
+
+    def obs(theta, a):
+        sol = jc.solve(40.0, theta, jc.Params(a=a), n_points=21)
+        return jnp.stack([sol.v[-1], sol.phi[0], sol.t[0]])
+
+    jac = jax.jacrev(obs, argnums=(0, 1))(22.5, 1.3)
+    for k, (x0, h) in enumerate(((22.5, 1e-3), (1.3, 1e-4))):
+        args = [22.5, 1.3]
+        args[k] = x0 + h
+        up = np.asarray(obs(*args))
+        args[k] = x0 - h
+        down = np.asarray(obs(*args))
+        np.testing.assert_allclose(np.asarray(jac[k]), (up - down) / (2 * h), rtol=1e-5)
+
+
+def test_vmap_equals_single_calls_and_traces_once(paper):
+    Hs = jnp.array([40.0, 5.0, 30.0])
+    thetas = jnp.array([22.5, 21.0, 24.0])
+
+    @eqx.filter_jit
+    @eqx.debug.assert_max_traces(max_traces=1)
+    def batch(Hs, thetas):
+        return jax.vmap(lambda H, th: jc.solve(H, th, paper, n_points=11, throw=False))(Hs, thetas)
+
+    out = batch(Hs, thetas)
+    batch(Hs + 1.0, thetas + 0.5)  # new values: no retrace (the decorator would raise)
+    for i in range(3):
+        single = jc.solve(Hs[i], thetas[i], paper, n_points=11)
+        assert bool(out.flowing[i]) == bool(single.flowing)
+        np.testing.assert_allclose(np.asarray(out.t[i]), np.asarray(single.t), rtol=1e-12)
+        np.testing.assert_allclose(
+            np.asarray(out.states.tH[i]), np.asarray(single.states.tH), rtol=1e-12
+        )
+
+
+def test_new_values_do_not_recompile(paper):
+    from jaxchute import _states
+
+    jc.flowing_states(33.0, 23.0, paper)
+    size = _states._flowing_states_jit._cached._cache_size()
+    jc.flowing_states(34.0, 23.7, jc.Params(a=1.2))
+    jc.flowing_states(np.float32(35.0), 24, paper)
+    assert _states._flowing_states_jit._cached._cache_size() == size
