@@ -16,6 +16,11 @@ from ._states import Solution as Solution
 from ._states import flowing_states as flowing_states
 from ._states import profiles as profiles
 from ._states import solve as solve
+from ._threshold import Threshold as Threshold
+from ._threshold import h_stop as h_stop
+from ._threshold import hstop_curve as hstop_curve
+from ._threshold import theta_inf as theta_inf
+from ._threshold import theta_stop as theta_stop
 
 try:
     __version__ = importlib.metadata.version("jaxchute")

@@ -16,16 +16,33 @@ class Options(eqx.Module):
       `RESULTS.integration_failed`, never a hang.
     - `n_scan`: number of log-spaced trial top temperatures in the root scan.
     - `tH_min`, `tH_max`: range of the scan of the top temperature t(H).
+    - `refine_levels`, `refine_intervals`, `refine_points`: adaptive refinement of the scan
+      (levels x intervals x points extra evaluations) where narrow pairs of roots hide.
     - `newton_iters`: maximum safeguarded-Newton iterations per bracketed root.
     - `n_cells`: cells of the finite-volume grid of the linear stability computation.
+    - `fold_grid`: points of the coarse H (or theta) grid that brackets a fold before Newton.
+    - `fold_bisections`: bisections of that bracket before Newton starts.
+    - `max_slope`: largest |dF/dlog tH| at a stable root that single shooting trusts; beyond
+      it (thick layers, H of order 80-150) the result is flagged `ill_conditioned`.
+    - `H_max`: thickest layer searched for a fold (single shooting); angles whose H_stop
+      lies beyond it return `inf`.
+    - `fold_iters`: maximum damped-Newton iterations on the 2x2 fold system.
     """
 
     solver: dfx.AbstractSolver = eqx.field(static=True, default_factory=dfx.Tsit5)
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-12)
     max_steps: int = eqx.field(static=True, default=8192)
-    n_scan: int = eqx.field(static=True, default=144)
+    n_scan: int = eqx.field(static=True, default=128)
     tH_min: float = eqx.field(static=True, default=1e-10)
     tH_max: float = eqx.field(static=True, default=1e3)
+    refine_levels: int = eqx.field(static=True, default=2)
+    refine_intervals: int = eqx.field(static=True, default=6)
+    refine_points: int = eqx.field(static=True, default=12)
     newton_iters: int = eqx.field(static=True, default=60)
     n_cells: int = eqx.field(static=True, default=128)
+    fold_grid: int = eqx.field(static=True, default=16)
+    fold_bisections: int = eqx.field(static=True, default=4)
+    H_max: float = eqx.field(static=True, default=200.0)
+    fold_iters: int = eqx.field(static=True, default=40)
+    max_slope: float = eqx.field(static=True, default=1e6)

@@ -23,6 +23,11 @@ class RESULTS(eqx.Enumeration):
         "single shooting is ill-conditioned at this thickness (the residual is "
         "exponentially sensitive to the top temperature); results are not trustworthy"
     )
+    beyond_range = (
+        "no linearly stable flowing state for any H <= Options.H_max: H_stop is infinite "
+        "(theta at or below the thick-layer limit theta_c) or beyond the range single shooting "
+        "resolves"
+    )
     invalid_input = (
         "invalid input: theta outside (0, 90) deg, H <= 0, NaN, or a parameter out of range"
     )

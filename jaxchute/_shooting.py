@@ -99,6 +99,7 @@ def _value_and_slope(x, H, theta, params, options):
 class Root(eqx.Module):
     x: jax.Array  # log tH
     value: jax.Array  # F at x
+    slope: jax.Array  # dF/dx at x: its size measures the conditioning of the root
     converged: jax.Array
 
 
@@ -139,8 +140,8 @@ def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-1
     same = jnp.sign(f0) == jnp.sign(f_lo)
     lo, hi, f_lo = jnp.where(same, x0, lo), jnp.where(same, hi, x0), jnp.where(same, f0, f_lo)
     init = (0, lo, hi, f_lo, x0, f0, df0, hi - lo, f0 == 0)
-    k, lo, hi, f_lo, x, fx, _, _, done = jax.lax.while_loop(cond, body, init)
-    return Root(x=x, value=fx, converged=done & jnp.isfinite(fx))
+    k, lo, hi, f_lo, x, fx, dfx_, _, done = jax.lax.while_loop(cond, body, init)
+    return Root(x=x, value=fx, slope=dfx_, converged=done & jnp.isfinite(fx))
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(4,))
@@ -175,3 +176,39 @@ def _implicit_root_jvp(options, primals, tangents):
         jnp.add, jax.tree_util.tree_map(lambda c, d: c * d, coef, (dH, dtheta, dparams))
     )
     return x_star, dx
+
+
+def scan_residual(H, theta, params, options: Options):
+    """F on a log-spaced grid of top temperatures, adaptively refined.
+
+    The F-humps that hold a pair of roots narrow as the layer thickens (about 0.08 in log tH
+    at H = 100), below any affordable uniform spacing. After the uniform scan, the
+    `options.refine_intervals` most suspicious intervals (a jump in F large compared with
+    its smaller end value: a cliff, or a local maximum close to zero) are each refined with
+    `options.refine_points` interior points, `options.refine_levels` times.
+
+    Returns (xs, values, usable), sorted by xs; `usable` excludes failed integrations.
+    """
+    xs = jnp.linspace(jnp.log(options.tH_min), jnp.log(options.tH_max), options.n_scan)
+
+    def evaluate(x):
+        r = jax.vmap(lambda x_: residual(x_, H, theta, params, options))(x)
+        return r.value, r.ok & jnp.isfinite(r.value)
+
+    f, ok = evaluate(xs)
+    for _ in range(options.refine_levels):
+        a, b = f[:-1], f[1:]
+        both = ok[:-1] & ok[1:]
+        same = jnp.sign(a) == jnp.sign(b)
+        score = jnp.abs(b - a) / (jnp.minimum(jnp.abs(a), jnp.abs(b)) + 1e-300)
+        score = jnp.where(both & same, score, -1.0)  # sign changes are already bracketed
+        _, idx = jax.lax.top_k(score, options.refine_intervals)
+        frac = jnp.arange(1, options.refine_points + 1) / (options.refine_points + 1)
+        new_x = (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
+        new_f, new_ok = evaluate(new_x)
+        xs = jnp.concatenate([xs, new_x])
+        order = jnp.argsort(xs)
+        xs = xs[order]
+        f = jnp.concatenate([f, new_f])[order]
+        ok = jnp.concatenate([ok, new_ok])[order]
+    return xs, f, ok

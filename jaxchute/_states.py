@@ -11,7 +11,13 @@ from ._model import density, shear_stress, top_pressure
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
-from ._shooting import bracketed_newton, implicit_root, integrate_from_top, residual
+from ._shooting import (
+    bracketed_newton,
+    implicit_root,
+    integrate_from_top,
+    residual,
+    scan_residual,
+)
 from ._stability import leading_eigenvalue
 
 
@@ -26,20 +32,14 @@ class FlowingStates(eqx.Module):
     stable: Bool[Array, " max_roots"]
     max_eigenvalue: Float[Array, " max_roots"]  # largest real part of the linearised spectrum
     residual: Float[Array, " max_roots"]  # F at each root (~0)
+    slope: Float[Array, " max_roots"]  # dF/dlog(tH) at each root (conditioning)
     result: RESULTS
-
-
-def _scan_grid(options: Options):
-    return jnp.linspace(jnp.log(options.tH_min), jnp.log(options.tH_max), options.n_scan)
 
 
 def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: int):
     valid = inputs_valid(H, theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
-    xs = _scan_grid(options)
-    scan = jax.vmap(lambda x: residual(x, H, theta, params, options))(xs)
-    f = scan.value
-    usable = scan.ok & jnp.isfinite(f)
+    xs, f, usable = scan_residual(H, theta, params, options)
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
     n_change = jnp.sum(change)
     (idx,) = jnp.nonzero(change, size=max_roots, fill_value=0)
@@ -62,9 +62,13 @@ def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: i
         ~valid,
         RESULTS.invalid_input,
         RESULTS.where(
-            jnp.any(lane & ~roots.converged) | ~jnp.all(scan.ok),
-            RESULTS.where(jnp.all(scan.ok), RESULTS.not_converged, RESULTS.integration_failed),
-            RESULTS.where(jnp.any(stable), RESULTS.successful, RESULTS.jammed),
+            jnp.any(lane & ~roots.converged) | ~jnp.all(usable),
+            RESULTS.where(jnp.all(usable), RESULTS.not_converged, RESULTS.integration_failed),
+            RESULTS.where(
+                jnp.any(stable & (jnp.abs(roots.slope) > options.max_slope)),
+                RESULTS.ill_conditioned,
+                RESULTS.where(jnp.any(stable), RESULTS.successful, RESULTS.jammed),
+            ),
         ),
     )
     return FlowingStates(
@@ -73,6 +77,7 @@ def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: i
         stable=stable[order] & good_sorted,
         max_eigenvalue=jnp.where(good_sorted, lam[order], nan),
         residual=jnp.where(good_sorted, roots.value[order], nan),
+        slope=jnp.where(good_sorted, roots.slope[order], nan),
         result=result,
     )
 

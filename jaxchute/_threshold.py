@@ -1,0 +1,220 @@
+"""Public threshold API: h_stop, theta_stop, hstop_curve, theta_inf."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._bulk import theta_inf_rad
+from ._config import check_float64
+from ._folds import _fold_newton, _solve_fold, implicit_fold
+from ._inputs import check_H, check_params, check_theta, inputs_valid
+from ._options import Options
+from ._params import Params, params_valid
+from ._results import RESULTS
+
+
+class Threshold(eqx.Module):
+    """The fold where the stable flowing state is born.
+
+    `H_stop` in grain diameters, `theta_stop_deg` in degrees, `tH` the top temperature of the
+    marginal state. `H_stop = inf` where no stable state exists for any H <= Options.H_max
+    (status `beyond_range`), and for theta at or below `theta_inf` (status `jammed`); NaN only
+    with status `not_converged` or `invalid_input`.
+    """
+
+    H_stop: Float[Array, "..."]
+    theta_stop_deg: Float[Array, "..."]
+    tH: Float[Array, "..."]
+    result: RESULTS
+
+
+def _finish(u, ok, found, result, H, theta, below_inf, valid):
+    nan = jnp.nan
+    H = jnp.where(ok, H, jnp.where(found, nan, jnp.inf))
+    H = jnp.where(below_inf, jnp.inf, H)
+    result = RESULTS.where(below_inf, RESULTS.jammed, result)
+    result = RESULTS.where(valid, result, RESULTS.invalid_input)
+    H = jnp.where(valid, H, nan)
+    return Threshold(
+        H_stop=H,
+        theta_stop_deg=jnp.where(valid & ok, jnp.rad2deg(theta), nan),
+        tH=jnp.where(valid & ok & ~below_inf, jnp.exp(u[0]), nan),
+        result=result,
+    )
+
+
+def _h_stop(theta_deg, params, options):
+    valid = inputs_valid(jnp.asarray(1.0), theta_deg, params)
+    theta = jnp.deg2rad(theta_deg)
+    below_inf = theta <= theta_inf_rad(params)
+    u, ok, found, result = _solve_fold(theta, params, options, "H")
+    return _finish(u, ok, found, result, jnp.exp(u[1]), theta, below_inf, valid)
+
+
+def _theta_stop(H, params, options):
+    valid = inputs_valid(H, jnp.asarray(45.0), params)
+    u, ok, found, result = _solve_fold(H, params, options, "theta")
+    out = _finish(u, ok, found, result, H, u[1], jnp.asarray(False), valid)
+    return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
+
+
+_h_stop_jit = eqx.filter_jit(_h_stop)
+_theta_stop_jit = eqx.filter_jit(_theta_stop)
+
+
+def _check(result, throw):
+    if throw:
+        bad = (result == RESULTS.not_converged) | (result == RESULTS.invalid_input)
+        return result.error_if(result, bad)
+    return result
+
+
+def h_stop(
+    theta_deg,
+    params: Params = Params(),
+    *,
+    options: Options = Options(),
+    full_output: bool = False,
+    throw: bool = True,
+):
+    """H_stop(theta): the smallest thickness at which a linearly stable flowing state exists.
+
+    Solved as the fold (F = 0, dF/dlog tH = 0) of the stable branch by damped Newton, from a
+    bracket found by a coarse scan in H with a stability check (never a small-tH fold).
+
+    **Arguments:**
+
+    - `theta_deg`: inclination in degrees, scalar in (0, 90). Traced.
+    - `params`: a `jaxchute.Params`.
+    - `options`: `jaxchute.Options` (static). `Options.H_max` bounds the search.
+    - `full_output`: return a `Threshold` (with `tH` and `result`) instead of the scalar.
+    - `throw`: raise when Newton fails (`not_converged`) or the input is invalid. Use
+      `throw=False` under `jax.vmap`.
+
+    **Returns:** H_stop in grain diameters (scalar); `inf` at and below `theta_inf` and where
+    no stable state exists for H <= `Options.H_max`.
+
+    `jax.grad` w.r.t. theta_deg and every `Params` leaf comes from the implicit function
+    theorem on the fold system.
+    """
+    check_float64()
+    check_params(params)
+    theta_deg = jnp.asarray(theta_deg, dtype=float)
+    check_theta(theta_deg)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
+    out = _h_stop_jit(theta_deg, params, options)
+    out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw))
+    return out if full_output else out.H_stop
+
+
+def theta_stop(
+    H,
+    params: Params = Params(),
+    *,
+    options: Options = Options(),
+    full_output: bool = False,
+    throw: bool = True,
+):
+    """theta_stop(H) in degrees: the smallest inclination at which a layer of thickness `H`
+    has a linearly stable flowing state (the inverse of `h_stop`; finite for every H > 0
+    that single shooting resolves). Arguments and gradients as in `h_stop`."""
+    check_float64()
+    check_params(params)
+    H = jnp.asarray(H, dtype=float)
+    check_H(H)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
+    out = _theta_stop_jit(H, params, options)
+    out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw))
+    return out if full_output else out.theta_stop_deg
+
+
+def theta_inf(params: Params = Params()):
+    """The bulk bound in degrees: tan(theta_inf)^2 = b/(a max h), h = (1 - alpha)/(alpha g).
+
+    No layer of any thickness flows below it. Differentiable w.r.t. every `Params` leaf.
+    """
+    check_float64()
+    check_params(params)
+    return jnp.rad2deg(theta_inf_rad(params))
+
+
+def _hstop_curve(theta_deg, params, options):
+    """Continuation in theta (lax.scan) from the steepest angle down."""
+    theta = jnp.deg2rad(theta_deg)
+    order = jnp.argsort(-theta)
+    th_sorted = theta[order]
+    valid = params_valid(params) & jnp.all(jnp.isfinite(theta))
+    lim = theta_inf_rad(params)
+
+    def full(th):
+        u, ok, found, result = _solve_fold(th, params, options, "H")
+        return jax.lax.stop_gradient(u), ok, found, result
+
+    def step(carry, th):
+        u_prev, ok_prev = carry
+
+        def continued():
+            u, conv = _fold_newton(u_prev, th, params, options, "H")
+            # stay on the branch: a jump in tH or H means another fold was found
+            near = (jnp.abs(u[0] - u_prev[0]) < 0.5) & (jnp.abs(u[1] - u_prev[1]) < 1.0)
+            return u, conv & near
+
+        u_c, ok_c = jax.lax.cond(ok_prev, continued, lambda: (u_prev, jnp.asarray(False)))
+        u, ok, found, result = jax.lax.cond(
+            ok_c,
+            lambda: (u_c, jnp.asarray(True), jnp.asarray(True), RESULTS.successful),
+            lambda: full(th),
+        )
+        u = jax.lax.stop_gradient(u)
+        return (u, ok), (u, ok, found, result)
+
+    u0 = jnp.array([0.0, 0.0])
+    _, (us, oks, founds, results) = jax.lax.scan(step, (u0, jnp.asarray(False)), th_sorted)
+    us = jax.vmap(lambda u, th: implicit_fold(u, th, params, options, "H"))(us, th_sorted)
+    out = jax.vmap(
+        lambda u, ok, found, result, th: _finish(
+            u, ok, found, result, jnp.exp(u[1]), th, th <= lim, valid
+        )
+    )(us, oks, founds, results, th_sorted)
+    inverse = jnp.argsort(order)
+    return jax.tree_util.tree_map(lambda a: a[inverse], out)
+
+
+_hstop_curve_jit = eqx.filter_jit(_hstop_curve)
+
+
+def hstop_curve(
+    theta_deg,
+    params: Params = Params(),
+    *,
+    options: Options = Options(),
+    full_output: bool = False,
+    throw: bool = True,
+):
+    """H_stop at many angles in one jitted call, by continuation (`lax.scan`) from the
+    steepest angle, where the fold is easy to find, towards theta_c; a step whose Newton
+    fails or jumps branch falls back to the full bracketing search.
+
+    **Arguments:** `theta_deg`, an array of angles in degrees (any shape); others as in
+    `h_stop`. **Returns:** an array of H_stop of the same shape (or a `Threshold`).
+    """
+    check_float64()
+    check_params(params)
+    theta_deg = jnp.asarray(theta_deg, dtype=float)
+    check_theta(theta_deg)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
+    shape = theta_deg.shape
+    out = _hstop_curve_jit(theta_deg.ravel(), params, options)
+    out = jax.tree_util.tree_map(lambda a: a.reshape(shape), out)
+    if throw:
+        res = np.asarray(out.result._value)
+        bad = np.isin(res, [RESULTS.not_converged._value, RESULTS.invalid_input._value])
+        if bad.any():
+            raise RuntimeError(
+                f"hstop_curve: {int(bad.sum())} angle(s) failed, the first at theta_deg = "
+                f"{float(np.asarray(theta_deg)[bad][0]):g}; call with throw=False and "
+                "inspect `full_output=True` results"
+            )
+    return out if full_output else out.H_stop
