@@ -39,46 +39,28 @@ def fold_system(u, fixed, params, options, mode):
 
 
 def _fold_newton(u0, fixed, params, options, mode):
-    """Damped Newton on the fold system from u0; returns (u, converged)."""
+    """Newton on the fold system from u0, steps capped at one e-fold in tH and in H (or 2
+    degrees in theta). Returns (u, converged, J), J the Jacobian at the last iterate."""
     G = ft.partial(fold_system, fixed=fixed, params=params, options=options, mode=mode)
+    cap = jnp.array([1.0, 1.0 if mode == "H" else 0.035])
 
     def body(state):
-        k, u, g, _, _ = state
-        J = jax.jacfwd(G)(u)
+        k, u, _, _, _ = state
+        g, J = G(u), jax.jacfwd(G)(u)
         step = jnp.linalg.solve(J, g)
-        step = jnp.where(jnp.all(jnp.isfinite(step)), step, jnp.zeros_like(step))
-        # cap the step: one e-fold in tH and in H (or 2 degrees) at most
-        scale = jnp.max(jnp.abs(step) / jnp.array([1.0, 1.0 if mode == "H" else 0.035]))
-        step = step / jnp.maximum(1.0, scale)
-        norm0 = jnp.linalg.norm(g)
-
-        def try_lambda(carry):
-            lam, _, _ = carry
-            lam = lam * 0.5
-            un = u - lam * step
-            return lam, un, G(un)
-
-        u1 = u - step
-        g1 = G(u1)
-        lam, u1, g1 = jax.lax.while_loop(
-            lambda c: (
-                (~(jnp.linalg.norm(c[2]) < norm0) | ~jnp.all(jnp.isfinite(c[2]))) & (c[0] > 1e-3)
-            ),
-            try_lambda,
-            (jnp.asarray(1.0), u1, g1),
-        )
-        done = jnp.max(jnp.abs(lam * step)) < 1e-11
-        return k + 1, u1, g1, done, lam
+        finite = jnp.all(jnp.isfinite(step))
+        step = jnp.where(finite, step, jnp.zeros_like(step))
+        step = step / jnp.maximum(1.0, jnp.max(jnp.abs(step) / cap))
+        done = (jnp.max(jnp.abs(step)) < 1e-11) | ~finite
+        return k + 1, u - step, done & finite, J, g
 
     def cond(state):
-        return (state[0] < options.fold_iters) & ~state[3]
+        return (state[0] < options.fold_iters) & ~state[2]
 
-    g0 = G(u0)
-    _, u, g, done, _ = jax.lax.while_loop(
-        cond, body, (0, u0, g0, jnp.asarray(False), jnp.asarray(1.0))
-    )
+    init = (0, u0, jnp.asarray(False), jnp.eye(2), jnp.full(2, jnp.inf))
+    _, u, done, J, g = jax.lax.while_loop(cond, body, init)
     converged = done & jnp.all(jnp.isfinite(u)) & (jnp.linalg.norm(g) < 1e-7)
-    return u, converged
+    return u, converged, J
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(3, 4))
@@ -136,7 +118,8 @@ def _top_pair(H, theta, params, options):
 
 
 def _bracket(fixed, params, options, mode) -> _Bracket:
-    """Coarse grid in y = log H (or theta), then bisection on "a stable state exists"."""
+    """A coarse grid in y = log H (or theta), then a fine grid inside the first interval
+    that ends with a stable state: two passes of one vmapped (once-compiled) evaluation."""
     n = options.fold_grid
     if mode == "H":
         ys = jnp.linspace(jnp.log(0.05), jnp.log(options.H_max), n)
@@ -146,23 +129,23 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
         # denser near theta_inf, where theta_stop(H) of thick layers lies
         ys = lo + (jnp.deg2rad(85.0) - lo) * jnp.linspace(1e-3, 1.0, n) ** 2
         top = lambda y: _top_pair(fixed, y, params, options)  # noqa: E731
-    stable, x_top = jax.vmap(top)(ys)
-    k = jnp.argmax(stable)  # first grid value with a stable state
-    found = jnp.any(stable) & (k > 0)
 
-    def bisect(_, carry):
-        y_lo, y_hi, x_hi = carry
-        y_mid = 0.5 * (y_lo + y_hi)
-        st, x_mid = top(y_mid)
-        return (
-            jnp.where(st, y_lo, y_mid),
-            jnp.where(st, y_mid, y_hi),
-            jnp.where(st, x_mid, x_hi),
-        )
+    def refine(i, carry):
+        ys, _, _, y_lo, y_hi, x_hi, found = carry
+        stable, x_top = jax.vmap(top)(ys)
+        k = jnp.argmax(stable)  # first grid value with a stable state
+        hit = jnp.any(stable)
+        # on the first pass a stable state at the lowest grid value is not a bracket
+        found = jnp.where(i == 0, hit & (k > 0), found)
+        y_lo = jnp.where(hit, jnp.where(k > 0, ys[jnp.maximum(k - 1, 0)], y_lo), y_lo)
+        y_hi = jnp.where(hit, ys[k], y_hi)
+        x_hi = jnp.where(hit, x_top[k], x_hi)
+        fine = y_lo + (y_hi - y_lo) * jnp.linspace(1.0 / n, 1.0, n)
+        return fine, stable, x_top, y_lo, y_hi, x_hi, found
 
-    y_lo, y_hi, x_hi = jax.lax.fori_loop(
-        0, options.fold_bisections, bisect, (ys[jnp.maximum(k - 1, 0)], ys[k], x_top[k])
-    )
+    zero = jnp.zeros(n)
+    init = (ys, zero.astype(bool), zero, ys[0], ys[-1], jnp.asarray(0.0), jnp.asarray(False))
+    _, _, _, y_lo, y_hi, x_hi, found = jax.lax.fori_loop(0, 2, refine, init)
     return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, found=found)
 
 
@@ -181,13 +164,12 @@ def _solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
         u0, y_lo, y_hi, found = br.u0, br.y_lo, br.y_hi, br.found
     else:
         found = jnp.asarray(True)
-    u, converged = _fold_newton(jax.lax.stop_gradient(u0), fixed, params, options, mode)
+    u, converged, J = _fold_newton(jax.lax.stop_gradient(u0), fixed, params, options, mode)
     # The bracket's upper end is certain (a stable state was found there); its lower end is
     # not (just above a fold the pair is too narrow for the coarse scan), so allow a margin.
     width = y_hi - y_lo
     inside = (u[1] >= y_lo - 4.0 * width - 1e-6) & (u[1] <= y_hi + 1e-6)
     # A birth of the pair as H (or theta) grows: F has a maximum in x and rises with y.
-    J = jax.jacfwd(fold_system)(u, fixed, params, options, mode)
     birth = (J[1, 0] < 0) & (J[0, 1] > 0)
     near = jnp.abs(u[0] - u0[0]) < 1.0
     ok = found & converged & inside & birth & near

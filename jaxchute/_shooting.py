@@ -196,19 +196,33 @@ def scan_residual(H, theta, params, options: Options):
         return r.value, r.ok & jnp.isfinite(r.value)
 
     f, ok = evaluate(xs)
-    for _ in range(options.refine_levels):
+    n_new = options.refine_intervals * options.refine_points
+    n_total = options.n_scan + options.refine_levels * n_new
+    pad = n_total - options.n_scan
+    # fixed-size buffers (padding at +inf sorts last) so that one compiled integration serves
+    # every refinement level
+    xs = jnp.concatenate([xs, jnp.full(pad, jnp.inf)])
+    f = jnp.concatenate([f, jnp.zeros(pad)])
+    ok = jnp.concatenate([ok, jnp.zeros(pad, dtype=bool)])
+    frac = jnp.arange(1, options.refine_points + 1) / (options.refine_points + 1)
+
+    def level(k, carry):
+        xs, f, ok = carry
         a, b = f[:-1], f[1:]
         both = ok[:-1] & ok[1:]
         same = jnp.sign(a) == jnp.sign(b)
         score = jnp.abs(b - a) / (jnp.minimum(jnp.abs(a), jnp.abs(b)) + 1e-300)
         score = jnp.where(both & same, score, -1.0)  # sign changes are already bracketed
         _, idx = jax.lax.top_k(score, options.refine_intervals)
-        frac = jnp.arange(1, options.refine_points + 1) / (options.refine_points + 1)
         new_x = (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
         new_f, new_ok = evaluate(new_x)
-        xs = jnp.concatenate([xs, new_x])
+        start = options.n_scan + k * n_new
+        xs = jax.lax.dynamic_update_slice(xs, new_x, (start,))
+        f = jax.lax.dynamic_update_slice(f, new_f, (start,))
+        ok = jax.lax.dynamic_update_slice(ok, new_ok, (start,))
         order = jnp.argsort(xs)
-        xs = xs[order]
-        f = jnp.concatenate([f, new_f])[order]
-        ok = jnp.concatenate([ok, new_ok])[order]
+        return xs[order], f[order], ok[order]
+
+    xs, f, ok = jax.lax.fori_loop(0, options.refine_levels, level, (xs, f, ok))
+    # the padding slots are all filled after the last level
     return xs, f, ok

@@ -156,9 +156,9 @@ def _hstop_curve(theta_deg, params, options):
         u_prev, ok_prev = carry
 
         def continued():
-            u, conv = _fold_newton(u_prev, th, params, options, "H")
+            u, conv, _ = _fold_newton(u_prev, th, params, options, "H")
             # stay on the branch: a jump in tH or H means another fold was found
-            near = (jnp.abs(u[0] - u_prev[0]) < 0.5) & (jnp.abs(u[1] - u_prev[1]) < 1.0)
+            near = (jnp.abs(u[0] - u_prev[0]) < 1.0) & (jnp.abs(u[1] - u_prev[1]) < 1.0)
             return u, conv & near
 
         u_c, ok_c = jax.lax.cond(ok_prev, continued, lambda: (u_prev, jnp.asarray(False)))

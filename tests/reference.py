@@ -96,3 +96,34 @@ def bvp(H, theta, z_guess, t_guess, p_guess, par=DEFAULT, tol=1e-10):
     )
     assert sol.success, sol.message
     return sol
+
+
+def fold(H0, tH0, theta, par=DEFAULT, rel=0.03):
+    """The fold (F = 0, dF/dtH = 0) at fixed theta, nested: m(H) = max over tH (near tH0)
+    of F is maximised by a bounded scalar search, then m(H) = 0 is solved by brentq for H
+    in [H0 (1 - rel), H0 (1 + rel)]. Returns (tH, H)."""
+    from scipy.optimize import minimize_scalar
+
+    def m(H):
+        res = minimize_scalar(
+            lambda u: -shoot(np.exp(u), H, theta, par, rtol=1e-12) / np.exp(0.5 * u),
+            bounds=(np.log(tH0) - 0.3, np.log(tH0) + 0.3),
+            method="bounded",
+            options={"xatol": 1e-9},
+        )
+        return -res.fun, np.exp(res.x)
+
+    H = brentq(lambda H: m(H)[0], H0 * (1 - rel), H0 * (1 + rel), xtol=1e-12, rtol=1e-12)
+    return m(H)[1], H
+
+
+def theta_inf(par=DEFAULT):
+    """The bulk bound by bounded scalar maximisation of h(alpha) in log alpha."""
+    from scipy.optimize import minimize_scalar
+
+    def minus_h(u):
+        alpha = np.exp(u)
+        return -(1 - alpha) / (alpha * g_of_alpha(alpha, par["beta"], par["alpha0"]))
+
+    res = minimize_scalar(minus_h, bounds=(-30, -1e-9), method="bounded", options={"xatol": 1e-12})
+    return np.rad2deg(np.arctan(np.sqrt(par["b"] / (par["a"] * -res.fun))))

@@ -1,0 +1,128 @@
+"""The jamming threshold against an independent scipy fold solve and the bulk bound."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference as ref
+
+import jaxchute as jc
+
+ANGLES = (20.6, 21.0, 22.0, 25.0, 30.0)
+
+
+@pytest.fixture(scope="session")
+def thresholds(paper):
+    return {th: jc.h_stop(th, paper, full_output=True) for th in ANGLES}
+
+
+def test_h_stop_matches_independent_fold_solve(thresholds):
+    for th, r in thresholds.items():
+        assert r.result == jc.RESULTS.successful
+        # bracket the independent solve +-3% around a point 1% off
+        tH_ref, H_ref = ref.fold(1.01 * float(r.H_stop), 0.97 * float(r.tH), np.deg2rad(th))
+        np.testing.assert_allclose(float(r.H_stop), H_ref, rtol=1e-6, err_msg=str(th))
+        np.testing.assert_allclose(float(r.tH), tH_ref, rtol=1e-4, err_msg=str(th))
+
+
+def test_paper_sanity_value(thresholds):
+    """MODEL.md: H_stop(22 deg) lies between 10 and 11 (36 would be a small-tH fold)."""
+    assert 10.0 < float(thresholds[22.0].H_stop) < 11.0
+
+
+def test_residual_and_slope_vanish_at_the_fold(thresholds):
+    for th, r in thresholds.items():
+        tH, H = float(r.tH), float(r.H_stop)
+        f = lambda x: ref.shoot(x, H, np.deg2rad(th), rtol=1e-12) / np.sqrt(x)  # noqa: E731
+        scale = abs(f(0.5 * tH))
+        assert abs(f(tH)) < 1e-6 * scale
+        h = 1e-4 * tH
+        assert abs((f(tH + h) - f(tH - h)) / (2 * h)) * tH < 1e-3 * scale
+
+
+@pytest.mark.parametrize("th", [22.0, 25.0])
+def test_stable_state_born_at_the_fold(th, thresholds):
+    """No positive root of any kind just below H_stop; a stable state just above."""
+    H = float(thresholds[th].H_stop)
+    assert len(ref.roots(0.995 * H, np.deg2rad(th), n=300)) == 0
+    above = jc.flowing_states(1.005 * H, th)
+    assert int(jnp.sum(above.stable)) == 1
+
+
+def test_h_stop_decreases_with_theta_and_is_inf_below_theta_inf(thresholds, paper):
+    H = [float(thresholds[th].H_stop) for th in ANGLES]
+    assert all(a > b for a, b in zip(H, H[1:]))
+    below = jc.h_stop(19.0, paper, full_output=True)
+    assert np.isinf(float(below.H_stop))
+    assert below.result == jc.RESULTS.jammed
+
+
+def test_theta_inf_matches_scipy(paper):
+    np.testing.assert_allclose(float(jc.theta_inf(paper)), ref.theta_inf(), rtol=1e-9)
+    par = dict(ref.DEFAULT, beta=1.75, alpha0=0.01)
+    np.testing.assert_allclose(
+        float(jc.theta_inf(jc.Params(beta=1.75, alpha0=0.01))), ref.theta_inf(par), rtol=1e-9
+    )
+    # beta = 1 (Enskog-like): h = 1 - alpha, max 1, tan^2 theta_inf = b/a
+    np.testing.assert_allclose(
+        float(jc.theta_inf(jc.Params(beta=1.0))), np.rad2deg(np.arctan(np.sqrt(0.111 / 1.3)))
+    )
+
+
+def _fd(f, x0, rel=1e-4):
+    h = rel * abs(x0)
+    return (f(x0 + h) - f(x0 - h)) / (2 * h)
+
+
+def test_theta_inf_gradient(paper):
+    g = jax.grad(jc.theta_inf)(paper)
+    for name in ("a", "b", "beta", "alpha0"):
+        fd = _fd(
+            lambda x: float(jc.theta_inf(eqx.tree_at(lambda p: getattr(p, name), paper, x))),
+            float(getattr(paper, name)),
+        )
+        np.testing.assert_allclose(float(getattr(g, name)), fd, rtol=1e-6, err_msg=name)
+
+
+def test_h_stop_gradients_match_finite_differences(paper):
+    th0 = 22.0
+    g_th, g_p = jax.grad(lambda th, p: jc.h_stop(th, p), argnums=(0, 1))(th0, paper)
+    assert float(g_th) < 0
+    np.testing.assert_allclose(
+        float(g_th), _fd(lambda x: float(jc.h_stop(x, paper)), th0), rtol=1e-5
+    )
+    for name in ("a", "b", "beta", "alpha0", "z0"):
+        fd = _fd(
+            lambda x: float(jc.h_stop(th0, eqx.tree_at(lambda p: getattr(p, name), paper, x))),
+            float(getattr(paper, name)),
+        )
+        np.testing.assert_allclose(float(getattr(g_p, name)), fd, rtol=1e-5, err_msg=name)
+
+
+def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
+    for th in (21.0, 25.0):
+        H = thresholds[th].H_stop
+        np.testing.assert_allclose(float(jc.theta_stop(H, paper)), th, rtol=0, atol=1e-8)
+    H0 = 15.0
+    g_H, g_p = jax.grad(lambda H, p: jc.theta_stop(H, p), argnums=(0, 1))(H0, paper)
+    assert float(g_H) < 0
+    np.testing.assert_allclose(
+        float(g_H), _fd(lambda x: float(jc.theta_stop(x, paper)), H0), rtol=1e-5
+    )
+    for name in ("a", "b", "beta", "alpha0", "z0"):
+        fd = _fd(
+            lambda x: float(jc.theta_stop(H0, eqx.tree_at(lambda p: getattr(p, name), paper, x))),
+            float(getattr(paper, name)),
+        )
+        np.testing.assert_allclose(float(getattr(g_p, name)), fd, rtol=1e-5, err_msg=name)
+
+
+def test_vmap_and_curve_equal_pointwise(thresholds, paper):
+    ths = jnp.array([30.0, 22.0, 21.0, 19.0])
+    batched = jax.vmap(lambda th: jc.h_stop(th, paper, throw=False))(ths)
+    curve = jc.hstop_curve(ths, paper)
+    for i, th in enumerate((30.0, 22.0, 21.0)):
+        np.testing.assert_allclose(float(batched[i]), float(thresholds[th].H_stop), rtol=1e-9)
+        np.testing.assert_allclose(float(curve[i]), float(thresholds[th].H_stop), rtol=1e-9)
+    assert np.isinf(float(batched[3])) and np.isinf(float(curve[3]))
