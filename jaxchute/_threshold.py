@@ -218,3 +218,80 @@ def hstop_curve(
                 "inspect `full_output=True` results"
             )
     return out if full_output else out.H_stop
+
+
+class ThickLayerLimit(eqx.Module):
+    """theta_c = lim theta_stop(H), H -> infinity, extrapolated (see `theta_c`)."""
+
+    theta_c_deg: Float[Array, ""]
+    error_deg: Float[Array, ""]  # |difference| between two extrapolations: an error scale
+    theta_inf_deg: Float[Array, ""]
+    H: Float[Array, " n"]
+    theta_stop_deg: Float[Array, " n"]
+    exponent: Float[Array, ""]  # gamma of theta_stop = theta_c + A H**(-gamma)
+    result: RESULTS
+
+
+def _power_law_limit(H, th):
+    """theta_c, gamma of theta = theta_c + A H^-gamma through three points (bisection)."""
+    r = (th[0] - th[1]) / (th[1] - th[2])
+
+    def ratio(g):
+        return (H[0] ** -g - H[1] ** -g) / (H[1] ** -g - H[2] ** -g) - r
+
+    def bisect(_, lohi):
+        lo, hi = lohi
+        mid = 0.5 * (lo + hi)
+        go_up = jnp.sign(ratio(mid)) == jnp.sign(ratio(lo))
+        return jnp.where(go_up, mid, lo), jnp.where(go_up, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, 80, bisect, (jnp.asarray(0.05), jnp.asarray(8.0)))
+    g = 0.5 * (lo + hi)
+    A = (th[0] - th[1]) / (H[0] ** -g - H[1] ** -g)
+    return th[2] - A * H[2] ** -g, g
+
+
+def _theta_c(H, params, options):
+    out = jax.vmap(lambda h: _theta_stop(h, params, options))(H)
+    th = out.theta_stop_deg
+    late, gamma = _power_law_limit(H[-3:], th[-3:])
+    early, _ = _power_law_limit(H[-4:-1], th[-4:-1])
+    ok = jnp.all(out.result._value == RESULTS.successful._value)
+    lim = jnp.rad2deg(theta_inf_rad(params))
+    return ThickLayerLimit(
+        theta_c_deg=jnp.where(ok, late, jnp.nan),
+        error_deg=jnp.where(ok, jnp.abs(late - early), jnp.nan),
+        theta_inf_deg=lim,
+        H=H,
+        theta_stop_deg=th,
+        exponent=gamma,
+        result=RESULTS.where(ok, RESULTS.successful, RESULTS.not_converged),
+    )
+
+
+_theta_c_jit = eqx.filter_jit(_theta_c)
+
+
+def theta_c(
+    params: Params = Params(),
+    *,
+    H=(20.0, 30.0, 45.0, 65.0, 90.0),
+    options: Options = Options(),
+) -> ThickLayerLimit:
+    """The thick-layer limit theta_c = lim theta_stop(H) as H -> infinity.
+
+    Computed, not assumed equal to `theta_inf`: theta_stop is solved at the thicknesses `H`
+    (ascending; all must be resolved by single shooting, H <~ 100) and extrapolated by
+    theta_stop = theta_c + A H**(-gamma) through the last three points; `error_deg` is the
+    change when the last-but-one triple is used instead. This is an extrapolation from
+    layers of at most max(H) grains: a formulation that stays well-conditioned for thicker
+    layers (multiple shooting) is needed to pin theta_c down further.
+    """
+    check_float64()
+    check_params(params)
+    H = jnp.asarray(H, dtype=float)
+    if H.ndim != 1 or H.shape[0] < 4:
+        raise ValueError(f"Argument `H` must hold at least 4 ascending thicknesses, got {H}")
+    check_H(H)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
+    return _theta_c_jit(H, params, options)

@@ -72,3 +72,77 @@ def velocity_figure(vel, H, path):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title=""):
+    """H_stop(theta) (the paper's Fig. 1) with theta_inf and theta_c marked."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    th = np.asarray(theta_deg)
+    H = np.asarray(H_stop)
+    fin = np.isfinite(H)
+    ax.plot(th[fin], H[fin], "o-", ms=3, label="H_stop(theta)")
+    ax.axvline(theta_inf_deg, color="r", ls="--", label=f"theta_inf = {theta_inf_deg:.3f} deg")
+    if theta_c_deg is not None and np.isfinite(theta_c_deg):
+        ax.axvline(theta_c_deg, color="g", ls=":", label=f"theta_c ~ {theta_c_deg:.3f} deg")
+    ax.set_xlabel("theta (deg)")
+    ax.set_ylabel("H_stop (grain diameters)")
+    ax.set_yscale("log")
+    ax.set_title(title or "Jamming threshold (cf. paper Fig. 1)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def phase_map_figure(H, theta_deg, n_roots, flowing, path):
+    """(H, theta) map: jammed / flowing, coloured by the number of steady states."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 5))
+    nr = np.where(np.asarray(flowing), np.asarray(n_roots), -1)
+    m = ax.pcolormesh(np.asarray(theta_deg), np.asarray(H), nr, shading="nearest",
+                      cmap="viridis", vmin=-1)
+    cb = fig.colorbar(m, ax=ax)
+    cb.set_label("number of flowing-state roots (-1: jammed)")
+    ax.set_xlabel("theta (deg)")
+    ax.set_ylabel("H (grain diameters)")
+    ax.set_title("Phase diagram: jammed (-1) / flowing (number of steady states)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def vmax_figure(rows, path):
+    """vmax against H**1.5 per angle, with the fitted vmax = (2/3) A_v sqrt(sin th) H**1.5."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for th, H, vmax, A_v in rows:
+        H = np.asarray(H)
+        line = ax.plot(H**1.5, vmax, "o", ms=4, label=f"{th:g} deg, A_v = {A_v:.3f}")[0]
+        ax.plot(H**1.5, (2 / 3) * A_v * np.sqrt(np.sin(np.deg2rad(th))) * H**1.5, "-",
+                color=line.get_color(), lw=1)
+    ax.set_xlabel("H^1.5")
+    ax.set_ylabel("vmax (units of k sqrt(g d))")
+    ax.set_title("vmax = (2/3) A_v sqrt(sin theta) H^1.5")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def flow_rule_figure(rows, path):
+    """Pouliquen's flow rule: depth-averaged u/sqrt(H) against H/H_stop(theta)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for th, ratio, u_scaled in rows:
+        ax.plot(ratio, u_scaled, "o-", ms=3, label=f"{th:g} deg")
+    ax.set_xlabel("H / H_stop(theta)")
+    ax.set_ylabel("u / sqrt(H)  (model, units of k sqrt(g d))")
+    ax.set_title("Pouliquen's rule u/sqrt(gH) = beta H/H_stop would collapse these")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

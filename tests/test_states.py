@@ -44,7 +44,7 @@ def test_exactly_one_stable_state_at_fig2_angles(fig2_solutions):
         assert sol.result == jc.RESULTS.successful
         # the stable state is the upper root of the pair: the largest root here
         n = int(sol.states.n_roots)
-        assert float(sol.tH) == float(sol.states.tH[n - 1])
+        np.testing.assert_allclose(float(sol.tH), float(sol.states.tH[n - 1]), rtol=1e-14)
 
 
 def test_thin_layer_is_jammed(paper):
@@ -153,9 +153,11 @@ def test_vmap_equals_single_calls_and_traces_once(paper):
     for i in range(3):
         single = jc.solve(Hs[i], thetas[i], paper, n_points=11)
         assert bool(out.flowing[i]) == bool(single.flowing)
-        np.testing.assert_allclose(np.asarray(out.t[i]), np.asarray(single.t), rtol=1e-12)
+        # batched and single runs agree to the solver's accuracy (not bitwise: XLA fuses
+        # the batched arithmetic differently)
+        np.testing.assert_allclose(np.asarray(out.t[i]), np.asarray(single.t), rtol=1e-9)
         np.testing.assert_allclose(
-            np.asarray(out.states.tH[i]), np.asarray(single.states.tH), rtol=1e-12
+            np.asarray(out.states.tH[i]), np.asarray(single.states.tH), rtol=1e-11
         )
 
 

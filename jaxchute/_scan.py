@@ -1,0 +1,103 @@
+"""Batched phase-diagram scans: jammed or flowing over arrays of (H, theta)."""
+
+import sys
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jaxtyping import Array, Bool, Float, Int
+
+from ._inputs import prepare
+from ._options import Options
+from ._params import Params
+from ._results import RESULTS
+from ._states import _flowing_states
+
+
+class PhaseDiagram(eqx.Module):
+    """Classification of each (H, theta) point (arrays of the broadcast shape).
+
+    `flowing`: a linearly stable flowing state exists. `tH`: its top temperature (NaN when
+    jammed). `n_roots`: number of steady flowing states (stable or not). `result`: status.
+    """
+
+    flowing: Bool[Array, "..."]
+    tH: Float[Array, "..."]
+    n_roots: Int[Array, "..."]
+    result: RESULTS
+
+
+def _classify(H, theta_deg, params, options, max_roots):
+    st = _flowing_states(H, theta_deg, params, options, max_roots)
+    flowing = jnp.any(st.stable)
+    tH = jnp.max(jnp.where(st.stable, st.tH, -jnp.inf))
+    return PhaseDiagram(
+        flowing=flowing, tH=jnp.where(flowing, tH, jnp.nan), n_roots=st.n_roots, result=st.result
+    )
+
+
+@eqx.filter_jit
+def _chunk(H, theta_deg, params, options, max_roots):
+    return jax.vmap(lambda h, th: _classify(h, th, params, options, max_roots))(H, theta_deg)
+
+
+def phase_diagram(
+    H,
+    theta_deg,
+    params: Params = Params(),
+    *,
+    chunk_size: int = 256,
+    max_roots: int = 8,
+    options: Options = Options(),
+    progress: bool = False,
+) -> PhaseDiagram:
+    """Jammed or flowing at every point of broadcast arrays `H` and `theta_deg`.
+
+    Each point is classified by `flowing_states` (all roots, each root's linear stability);
+    no velocity and no profile is integrated. The flattened batch runs in chunks of
+    `chunk_size` points through one compiled `vmap` (the last chunk is padded, so no chunk
+    recompiles); with several JAX devices each chunk is sharded across them.
+
+    **Arguments:**
+
+    - `H`, `theta_deg`: arrays (broadcast together) of thicknesses and angles in degrees.
+      Concrete values out of range raise `ValueError`.
+    - `params`: a `jaxchute.Params`.
+    - `chunk_size`: points per compiled batch (rounded up to a multiple of the device count).
+    - `progress`: print one line per chunk to stderr.
+
+    **Returns:** a `PhaseDiagram` of the broadcast shape. Never raises on a failed point: its
+    `result` says what happened.
+    """
+    H, theta_deg, params = prepare(H, theta_deg, params)
+    H, theta_deg = jnp.broadcast_arrays(H, theta_deg)
+    shape = H.shape
+    flat_H, flat_th = H.ravel(), theta_deg.ravel()
+    n = flat_H.shape[0]
+    devices = jax.devices()
+    nd = len(devices)
+    chunk = int(-(-max(1, min(chunk_size, n)) // nd) * nd)
+    n_chunks = -(-n // chunk)
+    pad = n_chunks * chunk - n
+    # padding lanes repeat a valid point; they are dropped below
+    flat_H = jnp.concatenate([flat_H, jnp.full(pad, flat_H[0])])
+    flat_th = jnp.concatenate([flat_th, jnp.full(pad, flat_th[0])])
+    sharding = None
+    if nd > 1:
+        sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), PartitionSpec("batch"))
+    outs = []
+    for i in range(n_chunks):
+        h = flat_H[i * chunk : (i + 1) * chunk]
+        th = flat_th[i * chunk : (i + 1) * chunk]
+        if sharding is not None:
+            h, th = jax.device_put(h, sharding), jax.device_put(th, sharding)
+        out = _chunk(h, th, params, options, max_roots)
+        if progress:
+            jax.block_until_ready(out.flowing)
+            sys.stderr.write(f"[jaxchute] phase diagram: chunk {i + 1}/{n_chunks}\n")
+            sys.stderr.flush()
+        outs.append(out)
+    joined = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:n].reshape(shape), *outs)
+    return joined
