@@ -31,3 +31,11 @@ class RESULTS(eqx.Enumeration):
     invalid_input = (
         "invalid input: theta outside (0, 90) deg, H <= 0, NaN, or a parameter out of range"
     )
+
+
+def messages(result) -> list[str]:
+    """The readable message of every entry of a (possibly batched) `RESULTS` value."""
+    import numpy as np
+
+    table = RESULTS._index_to_message
+    return [table[int(i)] for i in np.asarray(result._value).ravel()]

@@ -275,13 +275,13 @@ _theta_c_jit = eqx.filter_jit(_theta_c)
 def theta_c(
     params: Params = Params(),
     *,
-    H=(20.0, 30.0, 45.0, 65.0, 90.0),
+    H=(20.0, 30.0, 45.0, 60.0, 80.0),
     options: Options = Options(),
 ) -> ThickLayerLimit:
     """The thick-layer limit theta_c = lim theta_stop(H) as H -> infinity.
 
     Computed, not assumed equal to `theta_inf`: theta_stop is solved at the thicknesses `H`
-    (ascending; all must be resolved by single shooting, H <~ 100) and extrapolated by
+    (ascending; all must be resolved by single shooting, H <~ 80) and extrapolated by
     theta_stop = theta_c + A H**(-gamma) through the last three points; `error_deg` is the
     change when the last-but-one triple is used instead. This is an extrapolation from
     layers of at most max(H) grains: a formulation that stays well-conditioned for thicker

@@ -238,7 +238,7 @@ def _threshold_outputs(jc, plot, params, thetas, out_dir, stem):
     _progress(f"  done in {t_curve:.1f} s; thick-layer limit theta_c...")
     lim = jc.theta_c(params)
     t_inf = float(jc.theta_inf(params))
-    status = [jc.RESULTS[r] for r in curve.result]
+    status = jc.result_messages(curve.result)
     _write_csv(os.path.join(out_dir, stem + ".csv"),
                {"theta_deg": thetas, "H_stop": curve.H_stop, "tH": curve.tH})
     with open(os.path.join(out_dir, stem + "_status.txt"), "w") as f:
