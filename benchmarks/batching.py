@@ -17,6 +17,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+
 import jaxchute as jc  # noqa: E402
 from jaxchute._scan import _classify  # noqa: E402
 
@@ -40,8 +41,12 @@ def main():
             lambda H, th: jax.lax.map(lambda a: f(*a), (H, th), batch_size=8)
         ),
     }
-    res = {"n": args.n, "machine": platform.processor() or platform.machine(),
-           "devices": [str(d) for d in jax.devices()], "jax": jax.__version__}
+    res = {
+        "n": args.n,
+        "machine": platform.processor() or platform.machine(),
+        "devices": [str(d) for d in jax.devices()],
+        "jax": jax.__version__,
+    }
     ref = None
     for name, fn in runs.items():
         t0 = time.perf_counter()
@@ -57,8 +62,12 @@ def main():
         if ref is None:
             ref = out
         agree = bool(jnp.all(out.flowing == ref.flowing))
-        res[name] = {"median_s": t, "per_point_ms": 1e3 * t / args.n,
-                     "first_call_s": compile_s, "agrees_with_vmap": agree}
+        res[name] = {
+            "median_s": t,
+            "per_point_ms": 1e3 * t / args.n,
+            "first_call_s": compile_s,
+            "agrees_with_vmap": agree,
+        }
         print(f"{name:18s} {1e3 * t / args.n:8.2f} ms/point  (first call {compile_s:.1f} s)")
     res["ratio_lax_map_over_vmap"] = res["lax.map"]["median_s"] / res["vmap"]["median_s"]
     print(f"lax.map / vmap time ratio: {res['ratio_lax_map_over_vmap']:.2f}")

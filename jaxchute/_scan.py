@@ -5,8 +5,6 @@ import sys
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxtyping import Array, Bool, Float, Int
 
 from ._inputs import prepare
@@ -38,9 +36,13 @@ def _classify(H, theta_deg, params, options, max_roots):
     )
 
 
+def _vmapped(H, theta_deg, params, options, max_roots):
+    return jax.vmap(lambda h, th: _classify(h, th, params, options, max_roots))(H, theta_deg)
+
+
 @eqx.filter_jit
 def _chunk(H, theta_deg, params, options, max_roots):
-    return jax.vmap(lambda h, th: _classify(h, th, params, options, max_roots))(H, theta_deg)
+    return _vmapped(H, theta_deg, params, options, max_roots)
 
 
 def phase_diagram(
@@ -58,14 +60,15 @@ def phase_diagram(
     Each point is classified by `flowing_states` (all roots, each root's linear stability);
     no velocity and no profile is integrated. The flattened batch runs in chunks of
     `chunk_size` points through one compiled `vmap` (the last chunk is padded, so no chunk
-    recompiles); with several JAX devices each chunk is sharded across them.
+    recompiles). Multi-device sharding is not implemented yet: everything runs on the default
+    device.
 
     **Arguments:**
 
     - `H`, `theta_deg`: arrays (broadcast together) of thicknesses and angles in degrees.
       Concrete values out of range raise `ValueError`.
     - `params`: a `jaxchute.Params`.
-    - `chunk_size`: points per compiled batch (rounded up to a multiple of the device count).
+    - `chunk_size`: points per compiled batch.
     - `progress`: print one line per chunk to stderr.
 
     **Returns:** a `PhaseDiagram` of the broadcast shape. Never raises on a failed point: its
@@ -76,23 +79,16 @@ def phase_diagram(
     shape = H.shape
     flat_H, flat_th = H.ravel(), theta_deg.ravel()
     n = flat_H.shape[0]
-    devices = jax.devices()
-    nd = len(devices)
-    chunk = int(-(-max(1, min(chunk_size, n)) // nd) * nd)
+    chunk = int(max(1, min(chunk_size, n)))
     n_chunks = -(-n // chunk)
     pad = n_chunks * chunk - n
     # padding lanes repeat a valid point; they are dropped below
     flat_H = jnp.concatenate([flat_H, jnp.full(pad, flat_H[0])])
     flat_th = jnp.concatenate([flat_th, jnp.full(pad, flat_th[0])])
-    sharding = None
-    if nd > 1:
-        sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), PartitionSpec("batch"))
     outs = []
     for i in range(n_chunks):
         h = flat_H[i * chunk : (i + 1) * chunk]
         th = flat_th[i * chunk : (i + 1) * chunk]
-        if sharding is not None:
-            h, th = jax.device_put(h, sharding), jax.device_put(th, sharding)
         out = _chunk(h, th, params, options, max_roots)
         if progress:
             jax.block_until_ready(out.flowing)

@@ -204,13 +204,17 @@ def cmd_reproduce(args):
             )
         else:
             print(f"{e['theta_deg']:6.2f} jammed")
-    print(f"theta_inf = {summary['theta_inf_deg']:.6f} deg, theta_c = "
-          f"{summary['theta_c_deg']:.4f} +- {summary['theta_c_error_deg']:.4f} deg")
+    print(
+        f"theta_inf = {summary['theta_inf_deg']:.6f} deg, theta_c = "
+        f"{summary['theta_c_deg']:.4f} +- {summary['theta_c_error_deg']:.4f} deg"
+    )
     for th in (21.0, 22.0, 25.0, 30.0):
         i = summary["hstop_curve"]["theta_deg"].index(th)
         print(f"H_stop({th:g} deg) = {summary['hstop_curve']['H_stop'][i]:.8g}")
-    print(f"wrote {args.out}/: fig1_hstop.png, fig2_profiles.png, velocity_bagnold.png, "
-          "vmax_scaling.png, flow_rule.png, summary.json and CSVs")
+    print(
+        f"wrote {args.out}/: fig1_hstop.png, fig2_profiles.png, velocity_bagnold.png, "
+        "vmax_scaling.png, flow_rule.png, summary.json and CSVs"
+    )
     return 0
 
 
@@ -219,8 +223,9 @@ def _parse_range(text, name, count=False):
     try:
         a, b, c = (float(x) for x in text.split(":"))
     except ValueError:
-        raise ValueError(f"--{name} must be start:stop:{'count' if count else 'step'}, "
-                         f"got {text!r}") from None
+        raise ValueError(
+            f"--{name} must be start:stop:{'count' if count else 'step'}, got {text!r}"
+        ) from None
     if count:
         if c < 1 or c != int(c):
             raise ValueError(f"--{name}: count must be a positive integer, got {c:g}")
@@ -239,28 +244,33 @@ def _threshold_outputs(jc, plot, params, thetas, out_dir, stem):
     lim = jc.theta_c(params)
     t_inf = float(jc.theta_inf(params))
     status = jc.result_messages(curve.result)
-    _write_csv(os.path.join(out_dir, stem + ".csv"),
-               {"theta_deg": thetas, "H_stop": curve.H_stop, "tH": curve.tH})
+    _write_csv(
+        os.path.join(out_dir, stem + ".csv"),
+        {"theta_deg": thetas, "H_stop": curve.H_stop, "tH": curve.tH},
+    )
     with open(os.path.join(out_dir, stem + "_status.txt"), "w") as f:
         for th, st in zip(thetas, status):
             f.write(f"{th:g}\t{st}\n")
-    plot.hstop_figure(thetas, curve.H_stop, t_inf, float(lim.theta_c_deg),
-                      os.path.join(out_dir, stem + ".png"))
+    plot.hstop_figure(
+        thetas, curve.H_stop, t_inf, float(lim.theta_c_deg), os.path.join(out_dir, stem + ".png")
+    )
     return curve, lim, t_inf, t_curve
 
 
 def _reproduce_threshold(jc, plot, params, out_dir):
     thetas = _parse_range("20.2:30:0.2", "theta")
-    curve, lim, t_inf, t_curve = _threshold_outputs(jc, plot, params, thetas, out_dir,
-                                                    "fig1_hstop")
+    curve, lim, t_inf, t_curve = _threshold_outputs(
+        jc, plot, params, thetas, out_dir, "fig1_hstop"
+    )
     H_stop = dict(zip(np.round(thetas, 6), np.asarray(curve.H_stop)))
     vmax_rows, rule_rows, rows_json = [], [], []
     angles = (22.0, 24.0, 26.0, 28.0)
     for j, th in enumerate(angles):
         hs = float(H_stop[np.round(th, 6)])
         Hs = np.geomspace(1.5 * hs, 60.0, 8)
-        _progress(f"[{j + 1}/{len(angles)}] velocity scaling at theta = {th:g} deg "
-                  f"(H_stop = {hs:.3f})")
+        _progress(
+            f"[{j + 1}/{len(angles)}] velocity scaling at theta = {th:g} deg (H_stop = {hs:.3f})"
+        )
         vmax, ubar = [], []
         for H in Hs:
             sol = jc.solve(H, th, params, throw=False)
@@ -272,9 +282,17 @@ def _reproduce_threshold(jc, plot, params, out_dir):
         A_v = float(np.sum(x * vmax) / np.sum(x * x))
         vmax_rows.append((th, Hs, vmax, A_v))
         rule_rows.append((th, Hs / hs, np.array(ubar) / np.sqrt(Hs)))
-        rows_json.append({"theta_deg": th, "H_stop": hs, "H": Hs.tolist(),
-                          "vmax": vmax.tolist(), "u_mean": ubar, "A_v": A_v,
-                          "A_v_fit_max_rel_dev": float(np.max(np.abs(A_v * x / vmax - 1)))})
+        rows_json.append(
+            {
+                "theta_deg": th,
+                "H_stop": hs,
+                "H": Hs.tolist(),
+                "vmax": vmax.tolist(),
+                "u_mean": ubar,
+                "A_v": A_v,
+                "A_v_fit_max_rel_dev": float(np.max(np.abs(A_v * x / vmax - 1))),
+            }
+        )
     plot.vmax_figure(vmax_rows, os.path.join(out_dir, "vmax_scaling.png"))
     plot.flow_rule_figure(rule_rows, os.path.join(out_dir, "flow_rule.png"))
     fin = np.isfinite(np.asarray(curve.H_stop))
@@ -282,13 +300,17 @@ def _reproduce_threshold(jc, plot, params, out_dir):
         "theta_inf_deg": t_inf,
         "theta_c_deg": float(lim.theta_c_deg),
         "theta_c_error_deg": float(lim.error_deg),
-        "theta_c_from": {"H": np.asarray(lim.H).tolist(),
-                         "theta_stop_deg": np.asarray(lim.theta_stop_deg).tolist(),
-                         "exponent": float(lim.exponent)},
-        "hstop_curve": {"theta_deg": thetas.tolist(),
-                        "H_stop": [float(h) if np.isfinite(h) else None
-                                   for h in np.asarray(curve.H_stop)],
-                        "n_finite": int(fin.sum()), "wall_time_s": t_curve},
+        "theta_c_from": {
+            "H": np.asarray(lim.H).tolist(),
+            "theta_stop_deg": np.asarray(lim.theta_stop_deg).tolist(),
+            "exponent": float(lim.exponent),
+        },
+        "hstop_curve": {
+            "theta_deg": thetas.tolist(),
+            "H_stop": [float(h) if np.isfinite(h) else None for h in np.asarray(curve.H_stop)],
+            "n_finite": int(fin.sum()),
+            "wall_time_s": t_curve,
+        },
         "velocity_scaling": rows_json,
     }
 
@@ -301,8 +323,10 @@ def cmd_phase_diagram(args):
     thetas = _parse_range(args.theta, "theta")
     os.makedirs(args.out, exist_ok=True)
     curve, lim, t_inf, _ = _threshold_outputs(jc, plot, params, thetas, args.out, "hstop")
-    print(f"theta_inf = {t_inf:.6f} deg (bulk bound); theta_c = {float(lim.theta_c_deg):.4f} "
-          f"+- {float(lim.error_deg):.4f} deg (thick-layer limit, extrapolated)")
+    print(
+        f"theta_inf = {t_inf:.6f} deg (bulk bound); theta_c = {float(lim.theta_c_deg):.4f} "
+        f"+- {float(lim.error_deg):.4f} deg (thick-layer limit, extrapolated)"
+    )
     for th, h in zip(thetas, np.asarray(curve.H_stop)):
         print(f"  theta = {th:7.3f} deg   H_stop = {h:.8g}")
     if args.H:
@@ -310,13 +334,19 @@ def cmd_phase_diagram(args):
         HH, TT = np.meshgrid(Hs, thetas, indexing="ij")
         _progress(f"phase diagram: {HH.size} points")
         pd = jc.phase_diagram(HH, TT, params, progress=True)
-        _write_csv(os.path.join(args.out, "phase_diagram.csv"),
-                   {"H": HH.ravel(), "theta_deg": TT.ravel(),
-                    "flowing": np.asarray(pd.flowing).ravel().astype(float),
-                    "tH": np.asarray(pd.tH).ravel(),
-                    "n_roots": np.asarray(pd.n_roots).ravel().astype(float)})
-        plot.phase_map_figure(Hs, thetas, pd.n_roots, pd.flowing,
-                              os.path.join(args.out, "phase_diagram.png"))
+        _write_csv(
+            os.path.join(args.out, "phase_diagram.csv"),
+            {
+                "H": HH.ravel(),
+                "theta_deg": TT.ravel(),
+                "flowing": np.asarray(pd.flowing).ravel().astype(float),
+                "tH": np.asarray(pd.tH).ravel(),
+                "n_roots": np.asarray(pd.n_roots).ravel().astype(float),
+            },
+        )
+        plot.phase_map_figure(
+            Hs, thetas, pd.n_roots, pd.flowing, os.path.join(args.out, "phase_diagram.png")
+        )
     print(f"wrote {args.out}/hstop.csv, hstop.png" + (" and phase_diagram.*" if args.H else ""))
     return 0
 

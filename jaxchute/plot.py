@@ -101,8 +101,9 @@ def phase_map_figure(H, theta_deg, n_roots, flowing, path):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 5))
     nr = np.where(np.asarray(flowing), np.asarray(n_roots), -1)
-    m = ax.pcolormesh(np.asarray(theta_deg), np.asarray(H), nr, shading="nearest",
-                      cmap="viridis", vmin=-1)
+    m = ax.pcolormesh(
+        np.asarray(theta_deg), np.asarray(H), nr, shading="nearest", cmap="viridis", vmin=-1
+    )
     cb = fig.colorbar(m, ax=ax)
     cb.set_label("number of flowing-state roots (-1: jammed)")
     ax.set_xlabel("theta (deg)")
@@ -120,8 +121,13 @@ def vmax_figure(rows, path):
     for th, H, vmax, A_v in rows:
         H = np.asarray(H)
         line = ax.plot(H**1.5, vmax, "o", ms=4, label=f"{th:g} deg, A_v = {A_v:.3f}")[0]
-        ax.plot(H**1.5, (2 / 3) * A_v * np.sqrt(np.sin(np.deg2rad(th))) * H**1.5, "-",
-                color=line.get_color(), lw=1)
+        ax.plot(
+            H**1.5,
+            (2 / 3) * A_v * np.sqrt(np.sin(np.deg2rad(th))) * H**1.5,
+            "-",
+            color=line.get_color(),
+            lw=1,
+        )
     ax.set_xlabel("H^1.5")
     ax.set_ylabel("vmax (units of k sqrt(g d))")
     ax.set_title("vmax = (2/3) A_v sqrt(sin theta) H^1.5")
