@@ -90,9 +90,19 @@ def residual_value(x, H, theta, params, options):
     return residual(x, H, theta, params, options).value
 
 
+def _value_slope_reached(x, H, theta, params, options):
+    """F, dF/dx (forward mode) and whether the trajectory reached the bottom, in one solve."""
+
+    def f(x_):
+        r = residual(x_, H, theta, params, options)
+        return r.value, r.reached_bottom
+
+    value, slope, reached = jax.jvp(f, (x,), (jnp.ones_like(x),), has_aux=True)
+    return value, slope, reached
+
+
 def _value_and_slope(x, H, theta, params, options):
-    f = ft.partial(residual_value, H=H, theta=theta, params=params, options=options)
-    value, slope = jax.jvp(f, (x,), (jnp.ones_like(x),))
+    value, slope, _ = _value_slope_reached(x, H, theta, params, options)
     return value, slope
 
 
@@ -100,6 +110,7 @@ class Root(eqx.Module):
     x: jax.Array  # log tH
     value: jax.Array  # F at x
     slope: jax.Array  # dF/dx at x: its size measures the conditioning of the root
+    reached_bottom: jax.Array  # the trajectory from x reaches z = 0 with t > 0
     converged: jax.Array
 
 
@@ -114,7 +125,7 @@ def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-1
     lo, hi = jax.lax.stop_gradient((lo, hi))
 
     def body(state):
-        k, lo, hi, f_lo, x, fx, dfx_, dx_old, done = state
+        k, lo, hi, f_lo, x, fx, dfx_, _, dx_old, done = state
         newton = x - fx / dfx_
         use_bisect = (
             ~jnp.isfinite(newton)
@@ -123,25 +134,27 @@ def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-1
             | (jnp.abs(2.0 * fx) > jnp.abs(dx_old * dfx_))
         )
         x_new = jnp.where(use_bisect, 0.5 * (lo + hi), newton)
-        f_new, df_new = _value_and_slope(x_new, H, theta, params, options)
+        f_new, df_new, reached = _value_slope_reached(x_new, H, theta, params, options)
         same = jnp.sign(f_new) == jnp.sign(f_lo)
         lo2 = jnp.where(same, x_new, lo)
         f_lo2 = jnp.where(same, f_new, f_lo)
         hi2 = jnp.where(same, hi, x_new)
         step = jnp.abs(x_new - x)
         done2 = (step < xtol * (1.0 + jnp.abs(x_new))) | (f_new == 0) | (hi2 - lo2 < xtol)
-        return k + 1, lo2, hi2, f_lo2, x_new, f_new, df_new, step, done2
+        return k + 1, lo2, hi2, f_lo2, x_new, f_new, df_new, reached, step, done2
 
     def cond(state):
         return (state[0] < options.newton_iters) & ~state[-1]
 
     x0 = 0.5 * (lo + hi)
-    f0, df0 = _value_and_slope(x0, H, theta, params, options)
+    f0, df0, reached0 = _value_slope_reached(x0, H, theta, params, options)
     same = jnp.sign(f0) == jnp.sign(f_lo)
     lo, hi, f_lo = jnp.where(same, x0, lo), jnp.where(same, hi, x0), jnp.where(same, f0, f_lo)
-    init = (0, lo, hi, f_lo, x0, f0, df0, hi - lo, f0 == 0)
-    k, lo, hi, f_lo, x, fx, dfx_, _, done = jax.lax.while_loop(cond, body, init)
-    return Root(x=x, value=fx, slope=dfx_, converged=done & jnp.isfinite(fx))
+    init = (0, lo, hi, f_lo, x0, f0, df0, reached0, hi - lo, f0 == 0)
+    k, lo, hi, f_lo, x, fx, dfx_, reached, _, done = jax.lax.while_loop(cond, body, init)
+    return Root(
+        x=x, value=fx, slope=dfx_, reached_bottom=reached, converged=done & jnp.isfinite(fx)
+    )
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(4,))

@@ -15,7 +15,6 @@ from ._shooting import (
     bracketed_newton,
     implicit_root,
     integrate_from_top,
-    residual,
     scan_residual,
 )
 from ._stability import leading_eigenvalue
@@ -48,8 +47,7 @@ def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: i
     roots = jax.vmap(
         lambda i: bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options)
     )(idx)
-    at_root = jax.vmap(lambda x: residual(x, H, theta, params, options))(roots.x)
-    good = lane & roots.converged & at_root.reached_bottom & valid
+    good = lane & roots.converged & roots.reached_bottom & valid
     lam = jax.vmap(lambda x: leading_eigenvalue(x, H, theta, params, options))(roots.x)
     stable = good & (lam < 0)
 
