@@ -33,15 +33,20 @@ def check_params(params):
         raise TypeError(f"Argument `params` must be a jaxchute.Params, got {type(params)}")
 
 
+def prepare_params(params):
+    """float64 check, type check, and array leaves (see `prepare`)."""
+    check_float64()
+    check_params(params)
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
+
+
 def prepare(H, theta_deg, params):
     """Eager checks and conversion to float64 arrays (traced values pass through).
 
     Returns (H, theta_deg, params); params leaves are made arrays too, since a Python float
     put in by `eqx.tree_at` would otherwise be static under jit and recompile per value.
     """
-    check_float64()
-    check_params(params)
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
+    params = prepare_params(params)
     H = jnp.asarray(H, dtype=float)
     theta_deg = jnp.asarray(theta_deg, dtype=float)
     check_H(H)

@@ -7,9 +7,8 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._bulk import theta_inf_rad
-from ._config import check_float64
 from ._folds import _fold_newton, _solve_fold, implicit_fold
-from ._inputs import check_H, check_params, check_theta, inputs_valid
+from ._inputs import check_H, check_theta, inputs_valid, prepare_params
 from ._options import Options
 from ._params import Params, params_valid
 from ._results import RESULTS
@@ -99,11 +98,9 @@ def h_stop(
     `jax.grad` w.r.t. theta_deg and every `Params` leaf comes from the implicit function
     theorem on the fold system.
     """
-    check_float64()
-    check_params(params)
+    params = prepare_params(params)
     theta_deg = jnp.asarray(theta_deg, dtype=float)
     check_theta(theta_deg)
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
     out = _h_stop_jit(theta_deg, params, options)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw))
     return out if full_output else out.H_stop
@@ -120,11 +117,9 @@ def theta_stop(
     """theta_stop(H) in degrees: the smallest inclination at which a layer of thickness `H`
     has a linearly stable flowing state (the inverse of `h_stop`; finite for every H > 0
     that single shooting resolves). Arguments and gradients as in `h_stop`."""
-    check_float64()
-    check_params(params)
+    params = prepare_params(params)
     H = jnp.asarray(H, dtype=float)
     check_H(H)
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
     out = _theta_stop_jit(H, params, options)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw))
     return out if full_output else out.theta_stop_deg
@@ -135,9 +130,7 @@ def theta_inf(params: Params = Params()):
 
     No layer of any thickness flows below it. Differentiable w.r.t. every `Params` leaf.
     """
-    check_float64()
-    check_params(params)
-    return jnp.rad2deg(theta_inf_rad(params))
+    return jnp.rad2deg(theta_inf_rad(prepare_params(params)))
 
 
 def _hstop_curve(theta_deg, params, options):
@@ -200,11 +193,9 @@ def hstop_curve(
     **Arguments:** `theta_deg`, an array of angles in degrees (any shape); others as in
     `h_stop`. **Returns:** an array of H_stop of the same shape (or a `Threshold`).
     """
-    check_float64()
-    check_params(params)
+    params = prepare_params(params)
     theta_deg = jnp.asarray(theta_deg, dtype=float)
     check_theta(theta_deg)
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
     shape = theta_deg.shape
     out = _hstop_curve_jit(theta_deg.ravel(), params, options)
     out = jax.tree_util.tree_map(lambda a: a.reshape(shape), out)
@@ -287,11 +278,9 @@ def theta_c(
     layers of at most max(H) grains: a formulation that stays well-conditioned for thicker
     layers (multiple shooting) is needed to pin theta_c down further.
     """
-    check_float64()
-    check_params(params)
+    params = prepare_params(params)
     H = jnp.asarray(H, dtype=float)
     if H.ndim != 1 or H.shape[0] < 4:
         raise ValueError(f"Argument `H` must hold at least 4 ascending thicknesses, got {H}")
     check_H(H)
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
     return _theta_c_jit(H, params, options)

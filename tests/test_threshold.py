@@ -85,37 +85,28 @@ def test_theta_inf_gradient(paper):
         np.testing.assert_allclose(float(getattr(g, name)), fd, rtol=1e-6, err_msg=name)
 
 
-def test_h_stop_gradients_match_finite_differences(paper):
-    th0 = 22.0
-    g_th, g_p = jax.grad(lambda th, p: jc.h_stop(th, p), argnums=(0, 1))(th0, paper)
-    assert float(g_th) < 0
-    np.testing.assert_allclose(
-        float(g_th), _fd(lambda x: float(jc.h_stop(x, paper)), th0), rtol=1e-5
-    )
+def _check_gradients(fn, x0, paper):
+    """jax.grad of fn(x, params) w.r.t. x and each parameter against central differences."""
+    g_x, g_p = jax.grad(fn, argnums=(0, 1))(x0, paper)
+    np.testing.assert_allclose(float(g_x), _fd(lambda x: float(fn(x, paper)), x0), rtol=1e-5)
     for name in ("a", "b", "beta", "alpha0", "z0"):
         fd = _fd(
-            lambda x: float(jc.h_stop(th0, eqx.tree_at(lambda p: getattr(p, name), paper, x))),
+            lambda x: float(fn(x0, eqx.tree_at(lambda p: getattr(p, name), paper, x))),
             float(getattr(paper, name)),
         )
         np.testing.assert_allclose(float(getattr(g_p, name)), fd, rtol=1e-5, err_msg=name)
+    return g_x
+
+
+def test_h_stop_gradients_match_finite_differences(paper):
+    assert float(_check_gradients(lambda th, p: jc.h_stop(th, p), 22.0, paper)) < 0
 
 
 def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
     for th in (21.0, 25.0):
         H = thresholds[th].H_stop
         np.testing.assert_allclose(float(jc.theta_stop(H, paper)), th, rtol=0, atol=1e-8)
-    H0 = 15.0
-    g_H, g_p = jax.grad(lambda H, p: jc.theta_stop(H, p), argnums=(0, 1))(H0, paper)
-    assert float(g_H) < 0
-    np.testing.assert_allclose(
-        float(g_H), _fd(lambda x: float(jc.theta_stop(x, paper)), H0), rtol=1e-5
-    )
-    for name in ("a", "b", "beta", "alpha0", "z0"):
-        fd = _fd(
-            lambda x: float(jc.theta_stop(H0, eqx.tree_at(lambda p: getattr(p, name), paper, x))),
-            float(getattr(paper, name)),
-        )
-        np.testing.assert_allclose(float(getattr(g_p, name)), fd, rtol=1e-5, err_msg=name)
+    assert float(_check_gradients(lambda H, p: jc.theta_stop(H, p), 15.0, paper)) < 0
 
 
 def test_vmap_and_curve_equal_pointwise(thresholds, paper):
