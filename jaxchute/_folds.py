@@ -149,15 +149,6 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
     return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, found=found)
 
 
-class Fold(eqx.Module):
-    """A fold of the stable branch: the threshold and the top temperature where it is born."""
-
-    tH: jax.Array
-    H: jax.Array
-    theta: jax.Array  # radians
-    result: RESULTS
-
-
 def _solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
     if u0 is None:
         br = _bracket(fixed, params, options, mode)

@@ -36,13 +36,9 @@ def _classify(H, theta_deg, params, options, max_roots):
     )
 
 
-def _vmapped(H, theta_deg, params, options, max_roots):
-    return jax.vmap(lambda h, th: _classify(h, th, params, options, max_roots))(H, theta_deg)
-
-
 @eqx.filter_jit
 def _chunk(H, theta_deg, params, options, max_roots):
-    return _vmapped(H, theta_deg, params, options, max_roots)
+    return jax.vmap(lambda h, th: _classify(h, th, params, options, max_roots))(H, theta_deg)
 
 
 def phase_diagram(
