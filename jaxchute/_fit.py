@@ -1,0 +1,475 @@
+r"""Calibration: fit model parameters to digitised H_stop(theta) data with optax.
+
+The misfit is a sum over data points of squared residuals of the fold of the stable branch:
+by default in angle, $r_i = (\theta_{stop}(H_i) - \theta_i)/\sigma_{\theta,i}$, which stays
+finite where $H_{stop}$ diverges; optionally in thickness, $r_i = (\log H_{stop}(\theta_i) -
+\log H_i)/(\sigma_{H,i}/H_i)$.
+
+Each point's fold is tracked by continuation in the parameters: one optimiser step runs a
+few Newton iterations of the 2x2 fold system from the previous step's solution (no
+bracketing scan), differentiates through the implicit function theorem, and applies the optax
+update, all in one jitted call. The bracketing solve (which finds the *stable* branch's fold)
+starts the fit, repairs a point whose continuation fails, and checks the final answer.
+"""
+
+import dataclasses
+import functools as ft
+import sys
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ._data import HstopData, load_hstop_csv
+from ._folds import _solve_fold, fold_system, implicit_fold
+from ._inputs import prepare_params
+from ._options import Options
+from ._params import Params
+from ._threshold import _power_law_limit, theta_inf_rad
+
+# name -> (to unconstrained, from unconstrained): every optimiser step stays in range
+_TRANSFORMS = {
+    "a": (jnp.log, jnp.exp),
+    "b": (jnp.log, jnp.exp),
+    "z0": (jnp.log, jnp.exp),
+    "beta": (lambda v: jnp.log(v - 1.0), lambda s: 1.0 + jnp.exp(s)),
+    "alpha0": (lambda v: jnp.log(v / (1.0 - v)), jax.nn.sigmoid),
+}
+FITTABLE = tuple(_TRANSFORMS)
+_TRACK_ITERS = 8
+# thicknesses at which theta_stop is solved for the thick-layer limit theta_c (as jc.theta_c)
+_THETA_C_H = (20.0, 30.0, 45.0, 60.0, 80.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """The outcome of `jaxchute.fit`.
+
+    - `params`: the fitted `Params` (frozen fields exactly as given).
+    - `free`: names of the fitted parameters, the order of `correlation` and `gn_*`.
+    - `loss_history`: the mean squared weighted residual at every step.
+    - `stderr`: name -> one-standard-deviation error from the Gauss-Newton matrix
+      (J^T J)^-1, J = d residuals / d params; scaled by the residual variance
+      chi2/(n - n_free) when the data carry no uncertainties (as `scipy.optimize.curve_fit`).
+    - `correlation`: correlation matrix of the free parameters.
+    - `gn_eigenvalues`, `gn_eigenvectors`: of J_rel^T J_rel with J_rel = d r/d log(param),
+      ascending; a small eigenvalue's eigenvector (a column) is a combination of relative
+      parameter changes the data hardly constrain.
+    - `residuals`: model - data, in degrees (`residual="theta"`) or in log H (`"H"`).
+    - `model`: theta_stop(H_i) in degrees, or H_stop(theta_i).
+    - `unreachable`: data points at or below the fitted model's thick-layer limit theta_c,
+      which no layer of the model matches (reported, not dropped; with `residual="H"` those
+      with an infinite model H_stop carry no weight).
+    - `converged`, `message`, `n_steps`, `wall_time` (s, including compilation),
+      `compile_time` (s, the first step and the initial solve), `misfit_rms` (of `residuals`),
+      `chi2`, `theta_c_deg`, `theta_c_error_deg`, `theta_inf_deg` of the fitted model.
+    """
+
+    params: Params
+    free: tuple
+    residual: str
+    loss_history: np.ndarray
+    stderr: dict
+    correlation: np.ndarray
+    gn_eigenvalues: np.ndarray
+    gn_eigenvectors: np.ndarray
+    residuals: np.ndarray
+    model: np.ndarray
+    unreachable: np.ndarray
+    converged: bool
+    message: str
+    n_steps: int
+    wall_time: float
+    compile_time: float
+    misfit_rms: float
+    chi2: float
+    theta_c_deg: float
+    theta_c_error_deg: float
+    theta_inf_deg: float
+    data: HstopData
+
+    def to_dict(self) -> dict:
+        """A JSON-serialisable summary."""
+        p = self.params
+        return {
+            "data": self.data.name,
+            "n_points": len(self.data),
+            "free": list(self.free),
+            "residual": self.residual,
+            "params": {n: float(getattr(p, n)) for n in ("a", "b", "beta", "alpha0", "z0")},
+            "stderr": {k: float(v) for k, v in self.stderr.items()},
+            "correlation": np.asarray(self.correlation).tolist(),
+            "gn_eigenvalues": np.asarray(self.gn_eigenvalues).tolist(),
+            "gn_eigenvectors": np.asarray(self.gn_eigenvectors).tolist(),
+            "misfit_rms": self.misfit_rms,
+            "chi2": self.chi2,
+            "residuals": np.asarray(self.residuals).tolist(),
+            "model": np.asarray(self.model).tolist(),
+            "unreachable": np.flatnonzero(self.unreachable).tolist(),
+            "theta_c_deg": self.theta_c_deg,
+            "theta_c_error_deg": self.theta_c_error_deg,
+            "theta_inf_deg": self.theta_inf_deg,
+            "converged": self.converged,
+            "message": self.message,
+            "n_steps": self.n_steps,
+            "wall_time_s": self.wall_time,
+            "compile_time_s": self.compile_time,
+            "loss_history": np.asarray(self.loss_history).tolist(),
+        }
+
+
+def _set(base, names, values):
+    return eqx.tree_at(lambda p: [getattr(p, n) for n in names], base, list(values))
+
+
+def _unpack(z, base, names):
+    return _set(base, names, [_TRANSFORMS[n][1](z[i]) for i, n in enumerate(names)])
+
+
+def _model_of(u, mode):
+    return jnp.rad2deg(u[1]) if mode == "theta" else u[1]
+
+
+def _track_newton(u0, fixed, params, options, mode):
+    """Newton on the fold system from a nearby solution u0 (the previous step's). Fails fast
+    instead of wandering: a step beyond the trust scale, a step that does not contract (Newton
+    near a regular root converges quadratically), or more than `_TRACK_ITERS` iterations.
+    Returns (u, ok, J), J the Jacobian at the last iterate."""
+    G = ft.partial(fold_system, fixed=fixed, params=params, options=options, mode=mode)
+    scale = jnp.array([1.0, 1.0 if mode == "H" else 0.035])
+
+    def body(state):
+        k, u, _, _, prev, _ = state
+        g, J = G(u), jax.jacfwd(G)(u)
+        step = jnp.linalg.solve(J, g)
+        size = jnp.max(jnp.abs(step) / scale)
+        bad = ~jnp.isfinite(size) | (size > 0.3) | ((k > 0) & (size > 0.5 * prev) & (size > 1e-9))
+        done = size < 1e-11
+        return k + 1, jnp.where(bad, u, u - step), done, bad, size, J
+
+    def cond(state):
+        k, _, done, bad, _, _ = state
+        return (k < _TRACK_ITERS) & ~done & ~bad
+
+    init = (0, u0, jnp.asarray(False), jnp.asarray(False), jnp.asarray(jnp.inf), jnp.eye(2))
+    _, u, done, bad, _, J = jax.lax.while_loop(cond, body, init)
+    return u, done & ~bad, J
+
+
+def _tracked(params, us, fixed, options, mode):
+    """Continue every point's fold from `us` to `params`: (u, ok) per point, u carrying
+    implicit-function-theorem derivatives w.r.t. params."""
+
+    def one(u0, f):
+        u0 = jax.lax.stop_gradient(u0)
+        u, conv, J = _track_newton(u0, f, params, options, mode)
+        birth = (J[1, 0] < 0) & (J[0, 1] > 0)  # still the birth of a pair as y grows
+        ok = conv & birth
+        return implicit_fold(jnp.where(ok, u, u0), f, params, options, mode), ok
+
+    return jax.vmap(one)(us, fixed)
+
+
+def _weighted(u, ok, target, scale, weight, mode):
+    model = jax.vmap(lambda v: _model_of(v, mode))(u)
+    r = jnp.where(ok & (weight > 0), (model - target) / scale, 0.0)
+    return r, jnp.all(ok | (weight == 0))
+
+
+def _dphys_dz(z, names):
+    """d param / d unconstrained variable, per free parameter."""
+    return jnp.stack([jax.grad(_TRANSFORMS[n][1])(z[i]) for i, n in enumerate(names)])
+
+
+@eqx.filter_jit
+def _step(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer, options, mode):
+    """One optimiser step: residuals r and their Jacobian dr/dz by forward mode through the
+    implicit function theorem (a few tangents, no reverse pass), the gradient of the loss
+    mean(r**2) as 2 J^T r/n, and the optax update. Returns the new z and state, the folds
+    at z, the loss, gradient norm, whether every fold was tracked, r and J at z."""
+    n = jnp.sum(weight > 0)
+
+    def residuals(z):
+        u, ok = _tracked(_unpack(z, base, names), us, fixed, options, mode)
+        r, all_ok = _weighted(u, ok, target, scale, weight, mode)
+        return r, (r, jax.lax.stop_gradient(u), all_ok)
+
+    def value_fn(z):
+        r, (_, _, all_ok) = residuals(z)
+        return jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
+
+    J, (r, u, all_ok) = jax.jacfwd(residuals, has_aux=True)(z)
+    loss = jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
+    grad = 2.0 * (J.T @ r) / n
+    updates, opt_state = optimizer.update(
+        grad, opt_state, z, value=loss, grad=grad, value_fn=value_fn
+    )
+    z_new = optax.apply_updates(z, updates)
+    return z_new, opt_state, u, loss, optax.tree.norm(grad), all_ok, r, J
+
+
+@eqx.filter_jit
+def _full(fixed, params, options, mode):
+    """Bracketed fold solves (the stable branch's birth), one per point."""
+    u, ok, _, _ = jax.vmap(lambda f: _solve_fold(f, params, options, mode))(fixed)
+    return jax.lax.stop_gradient(u), ok
+
+
+# L-BFGS with a backtracking (Armijo) line search: one value per accepted step in the common
+# case. (The default zoom line search evaluates values and gradients several times a step.)
+DEFAULT_OPTIMIZER = optax.lbfgs(
+    linesearch=optax.scale_by_backtracking_linesearch(max_backtracking_steps=20)
+)
+_WRAPPED = {}
+
+
+def _wrapped(optimizer):
+    """The optimiser with extra-args support, one object per optimiser so that the jitted
+    step (for which it is static) compiles once per optimiser, not once per fit."""
+    optimizer = DEFAULT_OPTIMIZER if optimizer is None else optimizer
+    key = id(optimizer)
+    if key not in _WRAPPED:
+        _WRAPPED[key] = (optimizer, optax.with_extra_args_support(optimizer))
+    return _WRAPPED[key][1]
+
+
+def _strong(tree):
+    """Strip weak types from an optimiser state (the first update would otherwise change
+    them and recompile the step)."""
+    return jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype) if eqx.is_array_like(x) else x, tree
+    )
+
+
+def _as_data(data):
+    if isinstance(data, HstopData):
+        return data
+    if isinstance(data, str) or hasattr(data, "__fspath__"):
+        return load_hstop_csv(data)
+    raise TypeError(
+        f"Argument `data` must be a jaxchute.HstopData or a CSV path, got {type(data)}"
+    )
+
+
+def _check_free(free):
+    free = (free,) if isinstance(free, str) else tuple(free)
+    if not free:
+        raise ValueError("Argument `free` is empty: name at least one parameter to fit")
+    for n in free:
+        if n not in _TRANSFORMS:
+            raise ValueError(
+                f"Argument `free` names {n!r}, which cannot be fitted to H_stop data; choose "
+                f"from {', '.join(FITTABLE)} (k sets velocities only)"
+            )
+    if len(set(free)) != len(free):
+        raise ValueError(f"Argument `free` = {free} repeats a name")
+    return free
+
+
+def _solve_all(fixed, params, options, mode):
+    """Bracketed folds at every data point and theta_c, in one vmapped call where the
+    residual is in angle (the thick-layer thicknesses appended to the data's), so that the
+    fit compiles one bracketing solve. Returns (u, ok, (theta_c, error)) as numpy."""
+    H_c = jnp.asarray(_THETA_C_H)
+    n = fixed.shape[0]
+    if mode == "theta":
+        u, ok = _full(jnp.concatenate([fixed, H_c]), params, options, "theta")
+        u_c, ok_c = u[n:], ok[n:]
+        u, ok = u[:n], ok[:n]
+    else:
+        u, ok = _full(fixed, params, options, mode)
+        u_c, ok_c = _full(H_c, params, options, "theta")
+    limit = _theta_c_from(jnp.rad2deg(u_c[:, 1])) if bool(jnp.all(ok_c)) else (np.nan, np.nan)
+    return u, np.asarray(ok), limit
+
+
+def _theta_c_from(th_deg):
+    H = jnp.asarray(_THETA_C_H)
+    late, _ = _power_law_limit(H[-3:], th_deg[-3:])
+    early, _ = _power_law_limit(H[-4:-1], th_deg[-4:-1])
+    return float(late), float(abs(late - early))
+
+
+def fit(
+    data,
+    params0: Params = Params(),
+    free=("a", "b", "beta", "z0"),
+    *,
+    residual: str = "theta",
+    optimizer=None,
+    max_steps: int = 300,
+    gtol: float = 1e-9,
+    ftol: float = 1e-10,
+    options: Options = Options(),
+    progress=False,
+) -> FitResult:
+    """Fit the free parameters to H_stop(theta) data by optax minimisation of the mean
+    squared weighted residual.
+
+    **Arguments:**
+
+    - `data`: a `jaxchute.HstopData` or the path of a CSV (see `load_hstop_csv`).
+    - `params0`: starting parameters; the fields not in `free` stay exactly fixed.
+    - `free`: names among `a`, `b`, `beta`, `alpha0`, `z0`. Optimised in transformed
+      variables that keep every step in range: log for a, b, z0; log(beta - 1); logit(alpha0).
+    - `residual`: `"theta"` (default), theta_stop(H_i) - theta_i in degrees divided by
+      `sigma_theta_deg` (1 if absent); or `"H"`, log H_stop(theta_i) - log H_i divided by
+      sigma_H/H_i (1 if absent).
+    - `optimizer`: an optax transformation of the unconstrained variables. Default
+      `DEFAULT_OPTIMIZER`, `optax.lbfgs` with a backtracking line search, suited to a
+      smooth least-squares misfit of a few parameters; first-order ones such as
+      `optax.adam(1e-2)` work too.
+    - `max_steps`, `gtol`, `ftol`: stop after `max_steps` steps, or when the gradient norm
+      (unconstrained variables) falls below `gtol`, or when the loss changes by less than
+      `ftol` relative over three consecutive steps, or when the loss is below 1e-24.
+    - `progress`: True to print a line every 10 steps to stderr, or a callable
+      `progress(step, loss, grad_norm)`.
+
+    **Returns:** a `FitResult`.
+    """
+    data = _as_data(data)
+    free = _check_free(free)
+    if residual not in ("theta", "H"):
+        raise ValueError(f"Argument `residual` must be 'theta' or 'H', got {residual!r}")
+    base = prepare_params(params0)
+    if "beta" in free and float(base.beta) <= 1.0 + 1e-6:
+        raise ValueError(
+            f"Params.beta = {float(base.beta)} is at its bound 1: start a fit of beta above 1"
+        )
+    optimizer = _wrapped(optimizer)
+    report = _progress_fn(progress)
+    t_start = time.perf_counter()
+
+    mode = residual
+    if mode == "theta":
+        fixed = jnp.asarray(data.H_stop)
+        target = jnp.asarray(data.theta_deg)
+        s = data.sigma_theta_deg
+        scale = jnp.asarray(s if s is not None else np.ones(len(data)))
+    else:
+        fixed = jnp.deg2rad(jnp.asarray(data.theta_deg))
+        target = jnp.log(jnp.asarray(data.H_stop))
+        s = data.sigma_H
+        scale = jnp.asarray(s / data.H_stop if s is not None else np.ones(len(data)))
+    absolute_sigma = s is not None
+
+    us, ok, _ = _solve_all(fixed, base, options, mode)
+    if mode == "theta" and not ok.all():
+        i = int(np.argmin(ok))
+        raise RuntimeError(
+            f"fit: theta_stop failed at the starting parameters for H_stop = {data.H_stop[i]:g}"
+        )
+    if not ok.any():
+        raise RuntimeError("fit: the starting model has a finite H_stop at no data angle")
+    weight = jnp.asarray(ok, dtype=float)  # "H": points with H_stop = inf carry no weight
+
+    z = jnp.stack([_TRANSFORMS[n][0](getattr(base, n)) for n in free])
+    opt_state = _strong(optimizer.init(z))
+    args = (fixed, target, scale, weight, base, free, optimizer, options, mode)
+    history, converged, message, small = [], False, f"max_steps = {max_steps} reached", 0
+    compile_time = None
+    step = 0
+    for step in range(1, max_steps + 1):
+        out = _step(z, opt_state, us, *args)
+        if compile_time is None:
+            jax.block_until_ready(out)
+            compile_time = time.perf_counter() - t_start
+        if not bool(out[5]):  # continuation failed somewhere: re-solve every fold here
+            us = _solve_all(fixed, _unpack(z, base, free), options, mode)[0]
+            out = _step(z, opt_state, us, *args)
+            if not bool(out[5]):
+                message = f"step {step}: the fold of a data point was lost"
+                break
+        z, opt_state, us = out[0], _strong(out[1]), out[2]
+        loss, gnorm = float(out[3]), float(out[4])
+        history.append(loss)
+        report(step, loss, gnorm)
+        if gnorm < gtol or loss < 1e-24:
+            converged = True
+            message = f"gradient norm {gnorm:.1e} < gtol" if gnorm < gtol else "loss < 1e-24"
+            break
+        if len(history) > 1:
+            small = small + 1 if abs(history[-2] - loss) <= ftol * max(loss, 1e-300) else 0
+            if small >= 3:
+                converged, message = True, "relative loss change below ftol for 3 steps"
+                break
+    params = _unpack(z, base, free)
+
+    # the bracketing solve at the answer: are the tracked folds still the stable branch's?
+    us_full, ok_full, (theta_c_deg, theta_c_err) = _solve_all(fixed, params, options, mode)
+    switched = ok_full & (np.max(np.abs(np.asarray(us_full - us)), axis=1) > 1e-6)
+    if switched.any():
+        us, converged = us_full, False
+        message += (
+            f"; at {int(switched.sum())} point(s) the stable branch's fold is not the one "
+            "tracked from the start"
+        )
+    # residuals and their Jacobian at the answer (the step's; its update is discarded)
+    out = _step(z, opt_state, us, *args)
+    all_ok, r = bool(out[5]), np.asarray(out[6])
+    J = np.asarray(out[7]) / np.asarray(_dphys_dz(z, free))[None, :]  # d r / d param
+    phys = np.array([float(getattr(params, n)) for n in free])
+    n_used = int(np.sum(np.asarray(weight) > 0))
+    chi2 = float(np.sum(r**2))
+    dof = n_used - len(free)
+    s2 = 1.0 if absolute_sigma else (chi2 / dof if dof > 0 else np.nan)
+    cov = np.linalg.pinv(J.T @ J) * s2
+    sd = np.sqrt(np.abs(np.diag(cov)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = cov / np.outer(sd, sd)
+    J_rel = J * phys[None, :]
+    eigval, eigvec = np.linalg.eigh(J_rel.T @ J_rel)
+
+    model = np.asarray(us)[:, 1]
+    if mode == "theta":
+        model = np.rad2deg(model)
+        resid = model - data.theta_deg
+    else:
+        model = np.where(np.asarray(weight) > 0, np.exp(model), np.inf)
+        resid = np.where(np.isfinite(model), np.log(model) - np.log(data.H_stop), np.nan)
+    unreachable = data.theta_deg <= theta_c_deg
+    if mode == "H":
+        unreachable = unreachable | ~np.isfinite(model)
+    return FitResult(
+        params=params,
+        free=free,
+        residual=residual,
+        loss_history=np.asarray(history),
+        stderr={n: float(v) for n, v in zip(free, sd)},
+        correlation=correlation,
+        gn_eigenvalues=eigval,
+        gn_eigenvectors=eigvec,
+        residuals=resid,
+        model=model,
+        unreachable=unreachable,
+        converged=bool(converged and all_ok),
+        message=message,
+        n_steps=step,
+        wall_time=time.perf_counter() - t_start,
+        compile_time=float(compile_time or 0.0),
+        misfit_rms=float(np.sqrt(np.nanmean(resid**2))),
+        chi2=chi2,
+        theta_c_deg=float(theta_c_deg),
+        theta_c_error_deg=float(theta_c_err),
+        theta_inf_deg=float(jnp.rad2deg(theta_inf_rad(params))),
+        data=data,
+    )
+
+
+def _progress_fn(progress):
+    if callable(progress):
+        return progress
+    if not progress:
+        return lambda *a: None
+
+    def report(step, loss, gnorm):
+        if step == 1 or step % 10 == 0:
+            sys.stderr.write(
+                f"[jaxchute fit] step {step:4d}  loss {loss:.6e}  |grad| {gnorm:.2e}\n"
+            )
+            sys.stderr.flush()
+
+    return report
