@@ -7,12 +7,19 @@ point raises a clear error otherwise).
 
 import importlib.metadata
 
+from ._data import HstopData as HstopData
+from ._data import load_hstop_csv as load_hstop_csv
+from ._fit import DEFAULT_OPTIMIZER as DEFAULT_OPTIMIZER
+from ._fit import FitResult as FitResult
+from ._fit import fit as fit
 from ._options import Options as Options
 from ._params import Params as Params
 from ._results import RESULTS as RESULTS
 from ._results import messages as result_messages  # noqa: F401
 from ._scan import PhaseDiagram as PhaseDiagram
 from ._scan import phase_diagram as phase_diagram
+from ._sensitivity import Sensitivity as Sensitivity
+from ._sensitivity import sensitivity as sensitivity
 from ._states import FlowingStates as FlowingStates
 from ._states import Profiles as Profiles
 from ._states import Solution as Solution

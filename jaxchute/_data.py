@@ -43,7 +43,7 @@ class HstopData:
                 if bad.any():
                     i = int(np.argmax(bad))
                     raise ValueError(
-                        f"HstopData {self.name!r}: {field}[{i}] = {s[i]!r} must be > 0"
+                        f"HstopData {self.name!r}: {field}[{i}] = {float(s[i])!r} must be > 0"
                     )
                 object.__setattr__(self, field, s)
 
@@ -55,16 +55,20 @@ def _check_values(name, theta, H, lines):
     where = (lambda i: f"line {lines[i]}") if lines is not None else (lambda i: f"row {i}")
     for i, (t, h) in enumerate(zip(theta, H)):
         if not (np.isfinite(t) and 0 < t < 90):
-            raise ValueError(f"{name}, {where(i)}: theta_deg = {t!r} is outside (0, 90) degrees")
+            raise ValueError(
+                f"{name}, {where(i)}: theta_deg = {float(t)!r} is outside (0, 90) degrees"
+            )
         if not (np.isfinite(h) and h > 0):
-            raise ValueError(f"{name}, {where(i)}: H_stop = {h!r} must be > 0 (grain diameters)")
+            raise ValueError(
+                f"{name}, {where(i)}: H_stop = {float(h)!r} must be > 0 (grain diameters)"
+            )
     seen = {}
     for i, (t, h) in enumerate(zip(theta, H)):
         key = (float(t), float(h))
         if key in seen:
             raise ValueError(
-                f"{name}, {where(i)}: duplicate row (theta_deg = {t!r}, H_stop = {h!r}), "
-                f"first at {where(seen[key])}"
+                f"{name}, {where(i)}: duplicate row (theta_deg = {float(t)!r}, "
+                f"H_stop = {float(h)!r}), first at {where(seen[key])}"
             )
         seen[key] = i
 
@@ -129,6 +133,6 @@ def load_hstop_csv(path) -> HstopData:
             bad = ~(np.isfinite(s) & (s > 0))
             if bad.any():
                 i = int(np.argmax(bad))
-                raise ValueError(f"{path}, line {lines[i]}: {col} = {s[i]!r} must be > 0")
+                raise ValueError(f"{path}, line {lines[i]}: {col} = {float(s[i])!r} must be > 0")
             sig[col] = s
     return HstopData(theta, H, sig.get("sigma_theta_deg"), sig.get("sigma_H"), name=name)

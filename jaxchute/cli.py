@@ -351,6 +351,98 @@ def cmd_phase_diagram(args):
     return 0
 
 
+def _sensitivity_outputs(jc, plot, params, thetas, out_dir, title):
+    sens = jc.sensitivity(thetas, params)
+    cols = {"theta_deg": thetas, "H_stop": np.asarray(sens.H_stop)}
+    for name, d in sens.derivative.items():
+        cols[f"dH_d{name}"] = d
+    for name, e in sens.elasticity.items():
+        cols[f"elasticity_{name}"] = e
+    _write_csv(os.path.join(out_dir, "sensitivity.csv"), cols)
+    plot.sensitivity_figure(sens, os.path.join(out_dir, "sensitivity.png"), title)
+    return sens
+
+
+def _free_list(text):
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def cmd_fit(args):
+    jc = _setup()
+    from jaxchute import plot
+
+    data = jc.load_hstop_csv(args.data)
+    params0 = _params_from(args, jc)
+    free = _free_list(args.free)
+    stem = os.path.splitext(os.path.basename(args.data))[0]
+    out_dir = args.out or os.path.join("fit_" + stem)
+    os.makedirs(out_dir, exist_ok=True)
+    _progress(
+        f"fitting {', '.join(free)} to {len(data)} points of {data.name} "
+        f"({args.residual} residual); compiling the solver first (about a minute, cached)..."
+    )
+    res = jc.fit(
+        data, params0, free, residual=args.residual, max_steps=args.max_steps, progress=True
+    )
+    _progress(f"{res.message}; {res.n_steps} steps in {res.wall_time:.1f} s")
+    lo = max(res.theta_inf_deg + 0.1, float(data.theta_deg.min()) - 0.5)
+    hi = float(data.theta_deg.max()) + 1.0
+    thetas = np.linspace(lo, hi, 64)
+    _progress("H_stop curves (start and fit) and sensitivities along them...")
+    curve = np.asarray(jc.hstop_curve(thetas, res.params, throw=False))
+    start = np.asarray(jc.hstop_curve(thetas, params0, throw=False))
+    summary = res.to_dict()
+    summary["data_file"] = args.data
+    summary["start"] = _values(params0)
+    with open(os.path.join(out_dir, "fit.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    _write_csv(
+        os.path.join(out_dir, "fit_curve.csv"),
+        {"theta_deg": thetas, "H_stop_fit": curve, "H_stop_start": start},
+    )
+    plot.fit_figure(res, thetas, curve, start, os.path.join(out_dir, "fit.png"))
+    plot.loss_figure(res.loss_history, os.path.join(out_dir, "loss.png"))
+    _sensitivity_outputs(
+        jc, plot, res.params, thetas, out_dir, f"sensitivity at the fit to {stem}"
+    )
+    print(f"{data.name}: {res.message}")
+    for n in free:
+        print(f"  {n:7s} = {float(getattr(res.params, n)):.6g} +- {res.stderr[n]:.2g}")
+    print(
+        f"  rms misfit = {res.misfit_rms:.4g} ({'deg' if args.residual == 'theta' else 'log H'})"
+    )
+    print(f"  theta_inf = {res.theta_inf_deg:.4f} deg, theta_c = {res.theta_c_deg:.4f} deg")
+    if res.unreachable.any():
+        bad = ", ".join(f"{t:g}" for t in data.theta_deg[res.unreachable])
+        print(f"  data at theta = {bad} deg lie at or below the fitted model's theta_c")
+    print(
+        "  Gauss-Newton eigenvalues (relative parameters): "
+        + np.array2string(res.gn_eigenvalues, precision=3)
+    )
+    print(f"wrote {out_dir}/fit.json, fit.png, loss.png, sensitivity.png")
+    return 0 if res.converged else 1
+
+
+def _values(params):
+    return {n: float(getattr(params, n)) for n in ("a", "b", "beta", "alpha0", "z0", "k")}
+
+
+def cmd_sensitivity(args):
+    jc = _setup()
+    from jaxchute import plot
+
+    params = _params_from(args, jc)
+    thetas = _parse_range(args.theta, "theta")
+    os.makedirs(args.out, exist_ok=True)
+    _progress(f"H_stop and its derivatives at {len(thetas)} angles...")
+    sens = _sensitivity_outputs(jc, plot, params, thetas, args.out, "sensitivity of H_stop")
+    for i, th in enumerate(thetas):
+        es = "  ".join(f"{n} {sens.elasticity[n][i]:+.3f}" for n in sens.elasticity)
+        print(f"  theta = {th:7.3f}  H_stop = {float(sens.H_stop[i]):.6g}  elasticities: {es}")
+    print(f"wrote {args.out}/sensitivity.csv, sensitivity.png")
+    return 0
+
+
 def build_parser():
     p = _Parser(
         prog="jaxchute",
@@ -370,6 +462,19 @@ def build_parser():
     d.add_argument("--out", default="phase", help="output directory (default: phase)")
     _add_params(d)
     d.set_defaults(func=cmd_phase_diagram)
+    f = sub.add_parser("fit", help="fit parameters to an H_stop(theta) CSV")
+    f.add_argument("data", help="CSV with columns theta_deg,H_stop[,sigma_theta_deg,sigma_H]")
+    f.add_argument("--free", default="a,b,beta,z0", help="parameters to fit (default a,b,beta,z0)")
+    f.add_argument("--residual", choices=("theta", "H"), default="theta")
+    f.add_argument("--max-steps", type=int, default=300)
+    f.add_argument("--out", help="output directory (default: fit_<data file stem>)")
+    _add_params(f)
+    f.set_defaults(func=cmd_fit)
+    v = sub.add_parser("sensitivity", help="dH_stop/dparam and elasticities along a curve")
+    v.add_argument("--theta", required=True, help="angles start:stop:step in degrees")
+    v.add_argument("--out", default="sensitivity", help="output directory")
+    _add_params(v)
+    v.set_defaults(func=cmd_sensitivity)
     r = sub.add_parser("reproduce", help="the paper's figures at its parameters")
     r.add_argument("--out", default="results", help="output directory (default: results)")
     r.set_defaults(func=cmd_reproduce)

@@ -152,3 +152,75 @@ def flow_rule_figure(rows, path):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def fit_figure(fit, curve_theta, curve_H, start_H, path):
+    """Data against the fitted H_stop(theta) curve (and the starting one), theta_inf and
+    theta_c of the fitted model marked; unreachable points drawn as open symbols."""
+    plt = _plt()
+    d = fit.data
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    for a, logy in zip(ax, (False, True)):
+        reach = ~np.asarray(fit.unreachable)
+        a.plot(d.theta_deg[reach], d.H_stop[reach], "ko", label=f"data: {d.name}")
+        if (~reach).any():
+            a.plot(
+                d.theta_deg[~reach],
+                d.H_stop[~reach],
+                "o",
+                mfc="none",
+                mec="r",
+                label="below the model's theta_c",
+            )
+        a.plot(curve_theta, start_H, ":", color="gray", label="start")
+        a.plot(curve_theta, curve_H, "-", color="C0", label="fit")
+        a.axvline(fit.theta_inf_deg, color="C3", ls="--", lw=1, label="theta_inf (fit)")
+        if np.isfinite(fit.theta_c_deg):
+            a.axvline(fit.theta_c_deg, color="C2", ls="-.", lw=1, label="theta_c (fit)")
+        a.set_xlabel("theta (deg)")
+        a.set_ylabel("H_stop (grain diameters)")
+        if logy:
+            a.set_yscale("log")
+        a.grid(alpha=0.3)
+    top = max(float(np.nanmax(d.H_stop)) * 1.5, 5.0)
+    ax[0].set_ylim(0, top)
+    ax[0].legend(fontsize=8)
+    free = ", ".join(f"{n} = {float(getattr(fit.params, n)):.4g}" for n in fit.free)
+    fig.suptitle(f"fit ({fit.residual} residual): {free}; rms misfit {fit.misfit_rms:.3g}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def loss_figure(history, path):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.semilogy(np.arange(1, len(history) + 1), history)
+    ax.set_xlabel("optimiser step")
+    ax.set_ylabel("loss (mean squared weighted residual)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def sensitivity_figure(sens, path, title=""):
+    """Elasticities (param/H_stop) dH_stop/dparam and H_stop along the curve."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    th = np.asarray(sens.theta_deg)
+    for name, e in sens.elasticity.items():
+        ax[0].plot(th, e, label=name)
+    ax[0].axhline(0, color="k", lw=0.5)
+    ax[0].set_xlabel("theta (deg)")
+    ax[0].set_ylabel("elasticity (p/H_stop) dH_stop/dp")
+    ax[0].legend(fontsize=8)
+    ax[0].grid(alpha=0.3)
+    ax[1].semilogy(th, np.asarray(sens.H_stop))
+    ax[1].set_xlabel("theta (deg)")
+    ax[1].set_ylabel("H_stop (grain diameters)")
+    ax[1].grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

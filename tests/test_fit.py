@@ -1,0 +1,158 @@
+"""Calibration: the CSV loader, synthetic parameter recovery, gradients, sensitivities."""
+
+import os
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxchute as jc
+from jaxchute import _fit
+from jaxchute._options import Options
+
+DATA = os.path.join(os.path.dirname(__file__), "data")
+FITS = os.path.join(os.path.dirname(__file__), "..", "fits")
+TRUTH = jc.Params(a=1.5, b=0.09, beta=1.8, alpha0=0.05, z0=0.8)  # as fits/make_datasets.py
+FREE = ("a", "b", "beta", "z0")
+
+
+@pytest.mark.parametrize(
+    "name, message",
+    [
+        ("missing_column.csv", r"missing_column\.csv, line 1: missing column 'H_stop'"),
+        ("non_numeric.csv", r"non_numeric\.csv, line 3: H_stop = 'abc' is not a number"),
+        ("empty_cell.csv", r"empty_cell\.csv, line 3: H_stop = '' is not a number"),
+        ("angle_out_of_range.csv", r"line 3: theta_deg = 95\.0 is outside \(0, 90\)"),
+        ("negative_H.csv", r"negative_H\.csv, line 3: H_stop = -1\.0 must be > 0"),
+        ("duplicate_row.csv", r"line 4: duplicate row .* first at line 2"),
+        ("no_rows.csv", r"no_rows\.csv: no data rows"),
+        ("unknown_column.csv", r"line 1: unknown column 'weight'"),
+        ("short_row.csv", r"short_row\.csv, line 3: 1 cells, expected 2"),
+        ("zero_sigma.csv", r"line 3: sigma_theta_deg = 0\.0 must be > 0"),
+        ("does_not_exist.csv", r"does_not_exist\.csv: cannot read"),
+    ],
+)
+def test_malformed_files_raise_their_error(name, message):
+    with pytest.raises(ValueError, match=message):
+        jc.load_hstop_csv(os.path.join(DATA, name))
+
+
+def test_valid_file_loads_every_row():
+    d = jc.load_hstop_csv(os.path.join(DATA, "valid.csv"))
+    np.testing.assert_array_equal(d.theta_deg, [22.0, 25.0])
+    np.testing.assert_array_equal(d.H_stop, [10.5, 4.1])
+    np.testing.assert_array_equal(d.sigma_H, [0.5, 0.2])
+    assert d.sigma_theta_deg is None
+
+
+def test_shipped_datasets_load():
+    for name in ("forterre_pouliquen_2003_glass", "pouliquen_forterre_2002_glass"):
+        d = jc.load_hstop_csv(os.path.join(FITS, name + ".csv"))
+        assert len(d) >= 10 and np.all(np.diff(d.theta_deg) != 0)
+    # the sampled published law, recomputed here
+    d = jc.load_hstop_csv(os.path.join(FITS, "forterre_pouliquen_2003_glass.csv"))
+    t, z1, z2 = (
+        np.tan(np.deg2rad(d.theta_deg)),
+        np.tan(np.deg2rad(20.9)),
+        np.tan(np.deg2rad(32.76)),
+    )
+    np.testing.assert_allclose(d.H_stop, 1.65 * (z2 - t) / (t - z1), rtol=1e-9)
+
+
+def test_bad_fit_arguments():
+    d = jc.HstopData([22.0, 25.0], [10.0, 4.0])
+    with pytest.raises(ValueError, match="'k', which cannot be fitted"):
+        jc.fit(d, free=("a", "k"))
+    with pytest.raises(ValueError, match="repeats a name"):
+        jc.fit(d, free=("a", "a"))
+    with pytest.raises(ValueError, match="`residual` must be 'theta' or 'H', got 'h'"):
+        jc.fit(d, residual="h")
+    with pytest.raises(ValueError, match="Params.beta = 1.0 is at its bound"):
+        jc.fit(d, jc.Params(beta=1.0))
+    with pytest.raises(ValueError, match="H_stop = 0.0 must be > 0"):
+        jc.HstopData([22.0], [0.0])
+
+
+@pytest.fixture(scope="session")
+def synthetic_exact():
+    """Noise-free theta_stop at TRUTH, at the H of the shipped synthetic dataset."""
+    H = jc.load_hstop_csv(os.path.join(FITS, "synthetic_jaxchute.csv")).H_stop
+    u, ok, _ = _fit._solve_all(jnp.asarray(H), TRUTH, Options(), "theta")
+    assert ok.all()
+    return jc.HstopData(np.rad2deg(np.asarray(u[:, 1])), H, name="exact")
+
+
+@pytest.fixture(scope="session")
+def exact_fit(synthetic_exact):
+    return jc.fit(synthetic_exact, jc.Params(), FREE)
+
+
+def test_synthetic_recovery_noise_free(exact_fit):
+    r = exact_fit
+    assert r.converged, r.message
+    for n in FREE:
+        np.testing.assert_allclose(
+            float(getattr(r.params, n)), float(getattr(TRUTH, n)), rtol=1e-3
+        )
+    assert r.misfit_rms < 1e-6
+    # frozen parameters did not move at all
+    assert float(r.params.alpha0) == 0.05 and float(r.params.k) == 1.0
+    assert r.params.momentum == "consistent"
+    assert not r.unreachable.any() and r.theta_c_deg > r.theta_inf_deg
+    # the Gauss-Newton matrix is symmetric positive definite; eigenvectors orthonormal
+    assert np.all(r.gn_eigenvalues > 0)
+    np.testing.assert_allclose(r.gn_eigenvectors.T @ r.gn_eigenvectors, np.eye(4), atol=1e-10)
+    np.testing.assert_allclose(np.diag(r.correlation), 1.0)
+
+
+def test_noisy_fit_truth_within_three_standard_errors(exact_fit):
+    r = jc.fit(os.path.join(FITS, "synthetic_jaxchute.csv"), jc.Params(), FREE)
+    assert r.converged, r.message
+    for n in FREE:
+        err = abs(float(getattr(r.params, n)) - float(getattr(TRUTH, n)))
+        assert err < 3 * r.stderr[n], (n, err, r.stderr[n])
+    # chi2 per degree of freedom of a correct noise model is about 1
+    assert 0.05 < r.chi2 / (len(r.data) - 4) < 4.0
+
+
+def test_loss_gradient_matches_finite_differences(synthetic_exact):
+    """The step's gradient 2 J^T r / n (forward-mode IFT) against central differences."""
+    d = synthetic_exact
+    base = jc.Params()
+    opt = _fit._wrapped(None)
+    fixed, target = jnp.asarray(d.H_stop), jnp.asarray(d.theta_deg)
+    ones = jnp.ones(len(d))
+    us, ok, _ = _fit._solve_all(fixed, base, Options(), "theta")
+    z = jnp.stack([_fit._TRANSFORMS[n][0](getattr(base, n)) for n in FREE])
+    state = _fit._strong(opt.init(z))
+    args = (fixed, target, ones, ones, base, FREE, opt, Options(), "theta")
+
+    def at(z):
+        return _fit._step(z, state, us, *args)
+
+    out = at(z)
+    grad = np.asarray(2.0 * out[7].T @ out[6] / len(d))
+    h = 1e-5
+    for i in range(4):
+        e = jnp.zeros(4).at[i].set(h)
+        fd = (float(at(z + e)[3]) - float(at(z - e)[3])) / (2 * h)
+        np.testing.assert_allclose(grad[i], fd, rtol=1e-5, atol=1e-8 * np.abs(grad).max())
+
+
+def test_sensitivity_matches_finite_differences(paper):
+    th = np.array([22.0, 25.0, 28.0])
+    s = jc.sensitivity(th, paper)
+    H = np.asarray(s.H_stop)
+    for name in ("b", "z0"):
+        v = float(getattr(paper, name))
+        h = 1e-5 * v
+        plus = jc.hstop_curve(th, jc.Params(**{**_values(paper), name: v + h}))
+        minus = jc.hstop_curve(th, jc.Params(**{**_values(paper), name: v - h}))
+        fd = (np.asarray(plus) - np.asarray(minus)) / (2 * h)
+        np.testing.assert_allclose(s.derivative[name], fd, rtol=1e-5)
+        np.testing.assert_allclose(s.elasticity[name], v * fd / H, rtol=1e-5)
+    assert np.all(s.derivative["theta_deg"] < 0)
+
+
+def _values(p):
+    return {n: float(getattr(p, n)) for n in ("a", "b", "beta", "alpha0", "z0", "k")}
