@@ -63,8 +63,10 @@ class FitResult:
     - `unreachable`: data points at or below the fitted model's thick-layer limit theta_c,
       which no layer of the model matches (reported, not dropped; with `residual="H"` those
       with an infinite model H_stop carry no weight).
-    - `converged`, `message`, `n_steps`, `wall_time` (s, including compilation),
-      `compile_time` (s, the first step and the initial solve), `misfit_rms` (of `residuals`),
+    - `converged`, `message`, `n_steps`, `n_restarts` (optimiser state restarts after a
+      stall), `n_repairs` (bracketing re-solves after a failed continuation), `wall_time`
+      (s, including compilation), `compile_time` (s, the first step and the initial solve),
+      `misfit_rms` (of `residuals`),
       `chi2`, `theta_c_deg`, `theta_c_error_deg`, `theta_inf_deg` of the fitted model.
     """
 
@@ -82,6 +84,8 @@ class FitResult:
     converged: bool
     message: str
     n_steps: int
+    n_restarts: int
+    n_repairs: int
     wall_time: float
     compile_time: float
     misfit_rms: float
@@ -115,6 +119,8 @@ class FitResult:
             "converged": self.converged,
             "message": self.message,
             "n_steps": self.n_steps,
+            "n_restarts": self.n_restarts,
+            "n_repairs": self.n_repairs,
             "wall_time_s": self.wall_time,
             "compile_time_s": self.compile_time,
             "loss_history": np.asarray(self.loss_history).tolist(),
@@ -192,20 +198,20 @@ def _step(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer
     at z, the loss, gradient norm, whether every fold was tracked, r and J at z."""
     n = jnp.sum(weight > 0)
 
-    def residuals(z):
+    def residuals_at(z):
         u, ok = _tracked(_unpack(z, base, names), us, fixed, options, mode)
         r, all_ok = _weighted(u, ok, target, scale, weight, mode)
         return r, (r, jax.lax.stop_gradient(u), all_ok)
 
-    def value_fn(z):
-        r, (_, _, all_ok) = residuals(z)
+    def value_fn(z, residuals=None, jacobian=None):  # extra args of the GN direction
+        r, (_, _, all_ok) = residuals_at(z)
         return jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
 
-    J, (r, u, all_ok) = jax.jacfwd(residuals, has_aux=True)(z)
+    J, (r, u, all_ok) = jax.jacfwd(residuals_at, has_aux=True)(z)
     loss = jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
     grad = 2.0 * (J.T @ r) / n
     updates, opt_state = optimizer.update(
-        grad, opt_state, z, value=loss, grad=grad, value_fn=value_fn
+        grad, opt_state, z, value=loss, grad=grad, value_fn=value_fn, residuals=r, jacobian=J
     )
     z_new = optax.apply_updates(z, updates)
     return z_new, opt_state, u, loss, optax.tree.norm(grad), all_ok, r, J
@@ -218,10 +224,32 @@ def _full(fixed, params, options, mode):
     return jax.lax.stop_gradient(u), ok
 
 
-# L-BFGS with a backtracking (Armijo) line search: one value per accepted step in the common
-# case. (The default zoom line search evaluates values and gradients several times a step.)
-DEFAULT_OPTIMIZER = optax.lbfgs(
-    linesearch=optax.scale_by_backtracking_linesearch(max_backtracking_steps=20)
+def gauss_newton(damping: float = 1e-12) -> optax.GradientTransformationExtraArgs:
+    """An optax transformation giving the Gauss-Newton direction of a least-squares loss,
+    d = -(J^T J + damping s_max^2)^-1 J^T r, computed by SVD of J from the `residuals` r and
+    `jacobian` J passed as extra arguments to `update` (as `jaxchute.fit` does). Chain it
+    with a line search. `damping` is relative to the largest singular value squared and
+    regularises directions the data do not constrain."""
+
+    def init(params):
+        return optax.EmptyState()
+
+    def update(updates, state, params=None, *, residuals, jacobian, **extra):
+        U, s, Vt = jnp.linalg.svd(jacobian, full_matrices=False)
+        filt = s / (s**2 + damping * s[0] ** 2)
+        return -(Vt.T @ (filt * (U.T @ residuals))), state
+
+    return optax.GradientTransformationExtraArgs(init, update)
+
+
+# Gauss-Newton directions (the residuals' Jacobian comes with every step for free: the
+# step computes it by forward mode to form the gradient) with an Armijo backtracking line
+# search. L-BFGS (`optax.lbfgs()`) or first-order methods can be passed instead.
+DEFAULT_OPTIMIZER = optax.chain(
+    gauss_newton(),
+    optax.scale_by_backtracking_linesearch(
+        max_backtracking_steps=30, decrease_factor=0.5, max_learning_rate=1.0
+    ),
 )
 _WRAPPED = {}
 
@@ -301,7 +329,7 @@ def fit(
     residual: str = "theta",
     optimizer=None,
     max_steps: int = 300,
-    gtol: float = 1e-9,
+    gtol: float = 1e-8,
     ftol: float = 1e-10,
     options: Options = Options(),
     progress=False,
@@ -318,13 +346,17 @@ def fit(
     - `residual`: `"theta"` (default), theta_stop(H_i) - theta_i in degrees divided by
       `sigma_theta_deg` (1 if absent); or `"H"`, log H_stop(theta_i) - log H_i divided by
       sigma_H/H_i (1 if absent).
-    - `optimizer`: an optax transformation of the unconstrained variables. Default
-      `DEFAULT_OPTIMIZER`, `optax.lbfgs` with a backtracking line search, suited to a
-      smooth least-squares misfit of a few parameters; first-order ones such as
-      `optax.adam(1e-2)` work too.
-    - `max_steps`, `gtol`, `ftol`: stop after `max_steps` steps, or when the gradient norm
-      (unconstrained variables) falls below `gtol`, or when the loss changes by less than
-      `ftol` relative over three consecutive steps, or when the loss is below 1e-24.
+    - `optimizer`: an optax transformation of the unconstrained variables. Its `update`
+      receives `value`, `grad`, `value_fn`, `residuals` and `jacobian` as extra arguments.
+      Default `DEFAULT_OPTIMIZER`: Gauss-Newton directions (`gauss_newton`) with an Armijo
+      backtracking line search, suited to a least-squares misfit of a few parameters.
+      `optax.lbfgs()` or first-order ones such as `optax.adam(1e-2)` work too (slower in
+      the long valleys that poorly constrained combinations make).
+    - `max_steps`, `gtol`, `ftol`: converged when the gradient norm (unconstrained
+      variables) falls below `gtol` times its initial value, or the loss below 1e-24. When the
+      loss changes by less than `ftol` (relative) for three steps with a larger gradient, the
+      optimiser's state is restarted (at most 5 times); a stall after that stops the fit,
+      converged only if the gradient fell by 1e3 gtol. Otherwise it stops after `max_steps`.
     - `progress`: True to print a line every 10 steps to stderr, or a callable
       `progress(step, loss, grad_norm)`.
 
@@ -369,9 +401,8 @@ def fit(
     z = jnp.stack([_TRANSFORMS[n][0](getattr(base, n)) for n in free])
     opt_state = _strong(optimizer.init(z))
     args = (fixed, target, scale, weight, base, free, optimizer, options, mode)
-    history, converged, message, small = [], False, f"max_steps = {max_steps} reached", 0
-    compile_time = None
-    step = 0
+    history, converged, message = [], False, f"max_steps = {max_steps} reached"
+    compile_time, g0, small, resets, last_reset, step, repairs = None, None, 0, 0, 0, 0, 0
     for step in range(1, max_steps + 1):
         out = _step(z, opt_state, us, *args)
         if compile_time is None:
@@ -380,35 +411,53 @@ def fit(
         if not bool(out[5]):  # continuation failed somewhere: re-solve every fold here
             us = _solve_all(fixed, _unpack(z, base, free), options, mode)[0]
             out = _step(z, opt_state, us, *args)
+            repairs += 1
             if not bool(out[5]):
                 message = f"step {step}: the fold of a data point was lost"
                 break
         z, opt_state, us = out[0], _strong(out[1]), out[2]
         loss, gnorm = float(out[3]), float(out[4])
+        g0 = gnorm if g0 is None else g0
         history.append(loss)
         report(step, loss, gnorm)
-        if gnorm < gtol or loss < 1e-24:
+        if gnorm <= gtol * max(g0, 1.0) or loss < 1e-24:
             converged = True
-            message = f"gradient norm {gnorm:.1e} < gtol" if gnorm < gtol else "loss < 1e-24"
+            message = (
+                f"gradient norm {gnorm:.1e} <= gtol x initial"
+                if loss >= 1e-24
+                else ("loss < 1e-24")
+            )
             break
         if len(history) > 1:
             small = small + 1 if abs(history[-2] - loss) <= ftol * max(loss, 1e-300) else 0
-            if small >= 3:
-                converged, message = True, "relative loss change below ftol for 3 steps"
-                break
+        if small >= 3:
+            # The loss stopped moving but the gradient is not small: the line search is
+            # failing (curvature pairs spoilt by a jump). Restart the optimiser's memory.
+            if resets < 5 and step - last_reset > 3:
+                opt_state = _strong(optimizer.init(z))
+                resets, last_reset, small = resets + 1, step, 0
+                continue
+            converged = gnorm <= 1e3 * gtol * max(g0, 1.0)
+            message = (
+                f"loss stationary to ftol for 3 steps, gradient norm {gnorm:.1e}"
+                f" ({g0:.1e} at the start; {resets} optimiser restart(s))"
+            )
+            break
     params = _unpack(z, base, free)
 
-    # the bracketing solve at the answer: are the tracked folds still the stable branch's?
+    # the folds at the answer, tracked, and the bracketing solve there: are the tracked
+    # folds still the stable branch's? (residuals and Jacobian from the step at z; its
+    # update is discarded)
+    out = _step(z, opt_state, us, *args)
     us_full, ok_full, (theta_c_deg, theta_c_err) = _solve_all(fixed, params, options, mode)
-    switched = ok_full & (np.max(np.abs(np.asarray(us_full - us)), axis=1) > 1e-6)
-    if switched.any():
-        us, converged = us_full, False
+    switched = ok_full & (np.max(np.abs(np.asarray(us_full - out[2])), axis=1) > 1e-7)
+    if switched.any() or not bool(out[5]):
+        out = _step(z, opt_state, us_full, *args)
+        converged = False
         message += (
             f"; at {int(switched.sum())} point(s) the stable branch's fold is not the one "
             "tracked from the start"
         )
-    # residuals and their Jacobian at the answer (the step's; its update is discarded)
-    out = _step(z, opt_state, us, *args)
     all_ok, r = bool(out[5]), np.asarray(out[6])
     J = np.asarray(out[7]) / np.asarray(_dphys_dz(z, free))[None, :]  # d r / d param
     phys = np.array([float(getattr(params, n)) for n in free])
@@ -448,6 +497,8 @@ def fit(
         converged=bool(converged and all_ok),
         message=message,
         n_steps=step,
+        n_restarts=resets,
+        n_repairs=repairs,
         wall_time=time.perf_counter() - t_start,
         compile_time=float(compile_time or 0.0),
         misfit_rms=float(np.sqrt(np.nanmean(resid**2))),
