@@ -16,6 +16,7 @@ import dataclasses
 import functools as ft
 import sys
 import time
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -39,7 +40,7 @@ _TRANSFORMS = {
     "alpha0": (lambda v: jnp.log(v / (1.0 - v)), jax.nn.sigmoid),
 }
 FITTABLE = tuple(_TRANSFORMS)
-_TRACK_ITERS = 8
+_TRACK_ITERS = 14
 # thicknesses at which theta_stop is solved for the thick-layer limit theta_c (as jc.theta_c)
 _THETA_C_H = (20.0, 30.0, 45.0, 60.0, 80.0)
 
@@ -60,8 +61,9 @@ class FitResult:
       parameter changes the data hardly constrain.
     - `residuals`: model - data, in degrees (`residual="theta"`) or in log H (`"H"`).
     - `model`: theta_stop(H_i) in degrees, or H_stop(theta_i).
-    - `unreachable`: data points at or below the fitted model's thick-layer limit theta_c,
-      which no layer of the model matches (reported, not dropped; with `residual="H"` those
+    - `unreachable`: data points at or below the fitted model's thick-layer limit theta_c
+      (theta_inf where theta_c could not be computed: `theta_c_deg` NaN), which no layer
+      of the model matches (reported, not dropped; with `residual="H"` those
       with an infinite model H_stop carry no weight).
     - `converged`, `message`, `n_steps`, `n_restarts` (optimiser state restarts after a
       stall), `n_repairs` (bracketing re-solves after a failed continuation), `wall_time`
@@ -152,7 +154,7 @@ def _track_newton(u0, fixed, params, options, mode):
         g, J = G(u), jax.jacfwd(G)(u)
         step = jnp.linalg.solve(J, g)
         size = jnp.max(jnp.abs(step) / scale)
-        bad = ~jnp.isfinite(size) | (size > 0.3) | ((k > 0) & (size > 0.5 * prev) & (size > 1e-9))
+        bad = ~jnp.isfinite(size) | (size > 1.0) | ((k > 1) & (size > 0.9 * prev) & (size > 1e-9))
         done = size < 1e-11
         return k + 1, jnp.where(bad, u, u - step), done, bad, size, J
 
@@ -224,33 +226,59 @@ def _full(fixed, params, options, mode):
     return jax.lax.stop_gradient(u), ok
 
 
-def gauss_newton(damping: float = 1e-12) -> optax.GradientTransformationExtraArgs:
-    """An optax transformation giving the Gauss-Newton direction of a least-squares loss,
-    d = -(J^T J + damping s_max^2)^-1 J^T r, computed by SVD of J from the `residuals` r and
-    `jacobian` J passed as extra arguments to `update` (as `jaxchute.fit` does). Chain it
-    with a line search. `damping` is relative to the largest singular value squared and
-    regularises directions the data do not constrain."""
+class _LMState(NamedTuple):
+    damping: jax.Array
+    trials: jax.Array  # value evaluations of the last update (diagnostic)
+
+
+def levenberg_marquardt(
+    damping0: float = 1e-3, increase: float = 10.0, decrease: float = 0.3, max_trials: int = 16
+) -> optax.GradientTransformationExtraArgs:
+    """Levenberg-Marquardt as an optax transformation of a least-squares loss.
+
+    `update` needs the extra arguments `residuals` r, `jacobian` J (d r/d params), `value`
+    (the loss at params) and `value_fn`. The step d solves (J^T J + lambda diag(J^T J)) d =
+    -J^T r (Marquardt's scaling: invariant to the parameters' units); it is accepted when
+    `value_fn(params + d)` is below `value`, else lambda grows by `increase` and d is
+    recomputed, at most `max_trials` times (no step if none is accepted). After an
+    accepted step lambda shrinks by `decrease`. Steps that would leave the domain where the
+    loss is defined (`value_fn` = inf) are rejected like any other."""
 
     def init(params):
-        return optax.EmptyState()
+        return _LMState(jnp.asarray(damping0), jnp.asarray(0))
 
-    def update(updates, state, params=None, *, residuals, jacobian, **extra):
-        U, s, Vt = jnp.linalg.svd(jacobian, full_matrices=False)
-        filt = s / (s**2 + damping * s[0] ** 2)
-        return -(Vt.T @ (filt * (U.T @ residuals))), state
+    def update(updates, state, params=None, *, residuals, jacobian, value, value_fn, **extra):
+        A = jacobian.T @ jacobian
+        g = jacobian.T @ residuals
+        diag = jnp.maximum(jnp.diag(A), 1e-300)
+
+        def direction(lam):
+            return -jnp.linalg.solve(A + lam * jnp.diag(diag), g)
+
+        def cond(c):
+            lam, k, accepted, _ = c
+            return ~accepted & (k < max_trials)
+
+        def body(c):
+            lam, k, _, _ = c
+            d = direction(lam)
+            v = value_fn(params + d)
+            accepted = jnp.isfinite(v) & (v < value)
+            return jnp.where(accepted, lam, lam * increase), k + 1, accepted, d
+
+        lam, k, accepted, d = jax.lax.while_loop(
+            cond, body, (state.damping, 0, jnp.asarray(False), jnp.zeros_like(g))
+        )
+        lam = jnp.where(accepted, jnp.maximum(lam * decrease, 1e-12), lam)
+        return jnp.where(accepted, d, 0.0), _LMState(lam, k)
 
     return optax.GradientTransformationExtraArgs(init, update)
 
 
-# Gauss-Newton directions (the residuals' Jacobian comes with every step for free: the
-# step computes it by forward mode to form the gradient) with an Armijo backtracking line
-# search. L-BFGS (`optax.lbfgs()`) or first-order methods can be passed instead.
-DEFAULT_OPTIMIZER = optax.chain(
-    gauss_newton(),
-    optax.scale_by_backtracking_linesearch(
-        max_backtracking_steps=30, decrease_factor=0.5, max_learning_rate=1.0
-    ),
-)
+# Levenberg-Marquardt: the residuals' Jacobian comes with every step for free (the step
+# computes it by forward mode to form the gradient). `optax.lbfgs()` or first-order
+# methods can be passed instead.
+DEFAULT_OPTIMIZER = levenberg_marquardt()
 _WRAPPED = {}
 
 
@@ -348,8 +376,8 @@ def fit(
       sigma_H/H_i (1 if absent).
     - `optimizer`: an optax transformation of the unconstrained variables. Its `update`
       receives `value`, `grad`, `value_fn`, `residuals` and `jacobian` as extra arguments.
-      Default `DEFAULT_OPTIMIZER`: Gauss-Newton directions (`gauss_newton`) with an Armijo
-      backtracking line search, suited to a least-squares misfit of a few parameters.
+      Default `DEFAULT_OPTIMIZER`: `levenberg_marquardt()`, suited to a least-squares
+      misfit of a few parameters.
       `optax.lbfgs()` or first-order ones such as `optax.adam(1e-2)` work too (slower in
       the long valleys that poorly constrained combinations make).
     - `max_steps`, `gtol`, `ftol`: converged when the gradient norm (unconstrained
@@ -479,7 +507,10 @@ def fit(
     else:
         model = np.where(np.asarray(weight) > 0, np.exp(model), np.inf)
         resid = np.where(np.isfinite(model), np.log(model) - np.log(data.H_stop), np.nan)
-    unreachable = data.theta_deg <= theta_c_deg
+    # theta_c when it was computed, else the bulk bound theta_inf <= theta_c
+    theta_inf_deg = float(jnp.rad2deg(theta_inf_rad(params)))
+    limit = theta_c_deg if np.isfinite(theta_c_deg) else theta_inf_deg
+    unreachable = data.theta_deg <= limit
     if mode == "H":
         unreachable = unreachable | ~np.isfinite(model)
     return FitResult(
@@ -505,7 +536,7 @@ def fit(
         chi2=chi2,
         theta_c_deg=float(theta_c_deg),
         theta_c_error_deg=float(theta_c_err),
-        theta_inf_deg=float(jnp.rad2deg(theta_inf_rad(params))),
+        theta_inf_deg=theta_inf_deg,
         data=data,
     )
 

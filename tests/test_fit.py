@@ -156,3 +156,16 @@ def test_sensitivity_matches_finite_differences(paper):
 
 def _values(p):
     return {n: float(getattr(p, n)) for n in ("a", "b", "beta", "alpha0", "z0", "k")}
+
+
+@pytest.mark.slow
+def test_synthetic_recovery_with_thickness_residual(synthetic_exact):
+    """The H residual (log H_stop(theta_i) - log H_i) recovers the truth too (slow: it
+    compiles the fold solve in (tH, H) at fixed angle; run with `pytest -m slow`)."""
+    r = jc.fit(synthetic_exact, jc.Params(), FREE, residual="H")
+    assert r.converged, r.message
+    for n in FREE:
+        np.testing.assert_allclose(
+            float(getattr(r.params, n)), float(getattr(TRUTH, n)), rtol=1e-3
+        )
+    np.testing.assert_allclose(r.model, synthetic_exact.H_stop, rtol=1e-6)
