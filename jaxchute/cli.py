@@ -411,10 +411,14 @@ def cmd_fit(args):
     print(
         f"  rms misfit = {res.misfit_rms:.4g} ({'deg' if args.residual == 'theta' else 'log H'})"
     )
-    print(f"  theta_inf = {res.theta_inf_deg:.4f} deg, theta_c = {res.theta_c_deg:.4f} deg")
+    print(
+        f"  theta_inf = {res.theta_inf_deg:.4f} deg, theta_c = {res.theta_c_deg:.4f} "
+        f"+- {res.theta_c_error_deg:.2g} deg"
+    )
     if res.unreachable.any():
         bad = ", ".join(f"{t:g}" for t in data.theta_deg[res.unreachable])
-        print(f"  data at theta = {bad} deg lie at or below the fitted model's theta_c")
+        lim = "theta_c" if np.isfinite(res.theta_c_deg) else "theta_inf (theta_c not computed)"
+        print(f"  data at theta = {bad} deg lie at or below the fitted model's {lim}")
     print(
         "  Gauss-Newton eigenvalues (relative parameters): "
         + np.array2string(res.gn_eigenvalues, precision=3)

@@ -170,7 +170,7 @@ def fit_figure(fit, curve_theta, curve_H, start_H, path):
                 "o",
                 mfc="none",
                 mec="r",
-                label="below the model's theta_c",
+                label="at/below the fitted model's limit",
             )
         a.plot(curve_theta, start_H, ":", color="gray", label="start")
         a.plot(curve_theta, curve_H, "-", color="C0", label="fit")
