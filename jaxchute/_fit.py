@@ -373,7 +373,9 @@ def fit(
       variables that keep every step in range: log for a, b, z0; log(beta - 1); logit(alpha0).
     - `residual`: `"theta"` (default), theta_stop(H_i) - theta_i in degrees divided by
       `sigma_theta_deg` (1 if absent); or `"H"`, log H_stop(theta_i) - log H_i divided by
-      sigma_H/H_i (1 if absent).
+      sigma_H/H_i (1 if absent). Points whose model H_stop is infinite at the start (at or
+      below its theta_inf) carry no weight until the model reaches them: at convergence the
+      bracketing solve is repeated and such points, once finite, join the fit, which goes on.
     - `optimizer`: an optax transformation of the unconstrained variables. Its `update`
       receives `value`, `grad`, `value_fn`, `residuals` and `jacobian` as extra arguments.
       Default `DEFAULT_OPTIMIZER`: `levenberg_marquardt()`, suited to a least-squares
@@ -431,45 +433,62 @@ def fit(
     args = (fixed, target, scale, weight, base, free, optimizer, options, mode)
     history, converged, message = [], False, f"max_steps = {max_steps} reached"
     compile_time, g0, small, resets, last_reset, step, repairs = None, None, 0, 0, 0, 0, 0
-    for step in range(1, max_steps + 1):
-        out = _step(z, opt_state, us, *args)
-        if compile_time is None:
-            jax.block_until_ready(out)
-            compile_time = time.perf_counter() - t_start
-        if not bool(out[5]):  # continuation failed somewhere: re-solve every fold here
-            us = _solve_all(fixed, _unpack(z, base, free), options, mode)[0]
+    admitted = 0
+    while True:
+        for step in range(step + 1, max_steps + 1):
             out = _step(z, opt_state, us, *args)
-            repairs += 1
-            if not bool(out[5]):
-                message = f"step {step}: the fold of a data point was lost"
+            if compile_time is None:
+                jax.block_until_ready(out)
+                compile_time = time.perf_counter() - t_start
+            if not bool(out[5]):  # continuation failed somewhere: re-solve every fold here
+                us = _solve_all(fixed, _unpack(z, base, free), options, mode)[0]
+                out = _step(z, opt_state, us, *args)
+                repairs += 1
+                if not bool(out[5]):
+                    message = f"step {step}: the fold of a data point was lost"
+                    break
+            z, opt_state, us = out[0], _strong(out[1]), out[2]
+            loss, gnorm = float(out[3]), float(out[4])
+            g0 = gnorm if g0 is None else g0
+            history.append(loss)
+            report(step, loss, gnorm)
+            if gnorm <= gtol * max(g0, 1.0) or loss < 1e-24:
+                converged = True
+                message = (
+                    f"gradient norm {gnorm:.1e} <= gtol x initial"
+                    if loss >= 1e-24
+                    else ("loss < 1e-24")
+                )
                 break
-        z, opt_state, us = out[0], _strong(out[1]), out[2]
-        loss, gnorm = float(out[3]), float(out[4])
-        g0 = gnorm if g0 is None else g0
-        history.append(loss)
-        report(step, loss, gnorm)
-        if gnorm <= gtol * max(g0, 1.0) or loss < 1e-24:
-            converged = True
-            message = (
-                f"gradient norm {gnorm:.1e} <= gtol x initial"
-                if loss >= 1e-24
-                else ("loss < 1e-24")
-            )
+            if len(history) > 1:
+                small = small + 1 if abs(history[-2] - loss) <= ftol * max(loss, 1e-300) else 0
+            if small >= 3:
+                # The loss stopped moving but the gradient is not small: the line search is
+                # failing (curvature pairs spoilt by a jump). Restart the optimiser's memory.
+                if resets < 5 and step - last_reset > 3:
+                    opt_state = _strong(optimizer.init(z))
+                    resets, last_reset, small = resets + 1, step, 0
+                    continue
+                converged = gnorm <= 1e3 * gtol * max(g0, 1.0)
+                message = (
+                    f"loss stationary to ftol for 3 steps, gradient norm {gnorm:.1e}"
+                    f" ({g0:.1e} at the start; {resets} optimiser restart(s))"
+                )
+                break
+        if mode != "H" or not converged:
             break
-        if len(history) > 1:
-            small = small + 1 if abs(history[-2] - loss) <= ftol * max(loss, 1e-300) else 0
-        if small >= 3:
-            # The loss stopped moving but the gradient is not small: the line search is
-            # failing (curvature pairs spoilt by a jump). Restart the optimiser's memory.
-            if resets < 5 and step - last_reset > 3:
-                opt_state = _strong(optimizer.init(z))
-                resets, last_reset, small = resets + 1, step, 0
-                continue
-            converged = gnorm <= 1e3 * gtol * max(g0, 1.0)
-            message = (
-                f"loss stationary to ftol for 3 steps, gradient norm {gnorm:.1e}"
-                f" ({g0:.1e} at the start; {resets} optimiser restart(s))"
-            )
+        # residual "H": points without a finite H_stop at the start join the fit once the
+        # model reaches them; the fit then continues from here
+        us_full, ok_full, _ = _solve_all(fixed, _unpack(z, base, free), options, mode)
+        new = ok_full & (np.asarray(weight) == 0)
+        if not new.any():
+            break
+        weight = jnp.asarray((np.asarray(weight) > 0) | new, dtype=float)
+        us = jnp.where(jnp.asarray(new)[:, None], us_full, us)
+        args = (fixed, target, scale, weight, base, free, optimizer, options, mode)
+        opt_state, converged, small, g0 = _strong(optimizer.init(z)), False, 0, None
+        admitted += int(new.sum())
+        if step >= max_steps:
             break
     params = _unpack(z, base, free)
 
@@ -478,13 +497,14 @@ def fit(
     # update is discarded)
     out = _step(z, opt_state, us, *args)
     us_full, ok_full, (theta_c_deg, theta_c_err) = _solve_all(fixed, params, options, mode)
-    switched = ok_full & (np.max(np.abs(np.asarray(us_full - out[2])), axis=1) > 1e-7)
+    gap = np.max(np.abs(np.asarray(us_full - out[2])), axis=1)
+    switched = ok_full & (gap > 1e-7) & (np.asarray(weight) > 0)
     if switched.any() or not bool(out[5]):
         out = _step(z, opt_state, us_full, *args)
         converged = False
         message += (
             f"; at {int(switched.sum())} point(s) the stable branch's fold is not the one "
-            "tracked from the start"
+            f"tracked from the start (largest gap {float(np.max(gap[switched], initial=0)):.1e})"
         )
     all_ok, r = bool(out[5]), np.asarray(out[6])
     J = np.asarray(out[7]) / np.asarray(_dphys_dz(z, free))[None, :]  # d r / d param
