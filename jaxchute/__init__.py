@@ -12,6 +12,7 @@ from ._data import load_hstop_csv as load_hstop_csv
 from ._fit import DEFAULT_OPTIMIZER as DEFAULT_OPTIMIZER
 from ._fit import FitResult as FitResult
 from ._fit import fit as fit
+from ._fit import levenberg_marquardt as levenberg_marquardt
 from ._options import Options as Options
 from ._params import Params as Params
 from ._results import RESULTS as RESULTS
