@@ -205,7 +205,7 @@ def _step(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer
         r, all_ok = _weighted(u, ok, target, scale, weight, mode)
         return r, (r, jax.lax.stop_gradient(u), all_ok)
 
-    def value_fn(z, residuals=None, jacobian=None):  # extra args of the GN direction
+    def value_fn(z, residuals=None, jacobian=None):  # optax line searches pass extra args on
         r, (_, _, all_ok) = residuals_at(z)
         return jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
 
