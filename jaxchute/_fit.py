@@ -29,7 +29,7 @@ from ._folds import _solve_fold, fold_system, implicit_fold
 from ._inputs import prepare_params
 from ._options import Options
 from ._params import Params
-from ._threshold import _power_law_limit, theta_inf_rad
+from ._threshold import THETA_C_H, extrapolate_theta_c, theta_inf_rad
 
 # name -> (to unconstrained, from unconstrained): every optimiser step stays in range
 _TRANSFORMS = {
@@ -41,8 +41,6 @@ _TRANSFORMS = {
 }
 FITTABLE = tuple(_TRANSFORMS)
 _TRACK_ITERS = 14
-# thicknesses at which theta_stop is solved for the thick-layer limit theta_c (as jc.theta_c)
-_THETA_C_H = (20.0, 30.0, 45.0, 60.0, 80.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -329,7 +327,7 @@ def _solve_all(fixed, params, options, mode):
     """Bracketed folds at every data point and theta_c, in one vmapped call where the
     residual is in angle (the thick-layer thicknesses appended to the data's), so that the
     fit compiles one bracketing solve. Returns (u, ok, (theta_c, error)) as numpy."""
-    H_c = jnp.asarray(_THETA_C_H)
+    H_c = jnp.asarray(THETA_C_H)
     n = fixed.shape[0]
     if mode == "theta":
         u, ok = _full(jnp.concatenate([fixed, H_c]), params, options, "theta")
@@ -338,15 +336,11 @@ def _solve_all(fixed, params, options, mode):
     else:
         u, ok = _full(fixed, params, options, mode)
         u_c, ok_c = _full(H_c, params, options, "theta")
-    limit = _theta_c_from(jnp.rad2deg(u_c[:, 1])) if bool(jnp.all(ok_c)) else (np.nan, np.nan)
+    limit = (np.nan, np.nan)
+    if bool(jnp.all(ok_c)):
+        late, error, _ = extrapolate_theta_c(H_c, jnp.rad2deg(u_c[:, 1]))
+        limit = (float(late), float(error))
     return u, np.asarray(ok), limit
-
-
-def _theta_c_from(th_deg):
-    H = jnp.asarray(_THETA_C_H)
-    late, _ = _power_law_limit(H[-3:], th_deg[-3:])
-    early, _ = _power_law_limit(H[-4:-1], th_deg[-4:-1])
-    return float(late), float(abs(late - early))
 
 
 def fit(

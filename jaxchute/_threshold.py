@@ -242,16 +242,27 @@ def _power_law_limit(H, th):
     return th[2] - A * H[2] ** -g, g
 
 
+# thicknesses at which theta_stop is solved and extrapolated to theta_c by default
+THETA_C_H = (20.0, 30.0, 45.0, 60.0, 80.0)
+
+
+def extrapolate_theta_c(H, th):
+    """theta_c by the power law through the last three (H, theta_stop) points; the change
+    when the last-but-one triple is used instead (an error scale); the exponent."""
+    late, gamma = _power_law_limit(H[-3:], th[-3:])
+    early, _ = _power_law_limit(H[-4:-1], th[-4:-1])
+    return late, jnp.abs(late - early), gamma
+
+
 def _theta_c(H, params, options):
     out = jax.vmap(lambda h: _theta_stop(h, params, options))(H)
     th = out.theta_stop_deg
-    late, gamma = _power_law_limit(H[-3:], th[-3:])
-    early, _ = _power_law_limit(H[-4:-1], th[-4:-1])
+    late, error, gamma = extrapolate_theta_c(H, th)
     ok = jnp.all(out.result._value == RESULTS.successful._value)
     lim = jnp.rad2deg(theta_inf_rad(params))
     return ThickLayerLimit(
         theta_c_deg=jnp.where(ok, late, jnp.nan),
-        error_deg=jnp.where(ok, jnp.abs(late - early), jnp.nan),
+        error_deg=jnp.where(ok, error, jnp.nan),
         theta_inf_deg=lim,
         H=H,
         theta_stop_deg=th,
@@ -266,7 +277,7 @@ _theta_c_jit = eqx.filter_jit(_theta_c)
 def theta_c(
     params: Params = Params(),
     *,
-    H=(20.0, 30.0, 45.0, 60.0, 80.0),
+    H=THETA_C_H,
     options: Options = Options(),
 ) -> ThickLayerLimit:
     """The thick-layer limit theta_c = lim theta_stop(H) as H -> infinity.
