@@ -29,7 +29,7 @@ from ._folds import _solve_fold, fold_system, implicit_fold
 from ._inputs import prepare_params
 from ._options import Options
 from ._params import Params
-from ._threshold import THETA_C_H, extrapolate_theta_c, theta_inf_rad
+from ._threshold import THETA_C_H, _theta_c_jit, theta_inf_rad
 
 # name -> (to unconstrained, from unconstrained): every optimiser step stays in range
 _TRANSFORMS = {
@@ -324,22 +324,11 @@ def _check_free(free):
 
 
 def _solve_all(fixed, params, options, mode):
-    """Bracketed folds at every data point and theta_c, in one vmapped call where the
-    residual is in angle (the thick-layer thicknesses appended to the data's), so that the
-    fit compiles one bracketing solve. Returns (u, ok, (theta_c, error)) as numpy."""
-    H_c = jnp.asarray(THETA_C_H)
-    n = fixed.shape[0]
-    if mode == "theta":
-        u, ok = _full(jnp.concatenate([fixed, H_c]), params, options, "theta")
-        u_c, ok_c = u[n:], ok[n:]
-        u, ok = u[:n], ok[:n]
-    else:
-        u, ok = _full(fixed, params, options, mode)
-        u_c, ok_c = _full(H_c, params, options, "theta")
-    limit = (np.nan, np.nan)
-    if bool(jnp.all(ok_c)):
-        late, error, _ = extrapolate_theta_c(H_c, jnp.rad2deg(u_c[:, 1]))
-        limit = (float(late), float(error))
+    """Bracketed folds at every data point (one vmapped call) and theta_c by multiple
+    shooting. Returns (u, ok, (theta_c, error)) as numpy."""
+    u, ok = _full(fixed, params, options, mode)
+    lim = _theta_c_jit(jnp.asarray(THETA_C_H), params, options)
+    limit = (float(lim.theta_c_deg), float(lim.error_deg))
     return u, np.asarray(ok), limit
 
 

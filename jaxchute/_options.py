@@ -27,6 +27,16 @@ class Options(eqx.Module):
     - `H_max`: thickest layer searched for a fold (single shooting); angles whose H_stop
       lies beyond it return `inf`.
     - `fold_iters`: maximum damped-Newton iterations on the 2x2 fold system.
+    - `H_switch`: thickest layer solved by single shooting alone. Thicker layers are solved
+      by multiple shooting: the roots found by single shooting at `H_switch` are continued in
+      H to the requested thickness (see `jaxchute._multiple_shooting`).
+    - `n_segments`: segments of the multiple-shooting grid (uniform in z), integrated in
+      parallel; H / n_segments should stay below about 20 grain diameters.
+    - `ms_theta_lift`: degrees by which the single-shooting start of a thick layer is
+      steeper than the requested angle (the continuation path then descends to it).
+    - `ms_first_growth`, `ms_growth`: first and largest ratio of successive thicknesses in
+      the adaptive continuation in H; `ms_max_steps` bounds its steps.
+    - `ms_iters`: maximum Newton iterations of multiple shooting per continuation step.
     """
 
     solver: dfx.AbstractSolver = eqx.field(static=True, default_factory=dfx.Tsit5)
@@ -45,3 +55,10 @@ class Options(eqx.Module):
     H_max: float = eqx.field(static=True, default=200.0)
     fold_iters: int = eqx.field(static=True, default=40)
     max_slope: float = eqx.field(static=True, default=1e6)
+    H_switch: float = eqx.field(static=True, default=80.0)
+    n_segments: int = eqx.field(static=True, default=64)
+    ms_theta_lift: float = eqx.field(static=True, default=2.0)
+    ms_first_growth: float = eqx.field(static=True, default=1.1)
+    ms_growth: float = eqx.field(static=True, default=2.0)
+    ms_max_steps: int = eqx.field(static=True, default=40)
+    ms_iters: int = eqx.field(static=True, default=20)

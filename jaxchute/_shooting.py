@@ -42,22 +42,17 @@ def _t_zero_event():
     )
 
 
-def integrate_from_top(
-    x, H, theta, params, options: Options, *, saveat, velocity=False, adjoint=None
+def integrate_segment(
+    zeta0, zeta1, y0, w_scale, H, theta, params, options: Options, *, saveat, velocity=False,
+    adjoint=None,
 ):
-    """Integrate the steady equations from the top with log t(H) = x.
-
-    Returns the diffrax solution; its state is (p, w/sqrt(tH), q/sqrt(tH)[, -v + v(H)]).
-    """
-    w_scale = jnp.exp(0.5 * x)
-    y0 = (top_pressure(theta, params), jnp.ones_like(x), jnp.zeros_like(x))
-    if velocity:
-        y0 = y0 + (jnp.zeros_like(x),)
+    """Integrate the steady equations over zeta in [zeta0, zeta1] (downwards in z) from the
+    scaled state y0 = (p, w/w_scale, q/w_scale[, v]); stops where w reaches 0."""
     return dfx.diffeqsolve(
         _make_term(velocity),
         options.solver,
-        t0=0.0,
-        t1=1.0,
+        t0=zeta0,
+        t1=zeta1,
         dt0=None,
         y0=y0,
         args=(H, theta, params, w_scale),
@@ -67,6 +62,22 @@ def integrate_from_top(
         max_steps=options.max_steps,
         adjoint=dfx.ForwardMode() if adjoint is None else adjoint,
         throw=False,
+    )
+
+
+def integrate_from_top(
+    x, H, theta, params, options: Options, *, saveat, velocity=False, adjoint=None
+):
+    """Integrate the steady equations from the top with log t(H) = x.
+
+    Returns the diffrax solution; its state is (p, w/sqrt(tH), q/sqrt(tH)[, -v + v(H)]).
+    """
+    y0 = (top_pressure(theta, params), jnp.ones_like(x), jnp.zeros_like(x))
+    if velocity:
+        y0 = y0 + (jnp.zeros_like(x),)
+    return integrate_segment(
+        0.0, 1.0, y0, jnp.exp(0.5 * x), H, theta, params, options, saveat=saveat,
+        velocity=velocity, adjoint=adjoint,
     )
 
 

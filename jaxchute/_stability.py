@@ -71,7 +71,13 @@ def steady_temperature_on_cells(x, H, theta, params, options: Options):
 
 def stability_matrix(x, H, theta, params, options: Options, weight: str = "phi"):
     """diag(weight)^{-1} dE/dt at the steady state with log t(H) = x."""
-    t = jax.lax.stop_gradient(steady_temperature_on_cells(x, H, theta, params, options))
+    t = steady_temperature_on_cells(x, H, theta, params, options)
+    return stability_matrix_on_cells(t, H, theta, params, weight)
+
+
+def stability_matrix_on_cells(t, H, theta, params, weight: str = "phi"):
+    """diag(weight)^{-1} dE/dt at the steady temperature t on the cell centres."""
+    t = jax.lax.stop_gradient(t)
     J = jax.jacfwd(lambda tt: energy_residual(tt, H, theta, params)[0])(t)
     phi = energy_residual(t, H, theta, params)[1]
     if weight == "phi":
@@ -83,5 +89,13 @@ def stability_matrix(x, H, theta, params, options: Options, weight: str = "phi")
 
 def leading_eigenvalue(x, H, theta, params, options: Options, weight: str = "phi"):
     """Largest real part of the spectrum of the linearised temperature dynamics."""
-    M = stability_matrix(x, H, theta, params, options, weight)
+    return leading_eigenvalue_on_cells(
+        steady_temperature_on_cells(x, H, theta, params, options), H, theta, params, weight
+    )
+
+
+def leading_eigenvalue_on_cells(t, H, theta, params, weight: str = "phi"):
+    """Largest real part of the spectrum, from the steady temperature on the cell centres
+    (from single or multiple shooting)."""
+    M = stability_matrix_on_cells(t, H, theta, params, weight)
     return jnp.max(jnp.real(jnp.linalg.eigvals(M)))

@@ -17,7 +17,9 @@ from ._shooting import (
     integrate_from_top,
     scan_residual,
 )
-from ._stability import leading_eigenvalue
+from . import _multiple_shooting as ms
+from ._multiple_shooting import implicit_nodes
+from ._stability import cell_centres, leading_eigenvalue_on_cells, steady_temperature_on_cells
 
 
 class FlowingStates(eqx.Module):
@@ -35,32 +37,57 @@ class FlowingStates(eqx.Module):
     result: RESULTS
 
 
-def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: int):
+def _ms_cells(u, H, theta, params, options):
+    """t at the stability grid's cell centres from a multiple-shooting solution."""
+    n = options.n_cells
+    zeta = 1.0 - cell_centres(H, n)[::-1] / H
+    _, t, _ = ms.sample(u, zeta, H, theta, params, options)
+    return t[::-1]
+
+
+def _states_and_nodes(H, theta_deg, params: Params, options: Options, max_roots: int):
+    """`FlowingStates`, the multiple-shooting unknowns of the continued stable state (row 0;
+    used when H > H_switch) and whether multiple shooting was used.
+
+    For H > H_switch only the stable state is continued from single shooting at
+    (H_switch, theta + ms_theta_lift): `n_roots` is then 1 (flowing) or 0, and the unstable
+    states of thick layers are not reported."""
     valid = inputs_valid(H, theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
-    xs, f, usable = scan_residual(H, theta, params, options)
+    # Single shooting at min(H, H_switch). Thicker layers continue its stable root along a path
+    # in (H, theta) that starts `Options.ms_theta_lift` degrees steeper: theta_stop falls
+    # with H, so a thick layer can flow at angles where the layer of H_switch cannot.
+    thick = H > options.H_switch
+    H_a = jnp.minimum(H, options.H_switch)
+    theta_a = jnp.where(
+        thick, jnp.minimum(theta + jnp.deg2rad(options.ms_theta_lift), jnp.deg2rad(89.0)), theta
+    )
+    xs, f, usable = scan_residual(H_a, theta_a, params, options)
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
     n_change = jnp.sum(change)
     (idx,) = jnp.nonzero(change, size=max_roots, fill_value=0)
     lane = jnp.arange(max_roots) < n_change
 
     roots = jax.vmap(
-        lambda i: bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options)
+        lambda i: bracketed_newton(xs[i], xs[i + 1], f[i], H_a, theta_a, params, options)
     )(idx)
     good = lane & roots.converged & roots.reached_bottom & valid
-    lam = jax.vmap(lambda x: leading_eigenvalue(x, H, theta, params, options))(roots.x)
+    t_cells = jax.vmap(
+        lambda x: steady_temperature_on_cells(x, H_a, theta_a, params, options)
+    )(roots.x)
+    lam = jax.vmap(lambda t: leading_eigenvalue_on_cells(t, H_a, theta_a, params))(t_cells)
     stable = good & (lam < 0)
 
     # Compact the good roots to the front, keeping ascending order.
     order = jnp.argsort(jnp.where(good, roots.x, jnp.inf))
     good_sorted = good[order]
     nan = jnp.nan
-    tH = jnp.where(good_sorted, jnp.exp(roots.x[order]), nan)
+    fail = jnp.any(lane & ~roots.converged) | ~jnp.all(usable)
     result = RESULTS.where(
         ~valid,
         RESULTS.invalid_input,
         RESULTS.where(
-            jnp.any(lane & ~roots.converged) | ~jnp.all(usable),
+            fail,
             RESULTS.where(jnp.all(usable), RESULTS.not_converged, RESULTS.integration_failed),
             RESULTS.where(
                 jnp.any(stable & (jnp.abs(roots.slope) > options.max_slope)),
@@ -69,8 +96,8 @@ def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: i
             ),
         ),
     )
-    return FlowingStates(
-        tH=tH,
+    thin_states = FlowingStates(
+        tH=jnp.where(good_sorted, jnp.exp(roots.x[order]), nan),
         n_roots=jnp.sum(good),
         stable=stable[order] & good_sorted,
         max_eigenvalue=jnp.where(good_sorted, lam[order], nan),
@@ -78,6 +105,47 @@ def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: i
         slope=jnp.where(good_sorted, roots.slope[order], nan),
         result=result,
     )
+    m = ms.n_unknowns(options)
+
+    def continued():
+        # only the stable state is continued (the largest stable root at the start)
+        has = jnp.any(stable)
+        x = jax.lax.stop_gradient(roots.x[jnp.argmax(jnp.where(stable, roots.x, -jnp.inf))])
+        u_a = ms.nodes_from_top(x, H_a, theta_a, params, options)
+        u_a = jnp.where(has, u_a, jnp.nan)
+        u, ok = ms.continue_states(u_a, (H_a, theta_a), (H, theta), params, options)
+        lam_u = leading_eigenvalue_on_cells(_ms_cells(u, H, theta, params, options), H, theta,
+                                            params)
+        return u, ok & has, lam_u
+
+    def skipped():
+        return jnp.zeros(m), jnp.asarray(False), jnp.asarray(nan)
+
+    u, ok, lam_u = jax.lax.cond(thick & valid & ~fail, continued, skipped)
+    first = jnp.arange(max_roots) == 0
+    one = first & ok
+    thick_states = FlowingStates(
+        tH=jnp.where(one, jnp.exp(u[0]), nan),
+        n_roots=ok.astype(int),
+        stable=one & (lam_u < 0),
+        max_eigenvalue=jnp.where(one, lam_u, nan),
+        residual=jnp.where(one, 0.0, nan),
+        slope=jnp.full(max_roots, nan),
+        result=RESULTS.where(
+            ~valid | fail,
+            result,
+            RESULTS.where(ok & (lam_u < 0), RESULTS.successful, RESULTS.jammed),
+        ),
+    )
+    states = jax.tree_util.tree_map(
+        lambda a, b: jnp.where(thick, a, b), thick_states, thin_states
+    )
+    us = jnp.where(first[:, None], u[None, :], 0.0)
+    return states, us, thick
+
+
+def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: int):
+    return _states_and_nodes(H, theta_deg, params, options, max_roots)[0]
 
 
 _flowing_states_jit = eqx.filter_jit(_flowing_states)
@@ -227,14 +295,35 @@ def profiles(
     return _profiles_jit(tH, H, theta_deg, params, options, n_points, velocity)
 
 
+def _ms_profiles(u, H, theta, params, options, n_points, velocity):
+    s = jnp.linspace(0.0, 1.0, n_points)  # z/H, ascending
+    p, t, u_v = ms.sample(u, 1.0 - s[::-1], H, theta, params, options, velocity=velocity)
+    p, t = p[::-1], t[::-1]
+    v = None
+    if velocity:
+        u_v = u_v[::-1]
+        v = u_v - u_v[0]
+    return Profiles(
+        z=s * H, t=t, phi=density(p, t), p=p, sigma=shear_stress(p, theta, params), v=v
+    )
+
+
 def _solve(H, theta_deg, params, options, max_roots, n_points, velocity):
-    states = _flowing_states(H, theta_deg, params, options, max_roots)
+    states, us, thick = _states_and_nodes(H, theta_deg, params, options, max_roots)
     theta = jnp.deg2rad(theta_deg)
     flowing = jnp.any(states.stable)
     i = jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf))
-    x_sel = jnp.log(jnp.where(flowing, states.tH[i], 1.0))
-    x = implicit_root(jax.lax.stop_gradient(x_sel), H, theta, params, options)
-    flow = _profiles(x, H, theta, params, options, n_points, velocity)
+
+    def single():
+        x_sel = jnp.log(jnp.where(flowing, states.tH[i], 1.0))
+        x = implicit_root(jax.lax.stop_gradient(x_sel), H, theta, params, options)
+        return x, _profiles(x, H, theta, params, options, n_points, velocity)
+
+    def multiple():
+        u = implicit_nodes(jax.lax.stop_gradient(us[i]), H, theta, params, options)
+        return u[0], _ms_profiles(u, H, theta, params, options, n_points, velocity)
+
+    x, flow = jax.lax.cond(thick & flowing, multiple, single)
     jam = _jammed_profiles(H, theta, params, n_points, velocity)
     prof = jax.tree_util.tree_map(lambda a, b: jnp.where(flowing, a, b), flow, jam)
     return Solution(

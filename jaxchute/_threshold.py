@@ -9,6 +9,8 @@ from jaxtyping import Array, Float
 from ._bulk import theta_inf_rad
 from ._folds import _fold_newton, _solve_fold, implicit_fold
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params
+from ._multiple_shooting import n_unknowns
+from ._thick_fold import continue_fold, fold_start, implicit_extended
 from ._options import Options
 from ._params import Params, params_valid
 from ._results import RESULTS
@@ -52,9 +54,31 @@ def _h_stop(theta_deg, params, options):
     return _finish(u, ok, found, result, jnp.exp(u[1]), theta, below_inf, valid)
 
 
+def _thick_fold(u_a, H_a, H, params, options):
+    """The single-shooting fold u_a = (x, theta) at H_a continued to H > H_a by multiple
+    shooting (`_thick_fold`). Returns ((x, theta), converged, w) with IFT derivatives."""
+    u_a = jax.lax.stop_gradient(u_a)
+    w_a = fold_start(u_a[0], u_a[1], H_a, params, options)
+    w, ok = continue_fold(w_a, H_a, H, params, options)
+    w = implicit_extended(w, H, params, options)
+    m = n_unknowns(options)
+    return jnp.stack([w[0], w[2 * m]]), ok, w
+
+
 def _theta_stop(H, params, options):
     valid = inputs_valid(H, jnp.asarray(45.0), params)
-    u, ok, found, result = _solve_fold(H, params, options, "theta")
+    # single shooting up to Options.H_switch, multiple shooting beyond
+    H_a = jnp.minimum(H, options.H_switch)
+    u, ok, found, result = _solve_fold(H_a, params, options, "theta")
+    thick = H > options.H_switch
+    u_ms, ok_ms = jax.lax.cond(
+        thick & ok,
+        lambda: _thick_fold(u, H_a, H, params, options)[:2],
+        lambda: (u, ok),
+    )
+    u = jnp.where(thick, u_ms, u)
+    result = RESULTS.where(thick & ok & ~ok_ms, RESULTS.not_converged, result)
+    ok = ok & ok_ms
     out = _finish(u, ok, found, result, H, u[1], jnp.asarray(False), valid)
     return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
 
@@ -212,62 +236,49 @@ def hstop_curve(
 
 
 class ThickLayerLimit(eqx.Module):
-    """theta_c = lim theta_stop(H), H -> infinity, extrapolated (see `theta_c`)."""
+    """theta_c = lim theta_stop(H), H -> infinity (see `theta_c`)."""
 
-    theta_c_deg: Float[Array, ""]
-    error_deg: Float[Array, ""]  # |difference| between two extrapolations: an error scale
+    theta_c_deg: Float[Array, ""]  # theta_stop at the thickest layer solved, max(H)
+    error_deg: Float[Array, ""]  # |theta_stop(H[-1]) - theta_stop(H[-2])|: an error bound
     theta_inf_deg: Float[Array, ""]
     H: Float[Array, " n"]
     theta_stop_deg: Float[Array, " n"]
-    exponent: Float[Array, ""]  # gamma of theta_stop = theta_c + A H**(-gamma)
     result: RESULTS
 
 
-def _power_law_limit(H, th):
-    """theta_c, gamma of theta = theta_c + A H^-gamma through three points (bisection)."""
-    r = (th[0] - th[1]) / (th[1] - th[2])
-
-    def ratio(g):
-        return (H[0] ** -g - H[1] ** -g) / (H[1] ** -g - H[2] ** -g) - r
-
-    def bisect(_, lohi):
-        lo, hi = lohi
-        mid = 0.5 * (lo + hi)
-        go_up = jnp.sign(ratio(mid)) == jnp.sign(ratio(lo))
-        return jnp.where(go_up, mid, lo), jnp.where(go_up, hi, mid)
-
-    lo, hi = jax.lax.fori_loop(0, 80, bisect, (jnp.asarray(0.05), jnp.asarray(8.0)))
-    g = 0.5 * (lo + hi)
-    A = (th[0] - th[1]) / (H[0] ** -g - H[1] ** -g)
-    return th[2] - A * H[2] ** -g, g
-
-
-# thicknesses at which theta_stop is solved and extrapolated to theta_c by default
-THETA_C_H = (20.0, 30.0, 45.0, 60.0, 80.0)
-
-
-def extrapolate_theta_c(H, th):
-    """theta_c by the power law through the last three (H, theta_stop) points; the change
-    when the last-but-one triple is used instead (an error scale); the exponent."""
-    late, gamma = _power_law_limit(H[-3:], th[-3:])
-    early, _ = _power_law_limit(H[-4:-1], th[-4:-1])
-    return late, jnp.abs(late - early), gamma
+# thicknesses at which theta_stop is solved for theta_c by default
+THETA_C_H = (250.0, 500.0, 1000.0)
 
 
 def _theta_c(H, params, options):
-    out = jax.vmap(lambda h: _theta_stop(h, params, options))(H)
-    th = out.theta_stop_deg
-    late, error, gamma = extrapolate_theta_c(H, th)
-    ok = jnp.all(out.result._value == RESULTS.successful._value)
-    lim = jnp.rad2deg(theta_inf_rad(params))
+    valid = params_valid(params)
+    H_a = jnp.asarray(options.H_switch)
+    u, ok, _, _ = _solve_fold(H_a, params, options, "theta")
+    u = jax.lax.stop_gradient(u)
+    w = fold_start(u[0], u[1], H_a, params, options)
+    m = n_unknowns(options)
+
+    def step(carry, H_next):
+        w, H_cur, ok = carry
+        w_new, ok_new = continue_fold(w, H_cur, H_next, params, options)
+        ok = ok & ok_new
+        return (w_new, H_next, ok), (w_new, ok)
+
+    _, (ws, oks) = jax.lax.scan(step, (w, H_a, ok), H)
+    ws = jax.vmap(lambda w_, h: implicit_extended(w_, h, params, options))(ws, H)
+    th = jnp.rad2deg(ws[:, 2 * m])
+    good = jnp.all(oks) & valid
+    nan = jnp.nan
     return ThickLayerLimit(
-        theta_c_deg=jnp.where(ok, late, jnp.nan),
-        error_deg=jnp.where(ok, error, jnp.nan),
-        theta_inf_deg=lim,
+        theta_c_deg=jnp.where(good, th[-1], nan),
+        error_deg=jnp.where(good, jnp.abs(th[-1] - th[-2]), nan),
+        theta_inf_deg=jnp.rad2deg(theta_inf_rad(params)),
         H=H,
-        theta_stop_deg=th,
-        exponent=gamma,
-        result=RESULTS.where(ok, RESULTS.successful, RESULTS.not_converged),
+        theta_stop_deg=jnp.where(oks & valid, th, nan),
+        result=RESULTS.where(
+            valid, RESULTS.where(good, RESULTS.successful, RESULTS.not_converged),
+            RESULTS.invalid_input,
+        ),
     )
 
 
@@ -282,16 +293,23 @@ def theta_c(
 ) -> ThickLayerLimit:
     """The thick-layer limit theta_c = lim theta_stop(H) as H -> infinity.
 
-    Computed, not assumed equal to `theta_inf`: theta_stop is solved at the thicknesses `H`
-    (ascending; all must be resolved by single shooting, H <~ 80) and extrapolated by
-    theta_stop = theta_c + A H**(-gamma) through the last three points; `error_deg` is the
-    change when the last-but-one triple is used instead. This is an extrapolation from
-    layers of at most max(H) grains: a formulation that stays well-conditioned for thicker
-    layers (multiple shooting) is needed to pin theta_c down further.
+    Computed, not assumed equal to `theta_inf`: the fold of the stable branch is found by
+    single shooting at `Options.H_switch` and continued by multiple shooting through the
+    ascending thicknesses `H` (default 250, 500, 1000 grain diameters, all > H_switch).
+    `theta_c_deg` is theta_stop at max(H) and `error_deg` the change from the previous
+    thickness. For the paper's parameters theta_stop(H) converges exponentially in H (the
+    marginal state's deep part becomes bulk-like), so `error_deg` bounds the error; a large
+    `error_deg` says the limit is not reached at these thicknesses.
+    Differentiable w.r.t. every `Params` leaf (implicit function theorem).
     """
     params = prepare_params(params)
     H = jnp.asarray(H, dtype=float)
-    if H.ndim != 1 or H.shape[0] < 4:
-        raise ValueError(f"Argument `H` must hold at least 4 ascending thicknesses, got {H}")
+    if H.ndim != 1 or H.shape[0] < 2 or not bool(jnp.all(jnp.diff(H) > 0)):
+        raise ValueError(f"Argument `H` must hold at least 2 ascending thicknesses, got {H}")
+    if float(H[0]) <= options.H_switch:
+        raise ValueError(
+            f"Argument `H` = {np.asarray(H).tolist()}: every thickness must exceed "
+            f"Options.H_switch = {options.H_switch}"
+        )
     check_H(H)
     return _theta_c_jit(H, params, options)

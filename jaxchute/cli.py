@@ -303,7 +303,8 @@ def _reproduce_threshold(jc, plot, params, out_dir):
         "theta_c_from": {
             "H": np.asarray(lim.H).tolist(),
             "theta_stop_deg": np.asarray(lim.theta_stop_deg).tolist(),
-            "exponent": float(lim.exponent),
+            "method": "theta_stop by multiple shooting; theta_c = theta_stop(max H), error = "
+            "change from the previous H",
         },
         "hstop_curve": {
             "theta_deg": thetas.tolist(),
@@ -325,7 +326,7 @@ def cmd_phase_diagram(args):
     curve, lim, t_inf, _ = _threshold_outputs(jc, plot, params, thetas, args.out, "hstop")
     print(
         f"theta_inf = {t_inf:.6f} deg (bulk bound); theta_c = {float(lim.theta_c_deg):.4f} "
-        f"+- {float(lim.error_deg):.4f} deg (thick-layer limit, extrapolated)"
+        f"+- {float(lim.error_deg):.4f} deg (thick-layer limit: theta_stop at H = 1000)"
     )
     for th, h in zip(thetas, np.asarray(curve.H_stop)):
         print(f"  theta = {th:7.3f} deg   H_stop = {h:.8g}")

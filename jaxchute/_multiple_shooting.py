@@ -1,0 +1,294 @@
+r"""Multiple shooting for thick layers.
+
+Single shooting from the top is ill-conditioned for thick layers: the bottom flux F is
+exponentially sensitive to the top temperature (about one e-fold every five grain diameters
+for the paper's parameters), so trajectories blow off before they reach the bottom and the
+roots of F hide in exponentially narrow intervals of tH. Multiple shooting cuts the layer
+into `Options.n_segments` segments, uniform in $\zeta = 1 - z/H$, integrates them in parallel
+(`vmap`) from unknown node states, and solves continuity and the boundary conditions
+together by Newton's method.
+
+Unknowns: $u = (x, n_1, \dots, n_{M-1})$, $x = \log t_H$ and, at each interior node,
+$n_k = (p_k, \ell_k, \hat q_k)$ with $\ell_k = \log\sqrt{t_k}$ and $\hat q_k = q_k/\sqrt{t_k}$
+(the top node is $(p_0, x/2, 0)$). Segment $k$ starts from $n_k$ with its temperature scaled by
+$\sqrt{t_k}$, so every segment integrates O(1) numbers. Residuals: continuity of
+$(p, \sqrt t, q)$ at the interior nodes (relative) and $q = 0$ at the bottom.
+
+The Newton Jacobian is structured: each segment's 3x3 Jacobian comes from forward-mode
+autodiff through its integration (three tangents, not 3M), and the block-bidiagonal matrix is
+assembled by differentiating the algebraic continuity conditions through the segments'
+linearisations; `lineax` solves the linear systems. Steps are damped so that $\log t$ moves by
+at most 1 and every pressure stays positive.
+
+The initial guess comes from single shooting at `Options.H_switch`, where it is accurate,
+continued in H by geometric steps (ratio `Options.ms_growth`). Between steps the node states
+are rescaled with the bulk similarity of thick layers: deep in the layer the local balance
+fixes alpha = t/(p + t), so p - p0 and t grow in proportion to H at fixed zeta while
+$\hat q$ does not change. Derivatives of the solution come from the implicit function theorem
+on the multiple-shooting system (`implicit_nodes`), never from the Newton iterations.
+"""
+
+import functools as ft
+
+import diffrax as dfx
+import jax
+import jax.numpy as jnp
+import lineax as lx
+
+from ._model import top_pressure
+from ._options import Options
+from ._shooting import integrate_from_top, integrate_segment
+
+
+def node_zetas(n_segments):
+    return jnp.linspace(0.0, 1.0, n_segments + 1)
+
+
+def n_unknowns(options: Options):
+    return 3 * options.n_segments - 2
+
+
+def nodes(u, theta, params, n_segments):
+    """(M, 3) array of segment start states (p, log sqrt t, q/sqrt t), top node first."""
+    top = jnp.stack([top_pressure(theta, params), 0.5 * u[0], jnp.zeros_like(u[0])])
+    return jnp.concatenate([top[None], u[1:].reshape(n_segments - 1, 3)])
+
+
+def _segment_end(zeta0, zeta1, n, H, theta, params, options):
+    sol = integrate_segment(
+        zeta0,
+        zeta1,
+        (n[0], jnp.ones_like(n[0]), n[2]),
+        jnp.exp(n[1]),
+        H,
+        theta,
+        params,
+        options,
+        saveat=dfx.SaveAt(t1=True),
+    )
+    end = jnp.stack([sol.ys[0][-1], sol.ys[1][-1], sol.ys[2][-1]])
+    # an event (t = 0 inside a segment) or exhausted steps: not a valid trial point
+    return end, sol.result == dfx.RESULTS.successful
+
+
+def _ends(N, H, theta, params, options):
+    z = node_zetas(options.n_segments)
+    return jax.vmap(lambda z0, z1, n: _segment_end(z0, z1, n, H, theta, params, options))(
+        z[:-1], z[1:], N
+    )
+
+
+def _assemble(N, E):
+    """Continuity of (p, sqrt t, q) at the interior nodes, and q = 0 at the bottom."""
+    ratio = jnp.exp(N[:-1, 1] - N[1:, 1])  # sqrt(t_k / t_{k+1})
+    c_p = E[:-1, 0] / N[1:, 0] - 1.0
+    c_w = E[:-1, 1] * ratio - 1.0
+    c_q = E[:-1, 2] * ratio - N[1:, 2]
+    return jnp.concatenate([jnp.stack([c_p, c_w, c_q], axis=1).ravel(), E[-1:, 2]])
+
+
+def ms_residual(u, H, theta, params, options: Options):
+    N = nodes(u, theta, params, options.n_segments)
+    E, _ = _ends(N, H, theta, params, options)
+    return _assemble(N, E)
+
+
+def linearise(u, H, theta, params, options: Options):
+    """Residual, its (3M-2)^2 Jacobian (structured: 3 tangents per segment) and whether every
+    segment integrated to its end."""
+    M = options.n_segments
+    N = nodes(u, theta, params, M)
+    z = node_zetas(M)
+
+    def seg(z0, z1, n):
+        def f(n_):
+            end, ok = _segment_end(z0, z1, n_, H, theta, params, options)
+            return end, (end, ok)
+
+        JE, (E, ok) = jax.jacfwd(f, has_aux=True)(n)
+        return E, JE, ok
+
+    E, JE, ok = jax.vmap(seg)(z[:-1], z[1:], N)
+
+    def surrogate(uu):
+        NN = nodes(uu, theta, params, M)
+        return _assemble(NN, E + jnp.einsum("kij,kj->ki", JE, NN - N))
+
+    r = _assemble(N, E)
+    J = jax.jacfwd(surrogate)(u)
+    return r, J, jnp.all(ok)
+
+
+def _solve_linear(J, r):
+    return lx.linear_solve(lx.MatrixLinearOperator(J), r, lx.LU(), throw=False).value
+
+
+def ms_newton(u0, H, theta, params, options: Options, tol=1e-10):
+    """Damped Newton on the multiple-shooting system. Returns (u, converged)."""
+    M = options.n_segments
+
+    def body(state):
+        k, u, _, _ = state
+        r, J, ok = linearise(u, H, theta, params, options)
+        step = _solve_linear(J, r)
+        finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(r))
+        step = jnp.where(finite, step, 0.0)
+        s = step[1:].reshape(M - 1, 3)
+        p = u[1:].reshape(M - 1, 3)[:, 0]
+        worst = jnp.maximum(
+            jnp.maximum(jnp.abs(step[0]), jnp.max(jnp.abs(s[:, 1]))),
+            jnp.max(jnp.abs(s[:, 0]) / (0.5 * p)),
+        )
+        scale = 1.0 / jnp.maximum(1.0, worst)
+        rel = jnp.concatenate([step[:1], (s / jnp.stack([p, jnp.ones_like(p), 1.0 + jnp.abs(
+            u[1:].reshape(M - 1, 3)[:, 2])], axis=1)).ravel()])
+        done = ok & finite & (jnp.max(jnp.abs(r)) < tol) & (jnp.max(jnp.abs(rel)) < 1e-9)
+        # a failed trial (a segment that hit t = 0, non-finite step) ends the iteration
+        stop = done | ~ok | ~finite
+        return k + 1, u - scale * step, done, stop
+
+    def cond(state):
+        return (state[0] < options.ms_iters) & ~state[3]
+
+    init = (0, u0, jnp.asarray(False), ~jnp.all(jnp.isfinite(u0)))
+    _, u, done, _ = jax.lax.while_loop(cond, body, init)
+    return u, done
+
+
+def nodes_from_top(x, H, theta, params, options: Options):
+    """The multiple-shooting unknowns of the single-shooting trajectory with log tH = x."""
+    M = options.n_segments
+    sol = integrate_from_top(
+        x, H, theta, params, options, saveat=dfx.SaveAt(ts=node_zetas(M)[1:-1])
+    )
+    p, wh, qh = sol.ys
+    n = jnp.stack([p, 0.5 * x + jnp.log(wh), qh / wh], axis=1)
+    return jnp.concatenate([jnp.reshape(x, (1,)), n.ravel()])
+
+
+def rescale(u, H_old, H_new, theta, params, options: Options):
+    """Node states of a layer of H_old mapped to H_new by the bulk similarity."""
+    n = u[1:].reshape(options.n_segments - 1, 3)
+    p0 = top_pressure(theta, params)
+    p = p0 + (n[:, 0] - p0) * (H_new / H_old)
+    ell = n[:, 1] + 0.5 * jnp.log(p / n[:, 0])
+    return jnp.concatenate([u[:1], jnp.stack([p, ell, n[:, 2]], axis=1).ravel()])
+
+
+def continuation(step, rescale_fn, w0, start, end, options: Options):
+    """Continue a solution w0 at (H, theta) = `start` to `end` along the path
+    H = H_a (H_b/H_a)**lam, theta = theta_a + (theta_b - theta_a) lam, lam from 0 to 1, with
+    adaptive steps: the first is a thickness ratio `Options.ms_first_growth` (a quarter of
+    the path when H does not change); each converged step grows by 1.5 (at most a ratio
+    `Options.ms_growth`), each failed one is halved and retried from the last converged
+    state. `step(w_guess, H, theta)` returns (w, converged); `rescale_fn(w, H_old, H_new)`
+    maps a solution to a guess. Returns (w, converged)."""
+    (H_a, th_a), (H_b, th_b) = start, end
+    log_ratio = jnp.log(H_b / H_a)
+    moves_H = jnp.abs(log_ratio) > 1e-12
+    safe = jnp.where(moves_H, jnp.abs(log_ratio), 1.0)
+    d_first = jnp.where(moves_H, jnp.minimum(jnp.log(options.ms_first_growth) / safe, 1.0), 0.25)
+    d_max = jnp.where(moves_H, jnp.minimum(jnp.log(options.ms_growth) / safe, 1.0), 1.0)
+
+    def point(lam):
+        return H_a * jnp.exp(log_ratio * lam), th_a + (th_b - th_a) * lam
+
+    def body(state):
+        k, w, lam, d, _ = state
+        lam_next = jnp.minimum(lam + d, 1.0)
+        H_cur, _ = point(lam)
+        H_next, th_next = point(lam_next)
+        w_new, ok = step(rescale_fn(w, H_cur, H_next), H_next, th_next)
+        d = jnp.where(ok, jnp.minimum(d * 1.5, d_max), 0.5 * d)
+        return k + 1, jnp.where(ok, w_new, w), jnp.where(ok, lam_next, lam), d, ok
+
+    def cond(state):
+        k, _, lam, d, _ = state
+        return (lam < 1.0) & (d > 1e-3) & (k < options.ms_max_steps)
+
+    finite = jnp.all(jnp.isfinite(w0))
+    no_move = ~moves_H & (th_a == th_b)
+    lam0 = jnp.where(no_move, 1.0, 0.0)
+    init = (0, w0, lam0, jnp.where(finite, d_first, 0.0), finite)
+    _, w, lam, _, _ = jax.lax.while_loop(cond, body, init)
+    return w, (lam >= 1.0) & finite
+
+
+def continue_states(u_a, start, end, params, options: Options):
+    """Continue a multiple-shooting solution from (H_a, theta_a) to (H, theta) (see
+    `continuation`). Returns (u, converged)."""
+    return continuation(
+        lambda u, H_, th_: ms_newton(u, H_, th_, params, options),
+        lambda u, h0, h1: rescale(u, h0, h1, end[1], params, options),
+        u_a,
+        start,
+        end,
+        options,
+    )
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def implicit_nodes(u_star, H, theta, params, options):
+    """Identity on a solution u* of the multiple-shooting system; its derivative is the
+    implicit function theorem's, du* = -J^{-1} (dr/d(H, theta, params)) d(H, theta, params),
+    with the coefficients formed explicitly so that reverse mode can transpose them."""
+    return u_star
+
+
+@implicit_nodes.defjvp
+def _implicit_nodes_jvp(options, primals, tangents):
+    u_star, H, theta, params = primals
+    _, dH, dtheta, dparams = tangents
+    u_star = jax.lax.stop_gradient(u_star)
+    grads = jax.jacfwd(
+        lambda H_, th_, pa_: ms_residual(u_star, H_, th_, pa_, options), argnums=(0, 1, 2)
+    )(H, theta, params)
+    _, J, ok = linearise(u_star, H, theta, params, options)
+    ok = ok & jnp.all(jnp.isfinite(J))
+    J = jnp.where(ok, J, jnp.eye(J.shape[0]))
+
+    def coefficient(g):
+        c = -jnp.linalg.solve(J, g)
+        return jnp.where(ok & jnp.all(jnp.isfinite(c)), c, 0.0)
+
+    coef = jax.tree_util.tree_map(coefficient, grads)
+    du = jax.tree_util.tree_reduce(
+        jnp.add, jax.tree_util.tree_map(lambda c, d: c * d, coef, (dH, dtheta, dparams))
+    )
+    return u_star, du
+
+
+def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False):
+    """(p, t[, v]) of the multiple-shooting solution at `zeta_points` (ascending in zeta,
+    i.e. from the top down); v is -v + v(H), accumulated over the segments."""
+    M = options.n_segments
+    N = nodes(u, theta, params, M)
+    z = node_zetas(M)
+
+    def seg(z0, z1, n):
+        y0 = (n[0], jnp.ones_like(n[0]), n[2])
+        if velocity:
+            y0 = y0 + (jnp.zeros_like(n[0]),)
+        sol = integrate_segment(
+            z0,
+            z1,
+            y0,
+            jnp.exp(n[1]),
+            H,
+            theta,
+            params,
+            options,
+            saveat=dfx.SaveAt(ts=jnp.clip(zeta_points, z0, z1), t1=True),
+            velocity=velocity,
+            adjoint=dfx.RecursiveCheckpointAdjoint(),
+        )
+        w = sol.ys[1] * jnp.exp(n[1])
+        v = sol.ys[3] if velocity else jnp.zeros_like(w)
+        return sol.ys[0][:-1], (w * w)[:-1], v[:-1], v[-1]
+
+    p, t, v, v_end = jax.vmap(seg)(z[:-1], z[1:], N)
+    k = jnp.clip(jnp.floor(zeta_points * M).astype(int), 0, M - 1)
+    cols = jnp.arange(zeta_points.shape[0])
+    offset = jnp.concatenate([jnp.zeros(1), jnp.cumsum(v_end[:-1])])
+    out_v = v[k, cols] + offset[k] if velocity else None
+    return p[k, cols], t[k, cols], out_v

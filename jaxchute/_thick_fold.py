@@ -1,0 +1,194 @@
+r"""theta_stop of thick layers: the fold of the multiple-shooting system.
+
+At fixed H, the stable flowing state is born with its unstable partner where the
+multiple-shooting Jacobian $J = \partial r/\partial u$ becomes singular. The fold is solved
+as the extended (Moore-Spence) system in $(u, v, \theta)$,
+
+$$r(u, \theta) = 0,\qquad J(u, \theta)\,v = 0,\qquad v_0 = 1,$$
+
+($v$ the null vector, normalised by its top-temperature component) by Newton's method. Its
+Jacobian needs second derivatives of the segment maps; each segment's are computed by nested
+forward-mode autodiff in its own four variables (node state and theta), and the extended
+Jacobian is assembled by differentiating the algebraic conditions through each segment's
+second-order expansion: exact at the current iterate, with 4 + 16 tangents per segment
+instead of (6M)^2. The start is the single-shooting fold at `Options.H_switch` (found there
+by the bracketed search), continued in H by geometric steps with the bulk rescaling of
+`_multiple_shooting`. The derivative of theta_stop is the implicit function theorem's on the
+extended system.
+"""
+
+import functools as ft
+
+import jax
+import jax.numpy as jnp
+
+from . import _multiple_shooting as ms
+from ._options import Options
+
+
+def _segment_map(z0, z1, n_theta, H, params, options):
+    end, ok = ms._segment_end(z0, z1, n_theta[:3], H, n_theta[3], params, options)
+    return end, ok
+
+
+def _extended(w, H, params, options, quad):
+    """The extended residual at w = (u, v, theta) given each segment's expansion `quad`."""
+    m = ms.n_unknowns(options)
+    u, v, theta = w[:m], w[m : 2 * m], w[2 * m]
+    M = options.n_segments
+
+    def r_of(uu, th):
+        N = ms.nodes(uu, th, params, M)
+        d = jnp.concatenate([N, jnp.broadcast_to(th, (M, 1))], axis=1) - quad["at"]
+        E = (
+            quad["E"]
+            + jnp.einsum("kij,kj->ki", quad["J"], d)
+            + 0.5 * jnp.einsum("kijl,kj,kl->ki", quad["H"], d, d)
+        )
+        return ms._assemble(N, E)
+
+    r, Jv = jax.jvp(lambda uu: r_of(uu, theta), (u,), (v,))
+    return jnp.concatenate([r, Jv, v[:1] - 1.0])
+
+
+def _expansion(w, H, params, options):
+    """Each segment's end state, its first and second derivatives in (node, theta)."""
+    m = ms.n_unknowns(options)
+    u, theta = w[:m], w[2 * m]
+    M = options.n_segments
+    N = ms.nodes(u, theta, params, M)
+    at = jnp.concatenate([N, jnp.broadcast_to(theta, (M, 1))], axis=1)
+    z = ms.node_zetas(M)
+
+    def seg(z0, z1, a):
+        def f(a_):
+            return _segment_map(z0, z1, a_, H, params, options)[0]
+
+        def jac(a_):
+            J = jax.jacfwd(f)(a_)
+            return J, J
+
+        Hs, J = jax.jacfwd(jac, has_aux=True)(a)
+        E, ok = _segment_map(z0, z1, a, H, params, options)
+        return E, J, Hs, ok
+
+    E, J, Hs, ok = jax.vmap(seg)(z[:-1], z[1:], at)
+    return {"at": at, "E": E, "J": J, "H": Hs}, jnp.all(ok)
+
+
+def _exact_extended(w, H, params, options):
+    """The extended residual without expansion (for the implicit function theorem)."""
+    m = ms.n_unknowns(options)
+    u, v, theta = w[:m], w[m : 2 * m], w[2 * m]
+    r, Jv = jax.jvp(lambda uu: ms.ms_residual(uu, H, theta, params, options), (u,), (v,))
+    return jnp.concatenate([r, Jv, v[:1] - 1.0])
+
+
+def _newton(w0, H, params, options, tol=1e-10):
+    m = ms.n_unknowns(options)
+    M = options.n_segments
+
+    def body(state):
+        k, w, _, _ = state
+        quad, ok = _expansion(w, H, params, options)
+        G = _extended(w, H, params, options, quad)
+        JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w)
+        step = ms._solve_linear(JG, G)
+        finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(G))
+        step = jnp.where(finite, step, 0.0)
+        s = step[1:m].reshape(M - 1, 3)
+        p = w[1:m].reshape(M - 1, 3)[:, 0]
+        worst = jnp.max(
+            jnp.stack(
+                [
+                    jnp.abs(step[0]),
+                    jnp.max(jnp.abs(s[:, 1])),
+                    jnp.max(jnp.abs(s[:, 0]) / (0.5 * p)),
+                    jnp.abs(step[2 * m]) / 0.02,
+                ]
+            )
+        )
+        scale = 1.0 / jnp.maximum(1.0, worst)
+        done = ok & finite & (jnp.max(jnp.abs(G[:m])) < tol) & (
+            jnp.max(jnp.abs(step[jnp.array([0, 2 * m])])) < 1e-10
+        )
+        stop = done | ~ok | ~finite
+        return k + 1, w - scale * step, done, stop
+
+    def cond(state):
+        return (state[0] < options.ms_iters) & ~state[3]
+
+    init = (0, w0, jnp.asarray(False), ~jnp.all(jnp.isfinite(w0)))
+    _, w, done, _ = jax.lax.while_loop(cond, body, init)
+    return w, done
+
+
+def fold_start(x, theta, H, params, options: Options):
+    """Extended unknowns at a single-shooting fold (x, theta) at thickness H: the nodes of
+    its trajectory and the null vector of the multiple-shooting Jacobian by inverse
+    iteration."""
+    u = ms.nodes_from_top(x, H, theta, params, options)
+    _, J, _ = ms.linearise(u, H, theta, params, options)
+    v = jnp.ones(u.shape[0])
+    for _ in range(2):  # inverse iteration: J is nearly singular at the fold
+        v = ms._solve_linear(J, v)
+        v = v / v[0]
+    return jnp.concatenate([u, v, jnp.reshape(theta, (1,))])
+
+
+def _rescale(w, H_old, H_new, params, options):
+    m = ms.n_unknowns(options)
+    theta = w[2 * m]
+    u = ms.rescale(w[:m], H_old, H_new, theta, params, options)
+    return jnp.concatenate([u, w[m:]])
+
+
+def continue_fold(w_a, H_a, H, params, options: Options):
+    """Continue the fold from thickness H_a to H >= H_a. Returns (w, converged)."""
+    m = ms.n_unknowns(options)
+
+    def step(w_guess, H_, _):
+        w_new, ok = _newton(w_guess, H_, params, options)
+        # stay on the branch: theta_stop of thicker layers changes little
+        return w_new, ok & (jnp.abs(w_new[2 * m] - w_guess[2 * m]) < 0.05)
+
+    zero = jnp.zeros(())
+    return ms.continuation(
+        step,
+        lambda w, h0, h1: _rescale(w, h0, h1, params, options),
+        w_a,
+        (H_a, zero),
+        (jnp.maximum(H, H_a), zero),
+        options,
+    )
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(3,))
+def implicit_extended(w_star, H, params, options):
+    """Identity on a solution of the extended fold system; implicit-function-theorem
+    derivative w.r.t. H and the parameters."""
+    return w_star
+
+
+@implicit_extended.defjvp
+def _implicit_extended_jvp(options, primals, tangents):
+    w_star, H, params = primals
+    _, dH, dparams = tangents
+    w_star = jax.lax.stop_gradient(w_star)
+    quad, ok = _expansion(w_star, H, params, options)
+    JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w_star)
+    grads = jax.jacfwd(
+        lambda H_, pa_: _exact_extended(w_star, H_, pa_, options), argnums=(0, 1)
+    )(H, params)
+    ok = ok & jnp.all(jnp.isfinite(JG))
+    JG = jnp.where(ok, JG, jnp.eye(JG.shape[0]))
+
+    def coefficient(g):
+        c = -jnp.linalg.solve(JG, g)
+        return jnp.where(ok & jnp.all(jnp.isfinite(c)), c, 0.0)
+
+    coef = jax.tree_util.tree_map(coefficient, grads)
+    dw = jax.tree_util.tree_reduce(
+        jnp.add, jax.tree_util.tree_map(lambda c, d: c * d, coef, (dH, dparams))
+    )
+    return w_star, dw
