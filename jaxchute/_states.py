@@ -6,8 +6,10 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from . import _multiple_shooting as ms
 from ._inputs import _check_scalar_range, inputs_valid, prepare
 from ._model import density, shear_stress, top_pressure
+from ._multiple_shooting import implicit_nodes
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
@@ -17,8 +19,6 @@ from ._shooting import (
     integrate_from_top,
     scan_residual,
 )
-from . import _multiple_shooting as ms
-from ._multiple_shooting import implicit_nodes
 from ._stability import cell_centres, leading_eigenvalue_on_cells, steady_temperature_on_cells
 
 

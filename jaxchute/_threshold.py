@@ -10,10 +10,10 @@ from ._bulk import theta_inf_rad
 from ._folds import _fold_newton, _solve_fold, implicit_fold
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params
 from ._multiple_shooting import n_unknowns
-from ._thick_fold import continue_fold, fold_start, implicit_extended
 from ._options import Options
 from ._params import Params, params_valid
 from ._results import RESULTS
+from ._thick_fold import continue_fold, fold_start, implicit_extended
 
 
 class Threshold(eqx.Module):
