@@ -140,8 +140,17 @@ def ms_newton(u0, H, theta, params, options: Options, tol=1e-10):
             jnp.max(jnp.abs(s[:, 0]) / (0.5 * p)),
         )
         scale = 1.0 / jnp.maximum(1.0, worst)
-        rel = jnp.concatenate([step[:1], (s / jnp.stack([p, jnp.ones_like(p), 1.0 + jnp.abs(
-            u[1:].reshape(M - 1, 3)[:, 2])], axis=1)).ravel()])
+        rel = jnp.concatenate(
+            [
+                step[:1],
+                (
+                    s
+                    / jnp.stack(
+                        [p, jnp.ones_like(p), 1.0 + jnp.abs(u[1:].reshape(M - 1, 3)[:, 2])], axis=1
+                    )
+                ).ravel(),
+            ]
+        )
         done = ok & finite & (jnp.max(jnp.abs(r)) < tol) & (jnp.max(jnp.abs(rel)) < 1e-9)
         # a failed trial (a segment that hit t = 0, non-finite step) ends the iteration
         stop = done | ~ok | ~finite

@@ -11,7 +11,7 @@ from ._inputs import prepare
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
-from ._states import _flowing_states
+from ._states import _flowing_states, may_be_thick
 
 
 class PhaseDiagram(eqx.Module):
@@ -27,8 +27,8 @@ class PhaseDiagram(eqx.Module):
     result: RESULTS
 
 
-def _classify(H, theta_deg, params, options, max_roots):
-    st = _flowing_states(H, theta_deg, params, options, max_roots)
+def _classify(H, theta_deg, params, options, max_roots, thick_path):
+    st = _flowing_states(H, theta_deg, params, options, max_roots, thick_path)
     flowing = jnp.any(st.stable)
     tH = jnp.max(jnp.where(st.stable, st.tH, -jnp.inf))
     return PhaseDiagram(
@@ -37,8 +37,10 @@ def _classify(H, theta_deg, params, options, max_roots):
 
 
 @eqx.filter_jit
-def _chunk(H, theta_deg, params, options, max_roots):
-    return jax.vmap(lambda h, th: _classify(h, th, params, options, max_roots))(H, theta_deg)
+def _chunk(H, theta_deg, params, options, max_roots, thick_path):
+    return jax.vmap(lambda h, th: _classify(h, th, params, options, max_roots, thick_path))(
+        H, theta_deg
+    )
 
 
 def phase_diagram(
@@ -81,11 +83,13 @@ def phase_diagram(
     # padding lanes repeat a valid point; they are dropped below
     flat_H = jnp.concatenate([flat_H, jnp.full(pad, flat_H[0])])
     flat_th = jnp.concatenate([flat_th, jnp.full(pad, flat_th[0])])
+    # one compiled variant for the whole scan: with multiple shooting iff any H needs it
+    thick_path = may_be_thick(flat_H, options)
     outs = []
     for i in range(n_chunks):
         h = flat_H[i * chunk : (i + 1) * chunk]
         th = flat_th[i * chunk : (i + 1) * chunk]
-        out = _chunk(h, th, params, options, max_roots)
+        out = _chunk(h, th, params, options, max_roots, thick_path)
         if progress:
             jax.block_until_ready(out.flowing)
             sys.stderr.write(f"[jaxchute] phase diagram: chunk {i + 1}/{n_chunks}\n")

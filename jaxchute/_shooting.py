@@ -43,7 +43,17 @@ def _t_zero_event():
 
 
 def integrate_segment(
-    zeta0, zeta1, y0, w_scale, H, theta, params, options: Options, *, saveat, velocity=False,
+    zeta0,
+    zeta1,
+    y0,
+    w_scale,
+    H,
+    theta,
+    params,
+    options: Options,
+    *,
+    saveat,
+    velocity=False,
     adjoint=None,
 ):
     """Integrate the steady equations over zeta in [zeta0, zeta1] (downwards in z) from the
@@ -76,8 +86,17 @@ def integrate_from_top(
     if velocity:
         y0 = y0 + (jnp.zeros_like(x),)
     return integrate_segment(
-        0.0, 1.0, y0, jnp.exp(0.5 * x), H, theta, params, options, saveat=saveat,
-        velocity=velocity, adjoint=adjoint,
+        0.0,
+        1.0,
+        y0,
+        jnp.exp(0.5 * x),
+        H,
+        theta,
+        params,
+        options,
+        saveat=saveat,
+        velocity=velocity,
+        adjoint=adjoint,
     )
 
 

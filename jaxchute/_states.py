@@ -4,9 +4,11 @@ import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _multiple_shooting as ms
+from ._config import is_concrete
 from ._inputs import _check_scalar_range, inputs_valid, prepare
 from ._model import density, shear_stress, top_pressure
 from ._multiple_shooting import implicit_nodes
@@ -45,7 +47,9 @@ def _ms_cells(u, H, theta, params, options):
     return t[::-1]
 
 
-def _states_and_nodes(H, theta_deg, params: Params, options: Options, max_roots: int):
+def _states_and_nodes(
+    H, theta_deg, params: Params, options: Options, max_roots: int, thick_path: bool = True
+):
     """`FlowingStates`, the multiple-shooting unknowns of the continued stable state (row 0;
     used when H > H_switch) and whether multiple shooting was used.
 
@@ -72,9 +76,9 @@ def _states_and_nodes(H, theta_deg, params: Params, options: Options, max_roots:
         lambda i: bracketed_newton(xs[i], xs[i + 1], f[i], H_a, theta_a, params, options)
     )(idx)
     good = lane & roots.converged & roots.reached_bottom & valid
-    t_cells = jax.vmap(
-        lambda x: steady_temperature_on_cells(x, H_a, theta_a, params, options)
-    )(roots.x)
+    t_cells = jax.vmap(lambda x: steady_temperature_on_cells(x, H_a, theta_a, params, options))(
+        roots.x
+    )
     lam = jax.vmap(lambda t: leading_eigenvalue_on_cells(t, H_a, theta_a, params))(t_cells)
     stable = good & (lam < 0)
 
@@ -106,6 +110,9 @@ def _states_and_nodes(H, theta_deg, params: Params, options: Options, max_roots:
         result=result,
     )
     m = ms.n_unknowns(options)
+    if not thick_path:  # static: every H is known to be <= H_switch (no MS compiled)
+        return thin_states, jnp.zeros((max_roots, m)), jnp.asarray(False)
+    m = ms.n_unknowns(options)
 
     def continued():
         # only the stable state is continued (the largest stable root at the start)
@@ -114,8 +121,9 @@ def _states_and_nodes(H, theta_deg, params: Params, options: Options, max_roots:
         u_a = ms.nodes_from_top(x, H_a, theta_a, params, options)
         u_a = jnp.where(has, u_a, jnp.nan)
         u, ok = ms.continue_states(u_a, (H_a, theta_a), (H, theta), params, options)
-        lam_u = leading_eigenvalue_on_cells(_ms_cells(u, H, theta, params, options), H, theta,
-                                            params)
+        lam_u = leading_eigenvalue_on_cells(
+            _ms_cells(u, H, theta, params, options), H, theta, params
+        )
         return u, ok & has, lam_u
 
     def skipped():
@@ -137,15 +145,21 @@ def _states_and_nodes(H, theta_deg, params: Params, options: Options, max_roots:
             RESULTS.where(ok & (lam_u < 0), RESULTS.successful, RESULTS.jammed),
         ),
     )
-    states = jax.tree_util.tree_map(
-        lambda a, b: jnp.where(thick, a, b), thick_states, thin_states
-    )
+    states = jax.tree_util.tree_map(lambda a, b: jnp.where(thick, a, b), thick_states, thin_states)
     us = jnp.where(first[:, None], u[None, :], 0.0)
     return states, us, thick
 
 
-def _flowing_states(H, theta_deg, params: Params, options: Options, max_roots: int):
-    return _states_and_nodes(H, theta_deg, params, options, max_roots)[0]
+def _flowing_states(H, theta_deg, params, options, max_roots, thick_path=True):
+    return _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)[0]
+
+
+def may_be_thick(H, options: Options) -> bool:
+    """Static: whether the multiple-shooting path must be compiled (H traced, or some
+    concrete H above Options.H_switch)."""
+    if is_concrete(H):
+        return bool(np.any(np.asarray(H) > options.H_switch))
+    return True
 
 
 _flowing_states_jit = eqx.filter_jit(_flowing_states)
@@ -190,7 +204,9 @@ def flowing_states(
     Works under `jax.jit` and `jax.vmap` (vmap over H and theta_deg).
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
-    states = _flowing_states_jit(H, theta_deg, params, options, max_roots)
+    states = _flowing_states_jit(
+        H, theta_deg, params, options, max_roots, may_be_thick(H, options)
+    )
     return eqx.tree_at(lambda s: s.result, states, _throw_if_failed(states.result, throw))
 
 
@@ -308,8 +324,8 @@ def _ms_profiles(u, H, theta, params, options, n_points, velocity):
     )
 
 
-def _solve(H, theta_deg, params, options, max_roots, n_points, velocity):
-    states, us, thick = _states_and_nodes(H, theta_deg, params, options, max_roots)
+def _solve(H, theta_deg, params, options, max_roots, n_points, velocity, thick_path=True):
+    states, us, thick = _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)
     theta = jnp.deg2rad(theta_deg)
     flowing = jnp.any(states.stable)
     i = jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf))
@@ -323,7 +339,7 @@ def _solve(H, theta_deg, params, options, max_roots, n_points, velocity):
         u = implicit_nodes(jax.lax.stop_gradient(us[i]), H, theta, params, options)
         return u[0], _ms_profiles(u, H, theta, params, options, n_points, velocity)
 
-    x, flow = jax.lax.cond(thick & flowing, multiple, single)
+    x, flow = jax.lax.cond(thick & flowing, multiple, single) if thick_path else single()
     jam = _jammed_profiles(H, theta, params, n_points, velocity)
     prof = jax.tree_util.tree_map(lambda a, b: jnp.where(flowing, a, b), flow, jam)
     return Solution(
@@ -375,5 +391,7 @@ def solve(
     `tH` supports forward and reverse mode, the profiles reverse mode (`jax.grad`, `jax.vjp`).
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
-    sol = _solve_jit(H, theta_deg, params, options, max_roots, n_points, velocity)
+    sol = _solve_jit(
+        H, theta_deg, params, options, max_roots, n_points, velocity, may_be_thick(H, options)
+    )
     return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw))

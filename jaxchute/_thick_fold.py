@@ -109,8 +109,11 @@ def _newton(w0, H, params, options, tol=1e-10):
             )
         )
         scale = 1.0 / jnp.maximum(1.0, worst)
-        done = ok & finite & (jnp.max(jnp.abs(G[:m])) < tol) & (
-            jnp.max(jnp.abs(step[jnp.array([0, 2 * m])])) < 1e-10
+        done = (
+            ok
+            & finite
+            & (jnp.max(jnp.abs(G[:m])) < tol)
+            & (jnp.max(jnp.abs(step[jnp.array([0, 2 * m])])) < 1e-10)
         )
         stop = done | ~ok | ~finite
         return k + 1, w - scale * step, done, stop
@@ -177,9 +180,9 @@ def _implicit_extended_jvp(options, primals, tangents):
     w_star = jax.lax.stop_gradient(w_star)
     quad, ok = _expansion(w_star, H, params, options)
     JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w_star)
-    grads = jax.jacfwd(
-        lambda H_, pa_: _exact_extended(w_star, H_, pa_, options), argnums=(0, 1)
-    )(H, params)
+    grads = jax.jacfwd(lambda H_, pa_: _exact_extended(w_star, H_, pa_, options), argnums=(0, 1))(
+        H, params
+    )
     ok = ok & jnp.all(jnp.isfinite(JG))
     JG = jnp.where(ok, JG, jnp.eye(JG.shape[0]))
 

@@ -13,6 +13,7 @@ from ._multiple_shooting import n_unknowns
 from ._options import Options
 from ._params import Params, params_valid
 from ._results import RESULTS
+from ._states import may_be_thick
 from ._thick_fold import continue_fold, fold_start, implicit_extended
 
 
@@ -65,20 +66,21 @@ def _thick_fold(u_a, H_a, H, params, options):
     return jnp.stack([w[0], w[2 * m]]), ok, w
 
 
-def _theta_stop(H, params, options):
+def _theta_stop(H, params, options, thick_path=True):
     valid = inputs_valid(H, jnp.asarray(45.0), params)
     # single shooting up to Options.H_switch, multiple shooting beyond
     H_a = jnp.minimum(H, options.H_switch)
     u, ok, found, result = _solve_fold(H_a, params, options, "theta")
-    thick = H > options.H_switch
-    u_ms, ok_ms = jax.lax.cond(
-        thick & ok,
-        lambda: _thick_fold(u, H_a, H, params, options)[:2],
-        lambda: (u, ok),
-    )
-    u = jnp.where(thick, u_ms, u)
-    result = RESULTS.where(thick & ok & ~ok_ms, RESULTS.not_converged, result)
-    ok = ok & ok_ms
+    if thick_path:  # static: False when H <= H_switch is known (no MS compiled)
+        thick = H > options.H_switch
+        u_ms, ok_ms = jax.lax.cond(
+            thick & ok,
+            lambda: _thick_fold(u, H_a, H, params, options)[:2],
+            lambda: (u, ok),
+        )
+        u = jnp.where(thick, u_ms, u)
+        result = RESULTS.where(thick & ok & ~ok_ms, RESULTS.not_converged, result)
+        ok = ok & ok_ms
     out = _finish(u, ok, found, result, H, u[1], jnp.asarray(False), valid)
     return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
 
@@ -144,7 +146,7 @@ def theta_stop(
     params = prepare_params(params)
     H = jnp.asarray(H, dtype=float)
     check_H(H)
-    out = _theta_stop_jit(H, params, options)
+    out = _theta_stop_jit(H, params, options, may_be_thick(H, options))
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw))
     return out if full_output else out.theta_stop_deg
 
@@ -276,7 +278,8 @@ def _theta_c(H, params, options):
         H=H,
         theta_stop_deg=jnp.where(oks & valid, th, nan),
         result=RESULTS.where(
-            valid, RESULTS.where(good, RESULTS.successful, RESULTS.not_converged),
+            valid,
+            RESULTS.where(good, RESULTS.successful, RESULTS.not_converged),
             RESULTS.invalid_input,
         ),
     )

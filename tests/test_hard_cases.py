@@ -1,0 +1,180 @@
+"""Hard cases: a matrix of thicknesses, angles and parameters, each checked against an
+independent answer (a dense scipy scan of the shooting residual, a scipy fold, the bulk
+bound) or an invariant; and property-based tests over random valid parameter sets.
+
+The matrix runs as one batched (vmapped) call: one compilation for every case."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference as ref
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import jaxchute as jc
+from jaxchute._states import _flowing_states
+
+DEFAULT = dict(a=1.3, b=0.111, beta=1.5, alpha0=0.05, z0=0.5)
+
+# (label, H, theta_deg, parameter overrides): single-shooting thicknesses (thick layers are
+# in test_thick_layers.py)
+MATRIX = [
+    ("H=0.5", 0.5, 30.0, {}),
+    ("H=2 steep", 2.0, 60.0, {}),
+    ("theta=1", 20.0, 1.0, {}),
+    ("theta=10", 20.0, 10.0, {}),
+    ("theta=60", 20.0, 60.0, {}),
+    ("theta=89", 20.0, 89.0, {}),
+    ("just above theta_inf", 40.0, 19.80, {}),
+    ("just above theta_c", 40.0, 20.01, {}),
+    ("beta=1", 20.0, 25.0, {"beta": 1.0}),
+    ("beta=1.25", 20.0, 25.0, {"beta": 1.25}),
+    ("beta=1.75", 20.0, 25.0, {"beta": 1.75}),
+    ("beta=2.5", 20.0, 25.0, {"beta": 2.5}),
+    ("beta=4", 20.0, 25.0, {"beta": 4.0}),
+    ("alpha0=1e-3", 20.0, 25.0, {"alpha0": 1e-3}),
+    ("alpha0=0.01", 20.0, 25.0, {"alpha0": 0.01}),
+    ("alpha0=0.3", 20.0, 25.0, {"alpha0": 0.3}),
+    ("z0=0.01", 20.0, 25.0, {"z0": 0.01}),
+    ("z0=2", 20.0, 25.0, {"z0": 2.0}),
+    ("a*10", 20.0, 10.0, {"a": 13.0}),
+    ("a/10", 20.0, 50.0, {"a": 0.13}),
+    ("b*10", 20.0, 50.0, {"b": 1.11}),
+    ("b/10", 20.0, 10.0, {"b": 0.0111}),
+    ("six roots", 40.0, 26.5, {}),
+    ("four roots", 40.0, 22.5, {}),
+]
+
+
+def _stack(params_list):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params_list)
+
+
+@eqx.filter_jit
+def _batched_states(H, theta, params):
+    return jax.vmap(lambda h, th, p: _flowing_states(h, th, p, jc.Options(), 8))(
+        H, theta, params
+    )
+
+
+@pytest.fixture(scope="module")
+def matrix_states():
+    H = jnp.array([c[1] for c in MATRIX])
+    th = jnp.array([c[2] for c in MATRIX])
+    params = _stack([jc.Params(**{**DEFAULT, **c[3]}) for c in MATRIX])
+    return _batched_states(H, th, params)
+
+
+@pytest.mark.parametrize("i", range(len(MATRIX)), ids=[c[0] for c in MATRIX])
+def test_matrix_against_dense_scipy_scan(i, matrix_states):
+    label, H, theta, over = MATRIX[i]
+    par = {**DEFAULT, **over, "k": 1.0}
+    s = jax.tree_util.tree_map(lambda a: a[i], matrix_states)
+    assert s.result in (jc.RESULTS.successful, jc.RESULTS.jammed), label
+    expected = ref.roots(H, np.deg2rad(theta), par, n=400)
+    n = int(s.n_roots)
+    assert n == len(expected), (label, np.asarray(s.tH[:n]), expected)
+    np.testing.assert_allclose(np.asarray(s.tH[:n]), expected, rtol=1e-7, err_msg=label)
+    assert np.all(np.isnan(np.asarray(s.tH[n:])))
+    # never more than one stable state; flowing iff one exists
+    assert int(jnp.sum(s.stable)) <= 1, label
+    # no layer flows below the bulk bound
+    if theta < float(jc.theta_inf(jc.Params(**{**DEFAULT, **over}))):
+        assert not bool(jnp.any(s.stable)), label
+
+
+def test_matrix_special_cases(matrix_states):
+    by = {c[0]: jax.tree_util.tree_map(lambda a, i=i: a[i], matrix_states)
+          for i, c in enumerate(MATRIX)}
+    assert int(by["six roots"].n_roots) == 6 and float(by["six roots"].tH[0]) < 1e-4
+    assert int(by["four roots"].n_roots) == 4
+    for label in ("theta=1", "theta=10", "just above theta_inf", "just above theta_c", "H=0.5"):
+        assert by[label].result == jc.RESULTS.jammed, label
+
+
+@pytest.fixture(scope="module")
+def fold_22():
+    """H_stop(22 deg) by the independent scipy fold solve."""
+    return ref.fold(10.6, 1.0, np.deg2rad(22.0))
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_a_hair_either_side_of_the_fold(side, fold_22):
+    tH_fold, H_fold = fold_22
+    H = H_fold * (1 + side * 1e-6)
+    s = jc.flowing_states(H, 22.0, jc.Params())
+    if side > 0:  # a narrow pair just born: both roots found, the upper one stable
+        assert int(jnp.sum(s.stable)) == 1
+        pair = np.asarray(s.tH)[np.asarray(s.tH) > 0.1 * tH_fold]
+        assert np.all(np.abs(np.log(pair / tH_fold)) < 0.05)
+    else:
+        assert s.result == jc.RESULTS.jammed
+        assert not bool(jnp.any(s.stable))
+
+
+def test_nan_never_escapes_under_vmap():
+    """Invalid lanes (NaN, H <= 0, theta outside (0, 90)) carry a status; the good lane is
+    unchanged and no NaN appears outside the documented padding."""
+    H = jnp.array([40.0, jnp.nan, -1.0, 40.0])
+    th = jnp.array([22.5, 22.5, 22.5, 95.0])
+    params = _stack([jc.Params()] * 4)
+    s = _batched_states(H, th, params)
+    res = jc.result_messages(s.result)
+    assert res[0] == jc.RESULTS[jc.RESULTS.successful]
+    assert all(r == jc.RESULTS[jc.RESULTS.invalid_input] for r in res[1:])
+    assert int(s.n_roots[0]) == 4 and np.all(np.asarray(s.n_roots[1:]) == 0)
+    assert np.all(np.isfinite(np.asarray(s.tH[0, :4])))
+
+
+@settings(
+    max_examples=8,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    derandomize=True,
+)
+@given(
+    a=st.floats(0.6, 3.0),
+    b=st.floats(0.05, 0.25),
+    beta=st.floats(1.0, 3.0),
+    alpha0=st.floats(0.01, 0.2),
+    z0=st.floats(0.1, 1.5),
+    H=st.floats(5.0, 60.0),
+    dtheta=st.floats(0.3, 15.0),
+)
+def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
+    params = jc.Params(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
+    theta = float(jc.theta_inf(params)) + dtheta
+    sol = jc.solve(H, theta, params, velocity=False, throw=False)
+    assert sol.result in (jc.RESULTS.successful, jc.RESULTS.jammed, jc.RESULTS.ill_conditioned)
+    assert int(jnp.sum(sol.states.stable)) == int(bool(sol.flowing))  # exactly one if flowing
+    phi, t, p, sigma = (np.asarray(x) for x in (sol.phi, sol.t, sol.p, sol.sigma))
+    if bool(sol.flowing):
+        assert np.all((phi > 0) & (phi < 1)) and np.all(t > 0)
+        assert float(sol.max_eigenvalue) < 0
+    else:
+        assert np.all(t == 0) and np.all(phi == 1)
+    assert np.all(np.diff(p) < 0)  # pressure decreases upwards
+    assert np.all(sigma >= -1e-12)
+    # every reported root is a root: F changes sign across it (independent scipy shooting)
+    th = np.deg2rad(theta)
+    par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
+    for tH in np.asarray(sol.states.tH[: int(sol.states.n_roots)]):
+        lo = ref.shoot(tH * (1 - 1e-6), H, th, par)
+        hi = ref.shoot(tH * (1 + 1e-6), H, th, par)
+        assert np.sign(lo) != np.sign(hi)
+
+
+@settings(max_examples=4, deadline=None, derandomize=True)
+@given(
+    a=st.floats(0.8, 2.0),
+    b=st.floats(0.06, 0.2),
+    beta=st.floats(1.2, 2.5),
+    z0=st.floats(0.2, 1.0),
+)
+def test_theta_stop_decreases_with_H(a, b, beta, z0):
+    """h_stop decreasing in theta is theta_stop decreasing in H (and above theta_inf)."""
+    params = jc.Params(a=a, b=b, beta=beta, z0=z0)
+    th = [float(jc.theta_stop(H, params, throw=False)) for H in (8.0, 20.0, 50.0)]
+    assert th[0] > th[1] > th[2] > float(jc.theta_inf(params)), th
