@@ -23,7 +23,7 @@ class Options(eqx.Module):
     - `fold_grid`: points of the coarse H (or theta) grid that brackets a fold, and of the
       finer grid inside the bracket, before Newton.
     - `max_slope`: largest |dF/dlog tH| at a stable root that single shooting trusts; beyond
-      it (thick layers, H of order 80-150) the result is flagged `ill_conditioned`.
+      it the result is flagged `ill_conditioned` (lower `H_switch` to use multiple shooting).
     - `H_max`: thickest layer searched for a fold (single shooting); angles whose H_stop
       lies beyond it return `inf`.
     - `fold_iters`: maximum damped-Newton iterations on the 2x2 fold system.

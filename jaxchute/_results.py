@@ -21,7 +21,8 @@ class RESULTS(eqx.Enumeration):
     )
     ill_conditioned = (
         "single shooting is ill-conditioned at this thickness (the residual is "
-        "exponentially sensitive to the top temperature); results are not trustworthy"
+        "exponentially sensitive to the top temperature); results are not trustworthy: "
+        "lower `Options.H_switch` so that multiple shooting solves it"
     )
     beyond_range = (
         "no linearly stable flowing state for any H <= Options.H_max: H_stop is infinite "

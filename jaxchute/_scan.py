@@ -52,14 +52,20 @@ def phase_diagram(
     max_roots: int = 8,
     options: Options = Options(),
     progress: bool = False,
+    devices=None,
 ) -> PhaseDiagram:
     """Jammed or flowing at every point of broadcast arrays `H` and `theta_deg`.
 
     Each point is classified by `flowing_states` (all roots, each root's linear stability);
     no velocity and no profile is integrated. The flattened batch runs in chunks of
     `chunk_size` points through one compiled `vmap` (the last chunk is padded, so no chunk
-    recompiles). Multi-device sharding is not implemented yet: everything runs on the default
-    device.
+    recompiles). With several devices the chunks are sharded across them round-robin: each
+    chunk is placed on its device (`jax.sharding.SingleDeviceSharding`) and all chunks are
+    dispatched before any is awaited, so the devices work concurrently. (Each device runs
+    its own copy of the executable: on GPUs JAX's persistent compilation cache shares one
+    compilation between them, on forced host CPU devices each compiles.) GSPMD partitioning
+    of one vmapped batch is not used: its vmapped while-loops deadlocked on forced host
+    devices.
 
     **Arguments:**
 
@@ -68,6 +74,7 @@ def phase_diagram(
     - `params`: a `jaxchute.Params`.
     - `chunk_size`: points per compiled batch.
     - `progress`: print one line per chunk to stderr.
+    - `devices`: the devices to shard the chunks over; default `jax.local_devices()`.
 
     **Returns:** a `PhaseDiagram` of the broadcast shape. Never raises on a failed point: its
     `result` says what happened.
@@ -85,15 +92,21 @@ def phase_diagram(
     flat_th = jnp.concatenate([flat_th, jnp.full(pad, flat_th[0])])
     # one compiled variant for the whole scan: with multiple shooting iff any H needs it
     thick_path = may_be_thick(flat_H, options)
+    devices = list(jax.local_devices() if devices is None else devices)
     outs = []
-    for i in range(n_chunks):
-        h = flat_H[i * chunk : (i + 1) * chunk]
-        th = flat_th[i * chunk : (i + 1) * chunk]
-        out = _chunk(h, th, params, options, max_roots, thick_path)
+    for i in range(n_chunks):  # dispatch every chunk (asynchronous), then collect
+        where = jax.sharding.SingleDeviceSharding(devices[i % len(devices)])
+        h, th, p = jax.device_put(
+            (flat_H[i * chunk : (i + 1) * chunk], flat_th[i * chunk : (i + 1) * chunk], params),
+            where,
+        )
+        outs.append(_chunk(h, th, p, options, max_roots, thick_path))
+    host = []
+    for i, out in enumerate(outs):
+        host.append(jax.device_get(out))
         if progress:
-            jax.block_until_ready(out.flowing)
             sys.stderr.write(f"[jaxchute] phase diagram: chunk {i + 1}/{n_chunks}\n")
             sys.stderr.flush()
-        outs.append(out)
+    outs = jax.device_put(host, devices[0])
     joined = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:n].reshape(shape), *outs)
     return joined

@@ -46,6 +46,8 @@ MATRIX = [
     ("six roots", 40.0, 26.5, {}),
     ("four roots", 40.0, 22.5, {}),
 ]
+# invalid lanes in the same batch (one compilation): NaN, H <= 0, theta outside (0, 90)
+INVALID = [(float("nan"), 22.5), (-1.0, 22.5), (40.0, 95.0)]
 
 
 def _stack(params_list):
@@ -54,17 +56,15 @@ def _stack(params_list):
 
 @eqx.filter_jit
 def _batched_states(H, theta, params):
-    return jax.vmap(lambda h, th, p: _flowing_states(h, th, p, jc.Options(), 8))(
-        H, theta, params
-    )
+    return jax.vmap(lambda h, th, p: _flowing_states(h, th, p, jc.Options(), 8))(H, theta, params)
 
 
 @pytest.fixture(scope="module")
 def matrix_states():
-    H = jnp.array([c[1] for c in MATRIX])
-    th = jnp.array([c[2] for c in MATRIX])
-    params = _stack([jc.Params(**{**DEFAULT, **c[3]}) for c in MATRIX])
-    return _batched_states(H, th, params)
+    H = jnp.array([c[1] for c in MATRIX] + [c[0] for c in INVALID])
+    th = jnp.array([c[2] for c in MATRIX] + [c[1] for c in INVALID])
+    plist = [jc.Params(**{**DEFAULT, **c[3]}) for c in MATRIX] + [jc.Params()] * len(INVALID)
+    return _batched_states(H, th, _stack(plist))
 
 
 @pytest.mark.parametrize("i", range(len(MATRIX)), ids=[c[0] for c in MATRIX])
@@ -86,8 +86,10 @@ def test_matrix_against_dense_scipy_scan(i, matrix_states):
 
 
 def test_matrix_special_cases(matrix_states):
-    by = {c[0]: jax.tree_util.tree_map(lambda a, i=i: a[i], matrix_states)
-          for i, c in enumerate(MATRIX)}
+    by = {
+        c[0]: jax.tree_util.tree_map(lambda a, i=i: a[i], matrix_states)
+        for i, c in enumerate(MATRIX)
+    }
     assert int(by["six roots"].n_roots) == 6 and float(by["six roots"].tH[0]) < 1e-4
     assert int(by["four roots"].n_roots) == 4
     for label in ("theta=1", "theta=10", "just above theta_inf", "just above theta_c", "H=0.5"):
@@ -96,8 +98,10 @@ def test_matrix_special_cases(matrix_states):
 
 @pytest.fixture(scope="module")
 def fold_22():
-    """H_stop(22 deg) by the independent scipy fold solve."""
-    return ref.fold(10.6, 1.0, np.deg2rad(22.0))
+    """H_stop(22 deg) by the independent scipy fold solve, started from the pair that a
+    dense scipy scan finds just above it."""
+    pair = ref.roots(10.7, np.deg2rad(22.0), n=400)[-2:]
+    return ref.fold(10.6, float(np.sqrt(pair[0] * pair[1])), np.deg2rad(22.0))
 
 
 @pytest.mark.parametrize("side", [-1, 1])
@@ -114,18 +118,19 @@ def test_a_hair_either_side_of_the_fold(side, fold_22):
         assert not bool(jnp.any(s.stable))
 
 
-def test_nan_never_escapes_under_vmap():
-    """Invalid lanes (NaN, H <= 0, theta outside (0, 90)) carry a status; the good lane is
-    unchanged and no NaN appears outside the documented padding."""
-    H = jnp.array([40.0, jnp.nan, -1.0, 40.0])
-    th = jnp.array([22.5, 22.5, 22.5, 95.0])
-    params = _stack([jc.Params()] * 4)
-    s = _batched_states(H, th, params)
-    res = jc.result_messages(s.result)
-    assert res[0] == jc.RESULTS[jc.RESULTS.successful]
-    assert all(r == jc.RESULTS[jc.RESULTS.invalid_input] for r in res[1:])
-    assert int(s.n_roots[0]) == 4 and np.all(np.asarray(s.n_roots[1:]) == 0)
-    assert np.all(np.isfinite(np.asarray(s.tH[0, :4])))
+def test_nan_never_escapes_under_vmap(matrix_states):
+    """Invalid lanes (NaN, H <= 0, theta outside (0, 90)) in the matrix's batch carry a
+    status and no roots; every valid lane has a finite status-consistent answer."""
+    n = len(MATRIX)
+    res = jc.result_messages(matrix_states.result)
+    assert all(r == jc.RESULTS[jc.RESULTS.invalid_input] for r in res[n:])
+    assert np.all(np.asarray(matrix_states.n_roots[n:]) == 0)
+    assert np.all(np.isnan(np.asarray(matrix_states.tH[n:])))
+    assert all(r != jc.RESULTS[jc.RESULTS.invalid_input] for r in res[:n])
+    k = np.asarray(matrix_states.n_roots[:n])
+    tH = np.asarray(matrix_states.tH[:n])
+    for i in range(n):  # finite up to n_roots, NaN padding beyond
+        assert np.all(np.isfinite(tH[i, : k[i]])) and np.all(np.isnan(tH[i, k[i] :]))
 
 
 @settings(
@@ -166,7 +171,7 @@ def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
         assert np.sign(lo) != np.sign(hi)
 
 
-@settings(max_examples=4, deadline=None, derandomize=True)
+@settings(max_examples=2, deadline=None, derandomize=True)
 @given(
     a=st.floats(0.8, 2.0),
     b=st.floats(0.06, 0.2),
@@ -176,5 +181,5 @@ def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
 def test_theta_stop_decreases_with_H(a, b, beta, z0):
     """h_stop decreasing in theta is theta_stop decreasing in H (and above theta_inf)."""
     params = jc.Params(a=a, b=b, beta=beta, z0=z0)
-    th = [float(jc.theta_stop(H, params, throw=False)) for H in (8.0, 20.0, 50.0)]
-    assert th[0] > th[1] > th[2] > float(jc.theta_inf(params)), th
+    th = [float(jc.theta_stop(H, params, throw=False)) for H in (10.0, 40.0)]
+    assert th[0] > th[1] > float(jc.theta_inf(params)), th

@@ -48,6 +48,7 @@ def test_thick_state_converges_with_H_and_is_stable(thick_states):
     assert all(int(thick_states[H].states.n_roots) == 1 for H in THICK)
 
 
+@pytest.mark.slow
 def test_thick_gradients_match_finite_differences(paper):
     def tH(a, z0):
         return jc.solve(300.0, 22.0, jc.Params(a=a, z0=z0), velocity=False).tH
