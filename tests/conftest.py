@@ -6,14 +6,12 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
-# One persistent compilation cache for the whole run, shared by the xdist workers: a program
-# compiled by one worker (solve, flowing_states, ...) is loaded, not recompiled, by the other.
-jax.config.update(
-    "jax_compilation_cache_dir",
-    os.environ.get(
-        "JAXCHUTE_TEST_CACHE", os.path.join(tempfile.gettempdir(), "jaxchute-jax-cache")
-    ),
-)
+# One persistent compilation cache per test run, shared by its xdist workers (they share
+# PYTEST_XDIST_TESTRUNUID): a program compiled by one worker is loaded, not recompiled, by
+# the other. Fresh for every run, so timings do not depend on earlier runs; removed at the end.
+_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID", str(os.getpid()))
+CACHE = os.path.join(tempfile.gettempdir(), f"jaxchute-test-cache-{_RUN}")
+jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 import pytest  # noqa: E402
