@@ -6,11 +6,14 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
-# One persistent compilation cache per test run, shared by its xdist workers (they share
-# PYTEST_XDIST_TESTRUNUID): a program compiled by one worker is loaded, not recompiled, by
-# the other. Fresh for every run, so timings do not depend on earlier runs; removed at the end.
-_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID", str(os.getpid()))
-CACHE = os.path.join(tempfile.gettempdir(), f"jaxchute-test-cache-{_RUN}")
+# One persistent compilation cache per test run, shared by its xdist workers: the controller
+# creates it and the workers, spawned later, inherit the variable. A program compiled by one
+# worker is loaded, not recompiled, by the other. Fresh for every run (timings do not depend
+# on earlier runs) and removed at the end, unless JAXCHUTE_TEST_CACHE was set by the user.
+_OWNER = "JAXCHUTE_TEST_CACHE" not in os.environ
+if _OWNER:
+    os.environ["JAXCHUTE_TEST_CACHE"] = tempfile.mkdtemp(prefix="jaxchute-test-cache-")
+CACHE = os.environ["JAXCHUTE_TEST_CACHE"]
 jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
@@ -34,5 +37,5 @@ def fig2_solutions():
 
 
 def pytest_sessionfinish(session):
-    if not hasattr(session.config, "workerinput"):  # the controller, after every worker
+    if _OWNER and not hasattr(session.config, "workerinput"):  # after every worker
         shutil.rmtree(CACHE, ignore_errors=True)
