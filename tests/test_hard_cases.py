@@ -2,7 +2,7 @@
 independent answer (a dense scipy scan of the shooting residual, a scipy fold, the bulk
 bound) or an invariant; and property-based tests over random valid parameter sets.
 
-The matrix runs as one batched (vmapped) call: one compilation for every case."""
+The matrix runs as one batched (`lax.map`) call: one compilation for every case."""
 
 import equinox as eqx
 import jax
@@ -118,8 +118,8 @@ def test_a_hair_either_side_of_the_fold(side, fold_22):
         assert not bool(jnp.any(s.stable))
 
 
-def test_nan_never_escapes_under_vmap(matrix_states):
-    """Invalid lanes (NaN, H <= 0, theta outside (0, 90)) in the matrix's batch carry a
+def test_nan_never_escapes_in_a_batch(matrix_states):
+    """Invalid points (NaN, H <= 0, theta outside (0, 90)) in the matrix's batch carry a
     status and no roots; every valid lane has a finite status-consistent answer."""
     n = len(MATRIX)
     res = jc.result_messages(matrix_states.result)

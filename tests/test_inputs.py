@@ -2,6 +2,7 @@
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 import jaxchute as jc
@@ -60,16 +61,20 @@ def test_float32_is_refused():
 
 
 def test_inside_jit_bad_values_give_status_not_exception():
+    """Under jit and vmap, bad lanes get `invalid_input` and do not poison the good lane."""
+
     @jax.jit
+    @jax.vmap
     def run(H, theta, a):
         return jc.flowing_states(H, theta, jc.Params(a=a), throw=False)
 
-    out = run(jnp.array(-1.0), jnp.array(22.0), jnp.array(1.3))
-    assert out.result == jc.RESULTS.invalid_input
-    assert int(out.n_roots) == 0
-    out = run(jnp.array(40.0), jnp.array(95.0), jnp.array(1.3))
-    assert out.result == jc.RESULTS.invalid_input
-    out = run(jnp.array(40.0), jnp.array(22.5), jnp.array(-1.3))
-    assert out.result == jc.RESULTS.invalid_input
-    out = run(jnp.array(40.0), jnp.array(22.5), jnp.array(1.3))
-    assert out.result == jc.RESULTS.successful
+    out = run(
+        jnp.array([-1.0, 40.0, 40.0, jnp.nan, 40.0]),
+        jnp.array([22.0, 95.0, 22.5, 22.5, 22.5]),
+        jnp.array([1.3, 1.3, -1.3, 1.3, 1.3]),
+    )
+    res = jc.result_messages(out.result)
+    assert all(r == jc.RESULTS[jc.RESULTS.invalid_input] for r in res[:4])
+    assert np.all(np.asarray(out.n_roots[:4]) == 0) and np.all(np.isnan(np.asarray(out.tH[:4])))
+    assert res[4] == jc.RESULTS[jc.RESULTS.successful]
+    assert int(out.n_roots[4]) == 4  # as the unbatched solve finds (test_states)

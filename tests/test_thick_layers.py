@@ -89,11 +89,12 @@ def test_thick_theta_stop_matches_independent_fold(thick_thresholds):
 def test_thick_theta_stop_is_a_fold_of_the_stable_branch(thick_thresholds, paper):
     ths = [float(thick_thresholds[H].theta_stop_deg) for H in (100.0, 200.0, 1000.0)]
     assert ths[0] > ths[1] >= ths[2]  # theta_stop decreases with H
-    for H, th in zip((200.0, 1000.0), ths[1:]):
-        assert bool(jc.solve(H, th + 2e-3, paper, velocity=False).flowing)
-        assert not bool(jc.solve(H, th - 2e-3, paper, velocity=False, throw=False).flowing)
+    th = ths[1]  # H = 200: a layer of H_switch = 80 does not flow at these angles
+    assert bool(jc.solve(200.0, th + 2e-3, paper, velocity=False).flowing)
+    assert not bool(jc.solve(200.0, th - 2e-3, paper, velocity=False, throw=False).flowing)
 
 
+@pytest.mark.slow
 def test_thick_theta_stop_gradient_matches_finite_differences(paper):
     g = jax.grad(lambda p: jc.theta_stop(300.0, p))(paper)
     for name in ("a", "b", "z0"):

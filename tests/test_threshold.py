@@ -8,6 +8,8 @@ import pytest
 import reference as ref
 
 import jaxchute as jc
+from jaxchute._folds import _fold_newton
+from jaxchute._inputs import prepare_params
 
 ANGLES = (20.6, 21.0, 22.0, 25.0, 30.0)
 
@@ -85,28 +87,50 @@ def test_theta_inf_gradient(paper):
         np.testing.assert_allclose(float(getattr(g, name)), fd, rtol=1e-6, err_msg=name)
 
 
-def _check_gradients(fn, x0, paper):
-    """jax.grad of fn(x, params) w.r.t. x and each parameter against central differences."""
+_newton = eqx.filter_jit(_fold_newton)
+
+
+def _by_newton(mode, out):
+    """h_stop (mode "H") or theta_stop ("theta") at perturbed arguments by plain Newton on
+    the fold system started from the unperturbed fold `out`: neither the bracketing search
+    nor the implicit-function-theorem derivative is involved."""
+    y = jnp.log(out.H_stop) if mode == "H" else jnp.deg2rad(out.theta_stop_deg)
+    u0 = jnp.stack([jnp.log(out.tH), y])
+
+    def f(x, p):
+        fixed = jnp.deg2rad(x) if mode == "H" else jnp.asarray(x, dtype=float)
+        u, converged, _ = _newton(u0, fixed, prepare_params(p), jc.Options(), mode)
+        assert bool(converged)
+        return float(jnp.exp(u[1]) if mode == "H" else jnp.rad2deg(u[1]))
+
+    return f
+
+
+def _check_gradients(fn, x0, paper, value):
+    """jax.grad of fn(x, params) w.r.t. x and each parameter against central differences
+    of value(x, params)."""
     g_x, g_p = jax.grad(fn, argnums=(0, 1))(x0, paper)
-    np.testing.assert_allclose(float(g_x), _fd(lambda x: float(fn(x, paper)), x0), rtol=1e-5)
+    np.testing.assert_allclose(float(g_x), _fd(lambda x: value(x, paper), x0), rtol=1e-5)
     for name in ("a", "b", "beta", "alpha0", "z0"):
         fd = _fd(
-            lambda x: float(fn(x0, eqx.tree_at(lambda p: getattr(p, name), paper, x))),
+            lambda x: value(x0, eqx.tree_at(lambda p: getattr(p, name), paper, x)),
             float(getattr(paper, name)),
         )
         np.testing.assert_allclose(float(getattr(g_p, name)), fd, rtol=1e-5, err_msg=name)
     return g_x
 
 
-def test_h_stop_gradients_match_finite_differences(paper):
-    assert float(_check_gradients(lambda th, p: jc.h_stop(th, p), 22.0, paper)) < 0
+def test_h_stop_gradients_match_finite_differences(thresholds, paper):
+    value = _by_newton("H", thresholds[22.0])
+    assert float(_check_gradients(lambda th, p: jc.h_stop(th, p), 22.0, paper, value)) < 0
 
 
 def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
     for th in (21.0, 25.0):
         H = thresholds[th].H_stop
         np.testing.assert_allclose(float(jc.theta_stop(H, paper)), th, rtol=0, atol=1e-8)
-    assert float(_check_gradients(lambda H, p: jc.theta_stop(H, p), 15.0, paper)) < 0
+    value = _by_newton("theta", jc.theta_stop(15.0, paper, full_output=True))
+    assert float(_check_gradients(lambda H, p: jc.theta_stop(H, p), 15.0, paper, value)) < 0
 
 
 def test_vmap_and_curve_equal_pointwise(thresholds, paper):
