@@ -29,7 +29,7 @@ from ._folds import _solve_fold, fold_system, implicit_fold
 from ._inputs import prepare_params
 from ._options import Options
 from ._params import Params
-from ._threshold import THETA_C_H, _theta_c_jit, theta_inf_rad
+from ._threshold import theta_c, theta_inf_rad
 
 # name -> (to unconstrained, from unconstrained): every optimiser step stays in range
 _TRANSFORMS = {
@@ -327,7 +327,7 @@ def _solve_all(fixed, params, options, mode):
     """Bracketed folds at every data point (one vmapped call) and theta_c by multiple
     shooting. Returns (u, ok, (theta_c, error)) as numpy."""
     u, ok = _full(fixed, params, options, mode)
-    lim = _theta_c_jit(jnp.asarray(THETA_C_H), params, options)
+    lim = theta_c(params, options=options)
     limit = (float(lim.theta_c_deg), float(lim.error_deg))
     return u, np.asarray(ok), limit
 

@@ -252,42 +252,6 @@ class ThickLayerLimit(eqx.Module):
 THETA_C_H = (250.0, 500.0, 1000.0)
 
 
-def _theta_c(H, params, options):
-    valid = params_valid(params)
-    H_a = jnp.asarray(options.H_switch)
-    u, ok, _, _ = _solve_fold(H_a, params, options, "theta")
-    u = jax.lax.stop_gradient(u)
-    w = fold_start(u[0], u[1], H_a, params, options)
-    m = n_unknowns(options)
-
-    def step(carry, H_next):
-        w, H_cur, ok = carry
-        w_new, ok_new = continue_fold(w, H_cur, H_next, params, options)
-        ok = ok & ok_new
-        return (w_new, H_next, ok), (w_new, ok)
-
-    _, (ws, oks) = jax.lax.scan(step, (w, H_a, ok), H)
-    ws = jax.vmap(lambda w_, h: implicit_extended(w_, h, params, options))(ws, H)
-    th = jnp.rad2deg(ws[:, 2 * m])
-    good = jnp.all(oks) & valid
-    nan = jnp.nan
-    return ThickLayerLimit(
-        theta_c_deg=jnp.where(good, th[-1], nan),
-        error_deg=jnp.where(good, jnp.abs(th[-1] - th[-2]), nan),
-        theta_inf_deg=jnp.rad2deg(theta_inf_rad(params)),
-        H=H,
-        theta_stop_deg=jnp.where(oks & valid, th, nan),
-        result=RESULTS.where(
-            valid,
-            RESULTS.where(good, RESULTS.successful, RESULTS.not_converged),
-            RESULTS.invalid_input,
-        ),
-    )
-
-
-_theta_c_jit = eqx.filter_jit(_theta_c)
-
-
 def theta_c(
     params: Params = Params(),
     *,
@@ -296,9 +260,10 @@ def theta_c(
 ) -> ThickLayerLimit:
     """The thick-layer limit theta_c = lim theta_stop(H) as H -> infinity.
 
-    Computed, not assumed equal to `theta_inf`: the fold of the stable branch is found by
-    single shooting at `Options.H_switch` and continued by multiple shooting through the
-    ascending thicknesses `H` (default 250, 500, 1000 grain diameters, all > H_switch).
+    Computed, not assumed equal to `theta_inf`: `theta_stop` at each of the ascending
+    thicknesses `H` (default 250, 500, 1000 grain diameters, all > H_switch), i.e. the fold
+    of the stable branch found by single shooting at `Options.H_switch` and continued by
+    multiple shooting.
     `theta_c_deg` is theta_stop at max(H) and `error_deg` the change from the previous
     thickness. For the paper's parameters theta_stop(H) converges exponentially in H (the
     marginal state's deep part becomes bulk-like), so `error_deg` bounds the error; a large
@@ -315,4 +280,22 @@ def theta_c(
             f"Options.H_switch = {options.H_switch}"
         )
     check_H(H)
-    return _theta_c_jit(H, params, options)
+    # one compiled theta_stop (its multiple-shooting path) serves every thickness
+    outs = [theta_stop(h, params, options=options, full_output=True, throw=False) for h in H]
+    th = jnp.stack([o.theta_stop_deg for o in outs])
+    good = jnp.stack([o.result._value == RESULTS.successful._value for o in outs])
+    ok = jnp.all(good)
+    valid = params_valid(params)
+    nan = jnp.nan
+    return ThickLayerLimit(
+        theta_c_deg=jnp.where(ok, th[-1], nan),
+        error_deg=jnp.where(ok, jnp.abs(th[-1] - th[-2]), nan),
+        theta_inf_deg=jnp.rad2deg(theta_inf_rad(params)),
+        H=H,
+        theta_stop_deg=th,
+        result=RESULTS.where(
+            valid,
+            RESULTS.where(ok, RESULTS.successful, RESULTS.not_converged),
+            RESULTS.invalid_input,
+        ),
+    )

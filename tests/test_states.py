@@ -96,47 +96,35 @@ def test_profiles_match_solve_bvp(theta, fig2_solutions, paper):
 
 
 def test_gradients_match_finite_differences(paper):
-    """d tH / d(H, theta, every parameter) by the implicit function theorem vs central FD."""
+    """Reverse-mode derivatives of tH (implicit function theorem at the root) and of profile
+    values (vmax, phi(0), t(0)) w.r.t. H, theta and every parameter, against central
+    differences; one compiled jacrev."""
     H, theta = 40.0, 21.5
+    names = ("a", "b", "beta", "alpha0", "z0")
 
-    def tH(H, theta, params):
-        return jc.solve(H, theta, params, velocity=False, n_points=3).tH
+    def obs(H, theta, params):
+        sol = jc.solve(H, theta, params, n_points=21)
+        return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0]])
 
-    grads = jax.grad(tH, argnums=(0, 1, 2))(H, theta, paper)
-    named = {"H": (grads[0], H), "theta": (grads[1], theta)}
-    for name in ("a", "b", "beta", "alpha0", "z0"):
-        named[name] = (getattr(grads[2], name), float(getattr(paper, name)))
+    jac = jax.jacrev(obs, argnums=(0, 1, 2))(H, theta, paper)
+    named = {"H": (jac[0], H), "theta": (jac[1], theta)}
+    for name in names:
+        named[name] = (getattr(jac[2], name), float(getattr(paper, name)))
     for name, (g, x0) in named.items():
         h = 1e-4 * abs(x0)
 
         def f(x, name=name):
             if name == "H":
-                return float(tH(x, theta, paper))
+                return np.asarray(obs(x, theta, paper))
             if name == "theta":
-                return float(tH(H, x, paper))
-            return float(tH(H, theta, eqx.tree_at(lambda p: getattr(p, name), paper, x)))
+                return np.asarray(obs(H, x, paper))
+            return np.asarray(obs(H, theta, eqx.tree_at(lambda p: getattr(p, name), paper, x)))
 
         fd = (f(x0 + h) - f(x0 - h)) / (2 * h)
-        np.testing.assert_allclose(float(g), fd, rtol=1e-5, err_msg=name)
-    # k only scales velocities: tH does not depend on it
-    assert float(grads[2].k) == 0.0
-
-
-def test_profile_gradients_match_finite_differences(paper):
-    """Reverse-mode gradients of profile values (vmax, phi(0), t(0)) w.r.t. theta and a."""
-
-    def obs(theta, a):
-        sol = jc.solve(40.0, theta, jc.Params(a=a), n_points=21)
-        return jnp.stack([sol.v[-1], sol.phi[0], sol.t[0]])
-
-    jac = jax.jacrev(obs, argnums=(0, 1))(22.5, 1.3)
-    for k, (x0, h) in enumerate(((22.5, 1e-3), (1.3, 1e-4))):
-        args = [22.5, 1.3]
-        args[k] = x0 + h
-        up = np.asarray(obs(*args))
-        args[k] = x0 - h
-        down = np.asarray(obs(*args))
-        np.testing.assert_allclose(np.asarray(jac[k]), (up - down) / (2 * h), rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(g), fd, rtol=2e-5, err_msg=name)
+    # k only scales velocities: tH does not depend on it, vmax is proportional to it
+    assert float(jac[2].k[0]) == 0.0
+    np.testing.assert_allclose(float(jac[2].k[1]), float(obs(H, theta, paper)[1]), rtol=1e-12)
 
 
 def test_vmap_equals_single_calls_and_traces_once(paper):
