@@ -29,7 +29,8 @@ class Options(eqx.Module):
     - `fold_iters`: maximum damped-Newton iterations on the 2x2 fold system.
     - `H_switch`: thickest layer solved by single shooting alone. Thicker layers are solved
       by multiple shooting: the roots found by single shooting at `H_switch` are continued in
-      H to the requested thickness (see `jaxchute._multiple_shooting`).
+      H to the requested thickness (see `jaxchute._multiple_shooting`). `inf` turns multiple
+      shooting off (and keeps it out of compiled programs even for traced H).
     - `n_segments`: segments of the multiple-shooting grid (uniform in z), integrated in
       parallel; H / n_segments should stay below about 20 grain diameters.
     - `ms_theta_lift`: degrees by which the single-shooting start of a thick layer is

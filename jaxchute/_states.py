@@ -156,7 +156,9 @@ def _flowing_states(H, theta_deg, params, options, max_roots, thick_path=True):
 
 def may_be_thick(H, options: Options) -> bool:
     """Static: whether the multiple-shooting path must be compiled (H traced, or some
-    concrete H above Options.H_switch)."""
+    concrete H above Options.H_switch; never with `Options(H_switch=inf)`)."""
+    if options.H_switch == float("inf"):
+        return False
     if is_concrete(H):
         return bool(np.any(np.asarray(H) > options.H_switch))
     return True

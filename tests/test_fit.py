@@ -105,6 +105,7 @@ def test_synthetic_recovery_noise_free(exact_fit):
     np.testing.assert_allclose(np.diag(r.correlation), 1.0)
 
 
+@pytest.mark.slow  # a second full fit: ~2 minutes
 def test_noisy_fit_truth_within_three_standard_errors(exact_fit):
     r = jc.fit(os.path.join(FITS, "synthetic_jaxchute.csv"), jc.Params(), FREE)
     assert r.converged, r.message

@@ -66,7 +66,9 @@ def test_inside_jit_bad_values_give_status_not_exception():
     @jax.jit
     @jax.vmap
     def run(H, theta, a):
-        return jc.flowing_states(H, theta, jc.Params(a=a), throw=False)
+        # single shooting only (H_switch = inf): traced H would compile multiple shooting too
+        options = jc.Options(H_switch=float("inf"))
+        return jc.flowing_states(H, theta, jc.Params(a=a), options=options, throw=False)
 
     out = run(
         jnp.array([-1.0, 40.0, 40.0, jnp.nan, 40.0]),
