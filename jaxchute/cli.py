@@ -206,7 +206,7 @@ def cmd_reproduce(args):
             print(f"{e['theta_deg']:6.2f} jammed")
     print(
         f"theta_inf = {summary['theta_inf_deg']:.6f} deg, theta_c = "
-        f"{summary['theta_c_deg']:.4f} +- {summary['theta_c_error_deg']:.4f} deg"
+        f"{summary['theta_c_deg']:.7f} +- {summary['theta_c_error_deg']:.1e} deg"
     )
     for th in (21.0, 22.0, 25.0, 30.0):
         i = summary["hstop_curve"]["theta_deg"].index(th)
@@ -325,8 +325,8 @@ def cmd_phase_diagram(args):
     os.makedirs(args.out, exist_ok=True)
     curve, lim, t_inf, _ = _threshold_outputs(jc, plot, params, thetas, args.out, "hstop")
     print(
-        f"theta_inf = {t_inf:.6f} deg (bulk bound); theta_c = {float(lim.theta_c_deg):.4f} "
-        f"+- {float(lim.error_deg):.4f} deg (thick-layer limit: theta_stop at H = 1000)"
+        f"theta_inf = {t_inf:.6f} deg (bulk bound); theta_c = {float(lim.theta_c_deg):.7f} "
+        f"+- {float(lim.error_deg):.1e} deg (thick-layer limit: theta_stop at H = 1000)"
     )
     for th, h in zip(thetas, np.asarray(curve.H_stop)):
         print(f"  theta = {th:7.3f} deg   H_stop = {h:.8g}")
