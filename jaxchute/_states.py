@@ -28,6 +28,8 @@ class FlowingStates(eqx.Module):
     """All positive roots of the shooting residual at one (H, theta).
 
     Arrays have length `max_roots`, padded with NaN (False for `stable`) beyond `n_roots`.
+    For H > `Options.H_switch` (multiple shooting) only the stable state is continued:
+    `n_roots` is 1 (its state) or 0, `residual` is 0 and `slope` NaN (no single-shooting F).
     """
 
     tH: Float[Array, " max_roots"]  # top temperatures t(H), ascending
