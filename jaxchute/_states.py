@@ -307,7 +307,10 @@ def profiles(
     points from z = 0 to z = H (static); `velocity` (static) integrates v with v(0) = 0.
 
     **Returns:** a `Profiles` with `z`, `t`, `phi`, `p`, `sigma`, `v`. The bottom boundary
-    condition is only satisfied when `tH` is a root.
+    condition is only satisfied when `tH` is a root. This is single shooting from the top:
+    for layers thicker than `Options.H_switch` it is ill-conditioned (the trajectory blows
+    off before the bottom); take thick-layer profiles from `solve`, which uses multiple
+    shooting there.
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
     tH = jnp.asarray(tH, dtype=float)

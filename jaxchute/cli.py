@@ -98,14 +98,15 @@ def cmd_state(args):
     )
     head = ("tH", "t(0)", "phi(0)", "phi(H)", "vmax", "max Re lam")
     print(" ".join(f"{h:>{w}}" for h, w in zip(head, (12, 12, 9, 9, 12, 11))) + " stable")
+    sol = jc.solve(args.H, args.theta, params, throw=False)
+    thick = args.H > jc.Options().H_switch  # multiple shooting: the one root is sol's state
     for i in range(n):
-        pr = jc.profiles(states.tH[i], args.H, args.theta, params)
+        pr = sol if thick else jc.profiles(states.tH[i], args.H, args.theta, params)
         print(
             f"{float(states.tH[i]):12.6e} {float(pr.t[0]):12.6e} {float(pr.phi[0]):9.6f} "
             f"{float(pr.phi[-1]):9.6f} {float(pr.v[-1]):12.6e} "
             f"{float(states.max_eigenvalue[i]):11.4e} {'yes' if states.stable[i] else 'no'}"
         )
-    sol = jc.solve(args.H, args.theta, params, throw=False)
     print(
         "jammed (only t = 0 is stable)"
         if not sol.flowing
