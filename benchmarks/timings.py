@@ -6,12 +6,13 @@ python benchmarks/timings.py
 import time
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
-import jaxchute as jc
+jax.config.update("jax_enable_x64", True)  # before jaxchute creates any array
 
-jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxchute as jc  # noqa: E402
 
 
 def median_time(f, n=3):
