@@ -7,9 +7,10 @@ The 2x2 fold system is solved by damped Newton with the Jacobian from forward-mo
 $(x, \theta)$ at fixed H (`theta_stop`).
 
 The system has other solutions: folds of the small-$t_H$ branches, at other H. The initial
-guess therefore comes from a coarse scan over H (or theta): at each grid value the largest
-root is refined and its linear stability computed, and the first grid value with a stable
-state brackets the fold; Newton starts from the top of the F-hump of that stable pair.
+guess therefore comes from an ascending sweep over H (or theta): at each grid value the
+largest root is refined and its linear stability computed; the first grid value with a
+stable state brackets the fold, bisection narrows the bracket, and Newton starts from the
+top of the F-hump of the stable pair at its upper end.
 Gradients come from the implicit function theorem on the fold system.
 """
 
@@ -118,8 +119,15 @@ def _top_pair(H, theta, params, options):
 
 
 def _bracket(fixed, params, options, mode) -> _Bracket:
-    """A coarse grid in y = log H (or theta), then a fine grid inside the first interval
-    that ends with a stable state: two passes of one vmapped (once-compiled) evaluation."""
+    """The first value of y = log H (or theta) with a stable state, on an ascending coarse
+    grid, then narrowed by bisection.
+
+    The grid is swept in ascending order and the sweep stops at the first stable state
+    (`lax.while_loop`): the thick (expensive) end of the H grid is integrated only when the
+    fold lies there, and no lane waits for the slowest grid value, as a vmapped grid did
+    (4x slower). `Options.fold_bisections` halvings of the bracketing interval follow, each
+    keeping the half whose upper end is stable.
+    """
     n = options.fold_grid
     if mode == "H":
         ys = jnp.linspace(jnp.log(0.05), jnp.log(options.H_max), n)
@@ -130,22 +138,36 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
         ys = lo + (jnp.deg2rad(85.0) - lo) * jnp.linspace(1e-3, 1.0, n) ** 2
         top = lambda y: _top_pair(fixed, y, params, options)  # noqa: E731
 
-    def refine(i, carry):
-        ys, _, _, y_lo, y_hi, x_hi, found = carry
-        stable, x_top = jax.vmap(top)(ys)
-        k = jnp.argmax(stable)  # first grid value with a stable state
-        hit = jnp.any(stable)
-        # on the first pass a stable state at the lowest grid value is not a bracket
-        found = jnp.where(i == 0, hit & (k > 0), found)
-        y_lo = jnp.where(hit, jnp.where(k > 0, ys[jnp.maximum(k - 1, 0)], y_lo), y_lo)
-        y_hi = jnp.where(hit, ys[k], y_hi)
-        x_hi = jnp.where(hit, x_top[k], x_hi)
-        fine = y_lo + (y_hi - y_lo) * jnp.linspace(1.0 / n, 1.0, n)
-        return fine, stable, x_top, y_lo, y_hi, x_hi, found
+    def sweep_cond(carry):
+        k, stable, _ = carry
+        return (k < n) & ~stable
 
-    zero = jnp.zeros(n)
-    init = (ys, zero.astype(bool), zero, ys[0], ys[-1], jnp.asarray(0.0), jnp.asarray(False))
-    _, _, _, y_lo, y_hi, x_hi, found = jax.lax.fori_loop(0, 2, refine, init)
+    def sweep(carry):
+        k, _, _ = carry
+        stable, x_top = top(ys[k])
+        return k + 1, stable, x_top
+
+    k, hit, x_hi = jax.lax.while_loop(sweep_cond, sweep, (0, jnp.asarray(False), jnp.asarray(0.0)))
+    k = k - 1  # the grid value last evaluated: the first stable one when hit
+    # a stable state at the lowest grid value is not a bracket
+    found = hit & (k > 0)
+    y_lo, y_hi = ys[jnp.maximum(k - 1, 0)], ys[k]
+
+    def bisect(_, carry):
+        y_lo, y_hi, x_hi = carry
+        mid = 0.5 * (y_lo + y_hi)
+        stable, x_top = top(mid)
+        return (
+            jnp.where(stable, y_lo, mid),
+            jnp.where(stable, mid, y_hi),
+            jnp.where(stable, x_top, x_hi),
+        )
+
+    y_lo, y_hi, x_hi = jax.lax.cond(
+        found,
+        lambda: jax.lax.fori_loop(0, options.fold_bisections, bisect, (y_lo, y_hi, x_hi)),
+        lambda: (y_lo, y_hi, x_hi),
+    )
     return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, found=found)
 
 

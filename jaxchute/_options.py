@@ -20,8 +20,9 @@ class Options(eqx.Module):
       (levels x intervals x points extra evaluations) where narrow pairs of roots hide.
     - `newton_iters`: maximum safeguarded-Newton iterations per bracketed root.
     - `n_cells`: cells of the finite-volume grid of the linear stability computation.
-    - `fold_grid`: points of the coarse H (or theta) grid that brackets a fold, and of the
-      finer grid inside the bracket, before Newton.
+    - `fold_grid`: points of the coarse H (or theta) grid that brackets a fold (swept in
+      ascending order up to the first stable state).
+    - `fold_bisections`: bisections of that bracket before Newton.
     - `max_slope`: largest |dF/dlog tH| at a stable root that single shooting trusts; beyond
       it the result is flagged `ill_conditioned` (lower `H_switch` to use multiple shooting).
     - `H_max`: thickest layer searched for a fold (single shooting); angles whose H_stop
@@ -53,6 +54,7 @@ class Options(eqx.Module):
     newton_iters: int = eqx.field(static=True, default=60)
     n_cells: int = eqx.field(static=True, default=128)
     fold_grid: int = eqx.field(static=True, default=12)
+    fold_bisections: int = eqx.field(static=True, default=4)
     H_max: float = eqx.field(static=True, default=200.0)
     fold_iters: int = eqx.field(static=True, default=40)
     max_slope: float = eqx.field(static=True, default=1e6)

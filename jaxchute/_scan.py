@@ -11,7 +11,7 @@ from ._inputs import prepare
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
-from ._states import _flowing_states, may_be_thick
+from ._states import _flowing_states, _stable_state, may_be_thick
 
 
 class PhaseDiagram(eqx.Module):
@@ -28,6 +28,9 @@ class PhaseDiagram(eqx.Module):
 
 
 def _classify(H, theta_deg, params, options, max_roots, thick_path):
+    if not thick_path:  # static: every H <= H_switch, only the stable state is needed
+        flowing, tH, n_roots, result = _stable_state(H, theta_deg, params, options, max_roots)
+        return PhaseDiagram(flowing=flowing, tH=tH, n_roots=n_roots, result=result)
     st = _flowing_states(H, theta_deg, params, options, max_roots, thick_path)
     flowing = jnp.any(st.stable)
     tH = jnp.max(jnp.where(st.stable, st.tH, -jnp.inf))
@@ -37,10 +40,19 @@ def _classify(H, theta_deg, params, options, max_roots, thick_path):
 
 
 @eqx.filter_jit
-def _chunk(H, theta_deg, params, options, max_roots, thick_path):
-    return jax.vmap(lambda h, th: _classify(h, th, params, options, max_roots, thick_path))(
-        H, theta_deg
-    )
+def _chunk(H, theta_deg, params, options, max_roots, thick_path, lanes):
+    """One chunk: `lax.map` over groups of `lanes` points, each group vmapped (static)."""
+    f = lambda a: _classify(a[0], a[1], params, options, max_roots, thick_path)  # noqa: E731
+    if lanes >= H.shape[0]:
+        return jax.vmap(f)((H, theta_deg))
+    return jax.lax.map(f, (H, theta_deg), batch_size=lanes if lanes > 1 else None)
+
+
+def _default_lanes(device, chunk):
+    """Points evaluated in lock-step: one on a CPU, where a vmapped lane waits for the
+    slowest lane of its batch (while-loop trip counts differ from point to point; measured
+    2x slower than sequential on 2 cores), the whole chunk on an accelerator."""
+    return 1 if device.platform == "cpu" else chunk
 
 
 def phase_diagram(
@@ -53,19 +65,22 @@ def phase_diagram(
     options: Options = Options(),
     progress: bool = False,
     devices=None,
+    lanes: int | None = None,
 ) -> PhaseDiagram:
     """Jammed or flowing at every point of broadcast arrays `H` and `theta_deg`.
 
-    Each point is classified by `flowing_states` (all roots, each root's linear stability);
-    no velocity and no profile is integrated. The flattened batch runs in chunks of
-    `chunk_size` points through one compiled `vmap` (the last chunk is padded, so no chunk
-    recompiles). With several devices the chunks are sharded across them round-robin: each
-    chunk is placed on its device (`jax.sharding.SingleDeviceSharding`) and all chunks are
-    dispatched before any is awaited, so the devices work concurrently. (Each device runs
-    its own copy of the executable: on GPUs JAX's persistent compilation cache shares one
-    compilation between them, on forced host CPU devices each compiles.) GSPMD partitioning
-    of one vmapped batch is not used: its vmapped while-loops deadlocked on forced host
-    devices.
+    No velocity and no profile is integrated. For H <= `Options.H_switch` each point's roots
+    are bracketed as in `flowing_states`, but only the largest is refined and its stability
+    computed (smaller ones only while no stable root is found); thicker layers use the
+    multiple-shooting path of `flowing_states`. `n_roots` is the number of steady states.
+    The flattened batch runs in chunks of `chunk_size` points through one compiled program
+    (the last chunk is padded, so no chunk recompiles). With several devices the chunks are
+    sharded across them round-robin: each chunk is placed on its device
+    (`jax.sharding.SingleDeviceSharding`) and all chunks are dispatched before any is
+    awaited, so the devices work concurrently. (Each device runs its own copy of the
+    executable: on GPUs JAX's persistent compilation cache shares one compilation between
+    them, on forced host CPU devices each compiles.) GSPMD partitioning of one vmapped batch
+    is not used: its vmapped while-loops deadlocked on forced host devices.
 
     **Arguments:**
 
@@ -75,6 +90,9 @@ def phase_diagram(
     - `chunk_size`: points per compiled batch.
     - `progress`: print one line per chunk to stderr.
     - `devices`: the devices to shard the chunks over; default `jax.local_devices()`.
+    - `lanes`: points of a chunk evaluated in lock-step by `vmap` (the rest of the chunk is a
+      sequential `lax.map` over such groups). Default: 1 on CPUs (vmapped while loops wait
+      for their slowest lane), `chunk_size` on accelerators.
 
     **Returns:** a `PhaseDiagram` of the broadcast shape. Never raises on a failed point: its
     `result` says what happened.
@@ -100,7 +118,9 @@ def phase_diagram(
             (flat_H[i * chunk : (i + 1) * chunk], flat_th[i * chunk : (i + 1) * chunk], params),
             where,
         )
-        outs.append(_chunk(h, th, p, options, max_roots, thick_path))
+        device = devices[i % len(devices)]
+        n_lanes = _default_lanes(device, chunk) if lanes is None else int(lanes)
+        outs.append(_chunk(h, th, p, options, max_roots, thick_path, max(1, n_lanes)))
     host = []
     for i, out in enumerate(outs):
         host.append(jax.device_get(out))

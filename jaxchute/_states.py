@@ -152,6 +152,65 @@ def _states_and_nodes(
     return states, us, thick
 
 
+def _stable_state(H, theta_deg, params: Params, options: Options, max_roots: int):
+    """Only what a phase-diagram point needs (single shooting, H <= H_switch): whether a
+    stable state exists, its tH, the number of steady states and the status.
+
+    The roots are bracketed by the same residual scan as `flowing_states`, but only the
+    largest root is refined and its stability computed; smaller roots are visited (in
+    descending order, by a `lax.while_loop`) only while no stable one has been found. The
+    stable state is the largest root almost everywhere, so a flowing point costs one Newton
+    solve and one eigenvalue problem instead of `max_roots` of each. `n_roots` counts the
+    sign changes of the (continuous) residual.
+    """
+    valid = inputs_valid(H, theta_deg, params)
+    theta = jnp.deg2rad(theta_deg)
+    xs, f, usable = scan_residual(H, theta, params, options)
+    change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
+    n_change = jnp.minimum(jnp.sum(change), max_roots)
+    (idx,) = jnp.nonzero(change, size=max_roots, fill_value=0)
+
+    def cond(carry):
+        j, stable, _, _, _ = carry
+        return (j >= 0) & ~stable & valid
+
+    def body(carry):
+        j, _, _, _, failed = carry
+        i = idx[j]
+        root = bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options)
+        good = root.converged & root.reached_bottom
+        lam = leading_eigenvalue_on_cells(
+            steady_temperature_on_cells(root.x, H, theta, params, options), H, theta, params
+        )
+        stable = good & (lam < 0)
+        return j - 1, stable, root.x, root.slope, failed | ~root.converged
+
+    init = (
+        n_change - 1,
+        jnp.asarray(False),
+        jnp.asarray(0.0),
+        jnp.asarray(0.0),
+        jnp.asarray(False),
+    )
+    _, stable, x, slope, failed = jax.lax.while_loop(cond, body, init)
+    all_usable = jnp.all(usable)
+    result = RESULTS.where(
+        ~valid,
+        RESULTS.invalid_input,
+        RESULTS.where(
+            failed | ~all_usable,
+            RESULTS.where(all_usable, RESULTS.not_converged, RESULTS.integration_failed),
+            RESULTS.where(
+                stable & (jnp.abs(slope) > options.max_slope),
+                RESULTS.ill_conditioned,
+                RESULTS.where(stable, RESULTS.successful, RESULTS.jammed),
+            ),
+        ),
+    )
+    flowing = stable & valid
+    return flowing, jnp.where(flowing, jnp.exp(x), jnp.nan), jnp.where(valid, n_change, 0), result
+
+
 def _flowing_states(H, theta_deg, params, options, max_roots, thick_path=True):
     return _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)[0]
 

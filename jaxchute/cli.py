@@ -449,6 +449,18 @@ def cmd_sensitivity(args):
     return 0
 
 
+def cmd_bench(args):
+    jc = _setup()
+    from . import _bench
+
+    tasks = tuple(t for t in args.tasks.split(",") if t) if args.tasks else _bench.TASKS
+    for t in tasks:
+        if t not in _bench.TASKS:
+            raise ValueError(f"unknown task {t!r} in --tasks; expected some of {_bench.TASKS}")
+    _bench.run_bench(jc, args.out, quick=args.quick, tasks=tasks, do_scaling=not args.no_scaling)
+    return 0
+
+
 def build_parser():
     p = _Parser(
         prog="jaxchute",
@@ -484,6 +496,12 @@ def build_parser():
     r = sub.add_parser("reproduce", help="the paper's figures at its parameters")
     r.add_argument("--out", default="results", help="output directory (default: results)")
     r.set_defaults(func=cmd_reproduce)
+    b = sub.add_parser("bench", help="work-precision, scipy baseline, scaling, compile times")
+    b.add_argument("--quick", action="store_true", help="a reduced run (under five minutes)")
+    b.add_argument("--out", default="bench", help="output directory (default: bench)")
+    b.add_argument("--tasks", help="comma-separated subset of the tasks (default: all)")
+    b.add_argument("--no-scaling", action="store_true", help="skip the scaling measurements")
+    b.set_defaults(func=cmd_bench)
     return p
 
 

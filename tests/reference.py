@@ -1,61 +1,14 @@
 """An independent implementation of the model in its original variables (p, t, q), with
-scipy: no jaxchute code path. Used as the reference in tests."""
+scipy: no jaxchute solver code (the equations and the shooting residual are those of
+`jaxchute._scipy_baseline`, the scipy baseline of the benchmarks). Used as the reference in
+tests."""
 
 import numpy as np
-from scipy.integrate import solve_bvp, solve_ivp
+from scipy.integrate import solve_bvp
 from scipy.optimize import brentq
 
-DEFAULT = dict(a=1.3, b=0.111, beta=1.5, alpha0=0.05, z0=0.5, k=1.0)
-
-
-def g_of_alpha(alpha, beta, alpha0):
-    return (
-        (alpha ** (beta - 1) + alpha0 ** (beta - 1))
-        * alpha ** (-beta)
-        / (1 + alpha0 ** (beta - 1))
-    )
-
-
-def inv_g(alpha, beta, alpha0):
-    """1/g, finite as alpha -> 0."""
-    return (1 + alpha0 ** (beta - 1)) * alpha**beta / (alpha ** (beta - 1) + alpha0 ** (beta - 1))
-
-
-def rhs(z, y, theta, par, printed=False):
-    """y = (p, t, q) with q = (p + t)/sqrt(t) dt/dz; works on arrays (for solve_bvp)."""
-    p, t, q = y
-    t = np.maximum(t, 1e-30)  # trial steps past t = 0 (the event stops the trajectory there)
-    c = np.cos(theta)
-    sigma = np.tan(theta) * (p - par["z0"] * c)
-    alpha = t / (p + t)
-    ig = inv_g(alpha, par["beta"], par["alpha0"])
-    dp = -c * (t if printed else p) / (p + t)
-    dt = q * np.sqrt(t) / (p + t)
-    dq = -par["a"] * sigma**2 * ig / np.sqrt(t) + par["b"] * p * np.sqrt(t)
-    return np.array([dp, dt, dq])
-
-
-def shoot(tH, H, theta, par=DEFAULT, printed=False, rtol=1e-11):
-    """q(0) from the top with t(H) = tH. A trajectory that reaches t = 0 inside the layer is
-    stopped there and gives the flux at that depth (positive, and continuous in tH)."""
-
-    def hit(z, y, *a):
-        return y[1] - 1e-14 * tH
-
-    hit.terminal = True
-    sol = solve_ivp(
-        rhs,
-        [H, 0.0],
-        [par["z0"] * np.cos(theta), tH, 0.0],
-        method="DOP853",
-        rtol=rtol,
-        atol=1e-14 * max(tH, 1e-3),
-        events=hit,
-        args=(theta, par, printed),
-    )
-    if sol.status == 1:
-        return sol.y_events[0][0][2]
-    return sol.y[2, -1]
+# the model's equations and the shooting residual, in scipy alone (no jaxchute solver code)
+from jaxchute._scipy_baseline import DEFAULT, g_of_alpha, rhs, shoot  # noqa: E402, F401
 
 
 def roots(H, theta, par=DEFAULT, printed=False, n=400, lo=1e-10, hi=1e3):

@@ -1,0 +1,656 @@
+"""`jaxchute bench`: speed against error, the scipy baseline side by side, and scaling.
+
+Run as `jaxchute bench [--quick] --out DIR`. Everything is timed after compilation (a first
+call compiles; the medians of the next calls are reported), errors are measured against a
+reference solution, and every baseline ratio comes from the same run. Worker subprocesses
+(`python -m jaxchute._bench WORKER JSON`) measure what needs a fresh process: cold and warm
+compile times, peak memory, and sharding over two forced host devices.
+"""
+
+import csv
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+SOLVERS = ("Tsit5", "Dopri5", "Dopri8", "Kvaerno5")
+FULL_RTOLS = (1e-4, 1e-6, 1e-8, 1e-10, 1e-12)
+REFERENCE = ("Dopri8", 1e-13)  # the reference: the most accurate solver, tightest tolerance
+TASKS = ("solve", "h_stop", "h_stop_grad", "hstop_curve", "phase_diagram")
+# the accuracy at which jaxchute and scipy are compared, per task (relative error)
+TARGET_ERROR = {
+    "solve": 1e-8,
+    "h_stop": 1e-8,
+    "h_stop_grad": 1e-6,
+    "hstop_curve": 1e-8,
+    "phase_diagram": 1e-8,
+}
+SOLVE_POINT = (40.0, 22.5)  # four steady states, one stable
+HSTOP_ANGLE = 22.0
+GRAD_NAMES = ("theta_deg", "a", "b", "beta", "alpha0", "z0")
+
+
+def _progress(msg):
+    sys.stderr.write(f"[jaxchute bench] {msg}\n")
+    sys.stderr.flush()
+
+
+def _median_time(f, n):
+    ts = []
+    out = None
+    for _ in range(n):
+        t0 = time.perf_counter()
+        out = f()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)), out
+
+
+def _options(jc, solver, rtol):
+    import diffrax as dfx
+
+    return jc.Options(solver=getattr(dfx, solver)(), rtol=rtol, atol=rtol * 1e-2)
+
+
+def _curve_angles(n):
+    return np.linspace(20.6, 30.0, n)
+
+
+def _batch_points(n, seed=0):
+    """A phase-diagram batch: H in [2, 40], theta in [19.5, 32] deg (flowing and jammed)."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(2.0, 40.0, n), rng.uniform(19.5, 32.0, n)
+
+
+# --- the five tasks: (run, error) pairs; `run` returns numpy values ---------------------
+
+
+def _task_fns(jc, task, quick):
+    import jax
+
+    P = jc.Params()
+    if task == "solve":
+        H, th = SOLVE_POINT
+
+        def run(opts):
+            sol = jc.solve(H, th, P, velocity=False, n_points=2, options=opts, throw=False)
+            return np.asarray(sol.tH)
+
+    elif task == "h_stop":
+
+        def run(opts):
+            return np.asarray(jc.h_stop(HSTOP_ANGLE, P, options=opts, throw=False))
+
+    elif task == "h_stop_grad":
+
+        def run(opts):
+            g = jax.grad(lambda th, p: jc.h_stop(th, p, options=opts, throw=False), argnums=(0, 1))
+            g_th, g_p = g(HSTOP_ANGLE, P)
+            return np.array([float(g_th)] + [float(getattr(g_p, n)) for n in GRAD_NAMES[1:]])
+
+    elif task == "hstop_curve":
+        th = _curve_angles(16 if quick else 64)
+
+        def run(opts):
+            return np.asarray(jc.hstop_curve(th, P, options=opts, throw=False))
+
+    elif task == "phase_diagram":
+        H, th = _batch_points(16 if quick else 64)
+
+        def run(opts):
+            pd = jc.phase_diagram(H, th, P, chunk_size=len(H), options=opts)
+            return np.asarray(pd.tH)
+
+    else:
+        raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
+    return run
+
+
+def _error(task, value, ref):
+    """Relative error: of the scalar, the worst over a curve / a batch, or of the gradient
+    vector in the max norm. A lane whose flowing/jammed verdict differs from the reference
+    counts as error 1."""
+    value, ref = np.atleast_1d(value).astype(float), np.atleast_1d(ref).astype(float)
+    if task == "h_stop_grad":
+        return float(np.max(np.abs(value - ref)) / np.max(np.abs(ref)))
+    both = np.isfinite(value) & np.isfinite(ref)
+    if np.any(np.isfinite(value) != np.isfinite(ref)):
+        return 1.0
+    if not np.any(both):
+        return float("nan")
+    return float(np.max(np.abs(value[both] / ref[both] - 1.0)))
+
+
+# --- scipy: the baseline a user would write ----------------------------------------------
+
+
+def _scipy_fns(task, quick):
+    from . import _scipy_baseline as sb
+
+    if task == "solve":
+        H, th = SOLVE_POINT
+        return lambda r: np.asarray(sb.stable_state(H, th, rtol=r)), 1
+    if task == "h_stop":
+        return lambda r: np.asarray(sb.h_stop(HSTOP_ANGLE, rtol=r)[1]), 1
+    if task == "h_stop_grad":
+        # central differences of the fold, each started from the fold itself (warm: the
+        # cheapest finite-difference gradient a user could write)
+        def grad(r):
+            tH, H, _ = sb.h_stop(HSTOP_ANGLE, rtol=r)
+            v0 = np.log([tH, H])
+            out = []
+            for name in GRAD_NAMES:
+                base = HSTOP_ANGLE if name == "theta_deg" else sb.DEFAULT[name]
+                h = 1e-4 * abs(base)
+                vals = []
+                for s in (1.0, -1.0):
+                    par = dict(sb.DEFAULT)
+                    th = HSTOP_ANGLE
+                    if name == "theta_deg":
+                        th = HSTOP_ANGLE + s * h
+                    else:
+                        par[name] = base + s * h
+                    vals.append(sb.fold_newton(v0, th, par, rtol=r)[1])
+                out.append((vals[0] - vals[1]) / (2 * h))
+            return np.array(out)
+
+        return grad, 1
+    if task == "hstop_curve":
+        th = _curve_angles(16 if quick else 64)
+        return lambda r: np.asarray(sb.hstop_curve(th, rtol=r)[1]), len(th)
+    if task == "phase_diagram":
+        H, th = _batch_points(16 if quick else 64)
+        n = 4 if quick else 8  # scipy is timed on the first n points (it is sequential)
+        return lambda r: np.array(
+            [sb.stable_state(h, t, rtol=r) for h, t in zip(H[:n], th[:n])]
+        ), n
+    raise ValueError(task)
+
+
+def _scipy_reference_check(task, ref, quick):
+    """The jaxchute reference against an independent scipy computation (DOP853, rtol 1e-12;
+    for the batch, its first points; for the gradient, central differences)."""
+    f, n = _scipy_fns(task, quick)
+    val = f(1e-12)
+    if task == "phase_diagram":
+        ref = np.atleast_1d(ref)[: len(val)]
+    return _error(task, val, ref)
+
+
+# --- work-precision ----------------------------------------------------------------------
+
+
+def _configs(task, quick):
+    """(solver, rtol) pairs of the work-precision diagram. Full: the explicit solvers at
+    rtol 1e-4 to 1e-12 (three tolerances for the gradient and the curve), the implicit
+    Kvaerno5 at 1e-4 to 1e-8 for solve and h_stop. --quick: Tsit5 only, at the
+    default tolerance (1e-10) and, for `solve`, at 1e-6."""
+    if not quick:
+        explicit = ("Tsit5", "Dopri5", "Dopri8")
+        if task in ("h_stop_grad", "hstop_curve"):  # the costliest to compile
+            return [(s, r) for s in explicit for r in (1e-4, 1e-8, 1e-12)]
+        out = [(s, r) for s in explicit for r in FULL_RTOLS]
+        if task in ("solve", "h_stop"):  # the implicit solver costs 20-100x: loose tolerances
+            out += [("Kvaerno5", r) for r in (1e-4, 1e-6, 1e-8)]
+        return out
+    if task == "solve":
+        return [("Tsit5", 1e-6), ("Tsit5", 1e-10)]
+    return [("Tsit5", 1e-10)]
+
+
+def work_precision(jc, quick, tasks, rows_out):
+    """Error against wall time for each task and (solver, rtol). The reference is jaxchute
+    at REFERENCE (checked against scipy at rtol 1e-12); with --quick it is scipy at rtol
+    1e-12 itself (one compilation fewer per task)."""
+    n_rep = 2 if quick else 3
+    summary = {}
+    for task in tasks:
+        run = _task_fns(jc, task, quick)
+        t0 = time.perf_counter()
+        if quick:  # the independent scipy computation is the reference
+            ref = _scipy_fns(task, quick)[0](1e-12)
+            check = 0.0
+        else:
+            ref = run(_options(jc, *REFERENCE))
+            check = _scipy_reference_check(task, ref, quick)
+        _progress(
+            f"{task}: reference ({'scipy DOP853, rtol 1e-12' if quick else REFERENCE}) in "
+            f"{time.perf_counter() - t0:.1f} s; reference vs scipy {check:.2e}"
+        )
+        summary[task] = {"reference_vs_scipy": check}
+        for solver, rtol in _configs(task, quick):
+            opts = _options(jc, solver, rtol)
+            t0 = time.perf_counter()
+            try:
+                run(opts)  # compile
+                compile_s = time.perf_counter() - t0
+                t, val = _median_time(lambda: run(opts), 1 if solver == "Kvaerno5" else n_rep)
+                err = _error(task, val[: np.size(ref)] if task == "phase_diagram" else val, ref)
+            except Exception as e:  # a solver that fails is reported, not fatal
+                _progress(f"{task} {solver} {rtol:g}: failed ({type(e).__name__}: {e})")
+                compile_s, t, err = float("nan"), float("nan"), float("nan")
+            rows_out.append(
+                dict(
+                    task=task,
+                    method="jaxchute",
+                    solver=solver,
+                    rtol=rtol,
+                    time_s=t,
+                    error=err,
+                    first_call_s=compile_s,
+                )
+            )
+            _progress(f"{task} {solver:8s} rtol {rtol:.0e}: {t * 1e3:9.2f} ms  error {err:.2e}")
+        # scipy baseline
+        f, n_per = _scipy_fns(task, quick)
+        scipy_rtols = (1e-8,) if quick else (1e-6, 1e-8, 1e-10, 1e-12)
+        if task in ("hstop_curve", "h_stop_grad") and not quick:
+            scipy_rtols = (1e-8, 1e-11)
+        for r in scipy_rtols:
+            t, val = _median_time(lambda: f(r), 1 if task in ("hstop_curve", "h_stop_grad") else 2)
+            ref_cmp = (
+                np.atleast_1d(ref)[: len(np.atleast_1d(val))] if task == "phase_diagram" else ref
+            )
+            err = _error(task, val, ref_cmp)
+            rows_out.append(
+                dict(
+                    task=task,
+                    method="scipy",
+                    solver="DOP853",
+                    rtol=r,
+                    time_s=t,
+                    error=err,
+                    first_call_s=float("nan"),
+                    scipy_points=n_per,
+                )
+            )
+            _progress(f"{task} scipy    rtol {r:.0e}: {t * 1e3:9.2f} ms  error {err:.2e}")
+    return summary
+
+
+def _per_unit(row, task, quick):
+    """Time per unit of work: per point for the batch, per angle for the curve."""
+    if task == "phase_diagram":
+        n = row.get("scipy_points") or (16 if quick else 64)
+        return row["time_s"] / n
+    if task == "hstop_curve":
+        return row["time_s"] / (16 if quick else 64)
+    return row["time_s"]
+
+
+def ratios(rows, quick):
+    """Per task: the cheapest jaxchute and scipy runs within the target error, their ratio."""
+    out = {}
+    for task in TASKS:
+        target = TARGET_ERROR[task]
+
+        def best(method):
+            cand = [
+                r
+                for r in rows
+                if r["task"] == task
+                and r["method"] == method
+                and np.isfinite(r["error"])
+                and r["error"] <= target
+            ]
+            if not cand:
+                return None
+            return min(cand, key=lambda r: _per_unit(r, task, quick))
+
+        j, s = best("jaxchute"), best("scipy")
+        if j is None and s is None:
+            continue
+        entry = {"target_error": target}
+        for name, r in (("jaxchute", j), ("scipy", s)):
+            if r is not None:
+                entry[name] = {
+                    "solver": r["solver"],
+                    "rtol": r["rtol"],
+                    "error": r["error"],
+                    "time_s": r["time_s"],
+                    "per_unit_s": _per_unit(r, task, quick),
+                }
+        if j is not None and s is not None:
+            entry["speedup"] = entry["scipy"]["per_unit_s"] / entry["jaxchute"]["per_unit_s"]
+        out[task] = entry
+    return out
+
+
+# --- scaling (worker subprocesses) -------------------------------------------------------
+
+
+def _run_worker(name, spec, env_extra=None, timeout=3000):
+    env = dict(os.environ)
+    env.update(env_extra or {})
+    cmd = [sys.executable, "-m", "jaxchute._bench", name, json.dumps(spec)]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+    if res.returncode != 0:
+        raise RuntimeError(f"bench worker {name} failed:\n{res.stderr[-3000:]}")
+    sys.stderr.write(res.stderr)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _peak_rss_mb():
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / 1024.0 if sys.platform != "darwin" else r / 2**20
+
+
+def _worker_setup(cache_dir=None):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    if cache_dir:
+        jax.config.update("jax_compilation_cache_dir", cache_dir)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    import jaxchute
+
+    return jax, jaxchute
+
+
+def _worker_batch(spec):
+    """Throughput of one batching mode against batch size."""
+    jax, jc = _worker_setup(spec.get("cache_dir"))
+    import jax.numpy as jnp
+
+    from ._scan import _chunk, _classify
+
+    P, opts = jc.Params(), jc.Options()
+    mode = spec["mode"]
+    out = []
+    for n in spec["sizes"]:
+        H, th = _batch_points(n, seed=1)
+        H, th = jnp.asarray(H), jnp.asarray(th)
+        if mode == "vmap":
+            f = lambda: _chunk(H, th, P, opts, 8, False, n)  # noqa: E731
+        elif mode == "lax.map":
+            g = jax.jit(
+                lambda H, th: jax.lax.map(
+                    lambda a: _classify(a[0], a[1], P, opts, 8, False), (H, th)
+                )
+            )
+            f = lambda: g(H, th)  # noqa: E731
+        else:  # chunked (and, with two forced host devices, sharded)
+            chunk = min(spec["chunk"], max(1, n // len(jax.local_devices())))
+            f = lambda: jc.phase_diagram(H, th, P, chunk_size=chunk)  # noqa: E731
+        t0 = time.perf_counter()
+        jax.block_until_ready(f())
+        first = time.perf_counter() - t0
+        n_rep = 1 if n >= 256 else 3
+        t, _ = _median_time(lambda: jax.block_until_ready(f()), n_rep)
+        out.append(
+            dict(
+                mode=mode,
+                batch=n,
+                time_s=t,
+                points_per_s=n / t,
+                first_call_s=first,
+                peak_rss_mb=_peak_rss_mb(),
+                devices=len(jax.local_devices()),
+            )
+        )
+        _progress(f"batch {mode:8s} {n:5d}: {n / t:8.1f} points/s")
+    return out
+
+
+# entry points whose compile time is measured: (name, callable building the first call)
+def _entry_point(jax, jc, name):
+    P = jc.Params()
+    if name == "flowing_states":
+        return lambda: jc.flowing_states(40.0, 22.5, P).tH
+    if name == "solve":
+        return lambda: jc.solve(40.0, 22.5, P).t
+    if name == "solve (H=400, multiple shooting)":
+        return lambda: jc.solve(400.0, 22.5, P).t
+    if name == "profiles":
+        return lambda: jc.profiles(1.68, 40.0, 22.5, P).t
+    if name == "phase_diagram":
+        return lambda: jc.phase_diagram(np.array([10.0, 40.0]), np.array([22.0, 22.5]), P).tH
+    if name == "h_stop":
+        return lambda: jc.h_stop(22.0, P)
+    if name == "grad h_stop":
+        g = jax.grad(jc.h_stop, argnums=(0, 1))
+        return lambda: g(22.0, P)
+    if name == "hstop_curve":
+        return lambda: jc.hstop_curve(np.linspace(21.0, 30.0, 8), P)
+    if name == "theta_stop":
+        return lambda: jc.theta_stop(40.0, P)
+    if name == "theta_stop (H=200, multiple shooting)":
+        return lambda: jc.theta_stop(200.0, P)
+    if name == "sensitivity":
+        return lambda: jc.sensitivity(np.linspace(21.0, 30.0, 4), P).H_stop
+    raise ValueError(name)
+
+
+ENTRY_POINTS = (
+    "flowing_states",
+    "solve",
+    "solve (H=400, multiple shooting)",
+    "profiles",
+    "phase_diagram",
+    "h_stop",
+    "grad h_stop",
+    "hstop_curve",
+    "theta_stop",
+    "theta_stop (H=200, multiple shooting)",
+    "sensitivity",
+)
+
+
+def _worker_compile(spec):
+    """First call (compile, or load from the persistent cache) and second call of one
+    entry point in a fresh process."""
+    jax, jc = _worker_setup(spec["cache_dir"])
+    f = _entry_point(jax, jc, spec["entry"])
+    t0 = time.perf_counter()
+    jax.block_until_ready(f())
+    first = time.perf_counter() - t0
+    t, _ = _median_time(lambda: jax.block_until_ready(f()), 2)
+    return dict(
+        entry=spec["entry"],
+        first_call_s=first,
+        run_s=t,
+        compile_s=first - t,
+        peak_rss_mb=_peak_rss_mb(),
+    )
+
+
+def _worker_cost_vs_H(spec):
+    jax, jc = _worker_setup(spec.get("cache_dir"))
+    P = jc.Params()
+    out = []
+    for H in spec["H"]:
+        f = lambda: jc.solve(H, 22.0, P, velocity=False, n_points=2).tH  # noqa: E731
+        jax.block_until_ready(f())
+        t, tH = _median_time(lambda: jax.block_until_ready(f()), 3)
+        out.append(dict(H=H, time_s=t, tH=float(tH), multiple_shooting=H > jc.Options().H_switch))
+        _progress(f"solve H = {H:6g}: {t * 1e3:8.1f} ms")
+    return out
+
+
+WORKERS = {"batch": _worker_batch, "compile": _worker_compile, "cost_vs_H": _worker_cost_vs_H}
+
+
+def scaling(quick):
+    """Throughput against batch size per batching mode, solve's cost against H, and the
+    compile time of each entry point, cold (empty persistent cache) and warm (from it)."""
+    import jax
+
+    cache = jax.config.jax_compilation_cache_dir  # the CLI's cache, shared with the workers
+    sizes_all = (16,) if quick else (1, 4, 16, 64, 256, 1024, 4096)
+    sizes_small = (16,) if quick else (1, 4, 16, 64, 256, 1024)
+    two = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    modes = (("vmap", sizes_small, None), ("lax.map", sizes_small, None))
+    if quick:  # lax.map is what `chunked` runs on a CPU
+        modes = modes[:1]
+    batch = []
+    for mode, sizes, extra in modes + (("chunked", sizes_all, None), ("sharded", sizes_all, two)):
+        _progress(f"scaling: {mode}")
+        batch += _run_worker(
+            "batch", {"mode": mode, "sizes": list(sizes), "chunk": 256, "cache_dir": cache}, extra
+        )
+    H_list = (
+        (10.0, 80.0, 200.0) if quick else (10.0, 20.0, 40.0, 80.0, 100.0, 200.0, 400.0, 1000.0)
+    )
+    _progress("scaling: cost against H")
+    cost = _run_worker("cost_vs_H", {"H": list(H_list), "cache_dir": cache})
+    entries = ("h_stop", "phase_diagram") if quick else ENTRY_POINTS
+    comp = []
+    for entry in entries:
+        with tempfile.TemporaryDirectory() as cache:
+            cold = _run_worker("compile", {"entry": entry, "cache_dir": cache})
+            warm = _run_worker("compile", {"entry": entry, "cache_dir": cache})
+        comp.append(
+            dict(
+                entry=entry,
+                cold_compile_s=cold["compile_s"],
+                warm_compile_s=warm["compile_s"],
+                run_s=cold["run_s"],
+                peak_rss_mb=cold["peak_rss_mb"],
+            )
+        )
+        _progress(
+            f"compile {entry}: cold {cold['compile_s']:.1f} s, warm {warm['compile_s']:.2f} s"
+        )
+    return batch, cost, comp
+
+
+# --- output ------------------------------------------------------------------------------
+
+
+def _write_csv(path, rows):
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _plots(out, rows, batch, cost, quick):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(TASKS), figsize=(4.2 * len(TASKS), 3.8))
+    for ax, task in zip(axes, TASKS):
+        for method, solver in sorted(
+            {(r["method"], r["solver"]) for r in rows if r["task"] == task}
+        ):
+            sel = [
+                r
+                for r in rows
+                if r["task"] == task
+                and r["solver"] == solver
+                and r["method"] == method
+                and np.isfinite(r["time_s"])
+            ]
+            if not sel:
+                continue
+            t = [_per_unit(r, task, quick) for r in sel]
+            e = [max(r["error"], 1e-16) for r in sel]
+            ax.loglog(
+                t,
+                e,
+                "o-" if method == "jaxchute" else "s--",
+                label=solver if method == "jaxchute" else "scipy DOP853",
+            )
+        ax.axhline(TARGET_ERROR[task], color="grey", lw=0.8, ls=":")
+        unit = {"phase_diagram": " per point", "hstop_curve": " per angle"}.get(task, "")
+        ax.set_xlabel(f"wall time{unit} [s]")
+        ax.set_title(task)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("relative error")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "work_precision.png"), dpi=120)
+    plt.close(fig)
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for mode in ("vmap", "lax.map", "chunked", "sharded"):
+        sel = [b for b in batch if b["mode"] == mode]
+        a1.loglog([b["batch"] for b in sel], [b["points_per_s"] for b in sel], "o-", label=mode)
+    a1.set_xlabel("batch size")
+    a1.set_ylabel("points / s")
+    a1.set_title("phase-diagram throughput")
+    a1.legend()
+    a1.grid(True, which="both", alpha=0.3)
+    a2.loglog([c["H"] for c in cost], [c["time_s"] for c in cost], "o-")
+    a2.set_xlabel("H [grain diameters]")
+    a2.set_ylabel("solve wall time [s]")
+    a2.set_title("cost against H (22 deg)")
+    a2.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "scaling.png"), dpi=120)
+    plt.close(fig)
+
+
+def machine():
+    import jax
+
+    return dict(
+        platform=platform.platform(),
+        processor=platform.processor() or platform.machine(),
+        cpu_count=os.cpu_count(),
+        python=platform.python_version(),
+        jax=jax.__version__,
+        devices=[str(d) for d in jax.local_devices()],
+    )
+
+
+def run_bench(jc, out, quick=False, tasks=TASKS, do_scaling=True):
+    os.makedirs(out, exist_ok=True)
+    t_start = time.perf_counter()
+    rows = []
+    summary = work_precision(jc, quick, tasks, rows)
+    _write_csv(os.path.join(out, "work_precision.csv"), rows)
+    rat = ratios(rows, quick)
+    batch, cost, comp = ([], [], [])
+    if do_scaling:
+        batch, cost, comp = scaling(quick)
+        _write_csv(os.path.join(out, "scaling_batch.csv"), batch)
+        _write_csv(os.path.join(out, "cost_vs_H.csv"), cost)
+        _write_csv(os.path.join(out, "compile_times.csv"), comp)
+    _plots(out, rows, batch, cost, quick)
+    result = dict(
+        mode="quick" if quick else "full",
+        machine=machine(),
+        reference=REFERENCE,
+        reference_vs_scipy=summary,
+        ratios=rat,
+        wall_s=time.perf_counter() - t_start,
+    )
+    with open(os.path.join(out, "summary.json"), "w") as fh:
+        json.dump(result, fh, indent=2)
+    print(
+        f"jaxchute bench ({result['mode']}), {result['machine']['processor']}, "
+        f"{result['machine']['cpu_count']} cores, jax {result['machine']['jax']}"
+    )
+    print(f"{'task':14s} {'target':>7s} {'jaxchute':>28s} {'scipy':>24s} {'speedup':>8s}")
+    for task, e in rat.items():
+        j, s = e.get("jaxchute"), e.get("scipy")
+        js = f"{j['per_unit_s'] * 1e3:9.2f} ms ({j['solver']} {j['rtol']:.0e})" if j else "none"
+        ss = f"{s['per_unit_s'] * 1e3:9.1f} ms (rtol {s['rtol']:.0e})" if s else "none"
+        sp = f"{e['speedup']:7.1f}x" if "speedup" in e else "-"
+        print(f"{task:14s} {e['target_error']:7.0e} {js:>28s} {ss:>24s} {sp:>8s}")
+    print(
+        f"wrote {out}/ (work_precision.csv/png, summary.json"
+        + (
+            ", scaling_batch.csv, cost_vs_H.csv, compile_times.csv, scaling.png)"
+            if do_scaling
+            else ")"
+        )
+        + f" in {result['wall_s']:.0f} s"
+    )
+    return result
+
+
+if __name__ == "__main__":
+    name, spec = sys.argv[1], json.loads(sys.argv[2])
+    print(json.dumps(WORKERS[name](spec)))
