@@ -328,10 +328,10 @@ def _run_worker(name, spec, env_extra=None, timeout=3000):
     env = dict(os.environ)
     env.update(env_extra or {})
     cmd = [sys.executable, "-m", "jaxchute._bench", name, json.dumps(spec)]
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+    # stderr (progress) goes straight through; the result is the last line of stdout
+    res = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, env=env, timeout=timeout)
     if res.returncode != 0:
-        raise RuntimeError(f"bench worker {name} failed:\n{res.stderr[-3000:]}")
-    sys.stderr.write(res.stderr)
+        raise RuntimeError(f"bench worker {name} {spec} failed (exit {res.returncode})")
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -472,7 +472,21 @@ def _worker_cost_vs_H(spec):
     return out
 
 
-WORKERS = {"batch": _worker_batch, "compile": _worker_compile, "cost_vs_H": _worker_cost_vs_H}
+def _worker_wp(spec):
+    """The work-precision rows of one task (a process per task: LLVM's code memory for
+    some fifty compiled programs in one process ran out)."""
+    jax, jc = _worker_setup(spec.get("cache_dir"))
+    rows = []
+    summary = work_precision(jc, spec["quick"], [spec["task"]], rows)
+    return dict(rows=rows, summary=summary)
+
+
+WORKERS = {
+    "batch": _worker_batch,
+    "compile": _worker_compile,
+    "cost_vs_H": _worker_cost_vs_H,
+    "wp": _worker_wp,
+}
 
 
 def scaling(quick):
@@ -481,24 +495,20 @@ def scaling(quick):
     import jax
 
     cache = jax.config.jax_compilation_cache_dir  # the CLI's cache, shared with the workers
-    sizes_all = (16,) if quick else (1, 4, 16, 64, 256, 1024, 4096)
-    sizes_small = (16,) if quick else (1, 4, 16, 64, 256, 1024)
+    sizes_all = (16,) if quick else (1, 16, 256, 4096)
+    sizes_small = (16,) if quick else (1, 16, 256, 1024)
     two = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    modes = (("vmap", sizes_small, None), ("lax.map", sizes_small, None))
-    if quick:  # lax.map is what `chunked` runs on a CPU
-        modes = modes[:1]
+    modes = () if quick else (("vmap", sizes_small, None), ("lax.map", sizes_small, None))
     batch = []
     for mode, sizes, extra in modes + (("chunked", sizes_all, None), ("sharded", sizes_all, two)):
         _progress(f"scaling: {mode}")
         batch += _run_worker(
             "batch", {"mode": mode, "sizes": list(sizes), "chunk": 256, "cache_dir": cache}, extra
         )
-    H_list = (
-        (10.0, 80.0, 200.0) if quick else (10.0, 20.0, 40.0, 80.0, 100.0, 200.0, 400.0, 1000.0)
-    )
+    H_list = (10.0, 40.0) if quick else (10.0, 20.0, 40.0, 80.0, 100.0, 200.0, 400.0, 1000.0)
     _progress("scaling: cost against H")
     cost = _run_worker("cost_vs_H", {"H": list(H_list), "cache_dir": cache})
-    entries = ("h_stop", "phase_diagram") if quick else ENTRY_POINTS
+    entries = ("phase_diagram",) if quick else ENTRY_POINTS
     comp = []
     for entry in entries:
         with tempfile.TemporaryDirectory() as cache:
@@ -607,8 +617,18 @@ def machine():
 def run_bench(jc, out, quick=False, tasks=TASKS, do_scaling=True):
     os.makedirs(out, exist_ok=True)
     t_start = time.perf_counter()
-    rows = []
-    summary = work_precision(jc, quick, tasks, rows)
+    import jax
+
+    rows, summary = [], {}
+    for task in tasks:  # one process per task
+        spec = {"task": task, "quick": quick, "cache_dir": jax.config.jax_compilation_cache_dir}
+        try:
+            res = _run_worker("wp", spec)
+        except RuntimeError as e:  # reported, the other tasks still run
+            _progress(str(e))
+            continue
+        rows += res["rows"]
+        summary.update(res["summary"])
     _write_csv(os.path.join(out, "work_precision.csv"), rows)
     rat = ratios(rows, quick)
     batch, cost, comp = ([], [], [])

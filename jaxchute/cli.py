@@ -450,13 +450,23 @@ def cmd_sensitivity(args):
 
 
 def cmd_bench(args):
-    jc = _setup()
+    try:
+        import scipy  # noqa: F401
+    except ImportError:
+        raise ValueError(
+            "`jaxchute bench` compares against scipy, which is not installed: "
+            "pip install 'jaxchute[bench]'"
+        ) from None
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # before jaxchute creates any array
     from . import _bench
 
     tasks = tuple(t for t in args.tasks.split(",") if t) if args.tasks else _bench.TASKS
     for t in tasks:
         if t not in _bench.TASKS:
             raise ValueError(f"unknown task {t!r} in --tasks; expected some of {_bench.TASKS}")
+    jc = _setup()
     _bench.run_bench(jc, args.out, quick=args.quick, tasks=tasks, do_scaling=not args.no_scaling)
     return 0
 
