@@ -548,28 +548,27 @@ def _plots(out, rows, batch, cost, quick):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    colours = {"Tsit5": "C3", "Dopri5": "C0", "Dopri8": "C1", "Kvaerno5": "C2", "DOP853": "C4"}
     fig, axes = plt.subplots(1, len(TASKS), figsize=(4.2 * len(TASKS), 3.8))
     for ax, task in zip(axes, TASKS):
-        for method, solver in sorted(
-            {(r["method"], r["solver"]) for r in rows if r["task"] == task}
-        ):
+        for solver in colours:
             sel = [
                 r
                 for r in rows
-                if r["task"] == task
-                and r["solver"] == solver
-                and r["method"] == method
-                and np.isfinite(r["time_s"])
+                if r["task"] == task and r["solver"] == solver and np.isfinite(r["time_s"])
             ]
             if not sel:
                 continue
+            sel = sorted(sel, key=lambda r: -r["rtol"])
+            scipy = solver == "DOP853"
             t = [_per_unit(r, task, quick) for r in sel]
             e = [max(r["error"], 1e-16) for r in sel]
             ax.loglog(
                 t,
                 e,
-                "o-" if method == "jaxchute" else "s--",
-                label=solver if method == "jaxchute" else "scipy DOP853",
+                "s--" if scipy else "o-",
+                color=colours[solver],
+                label="scipy DOP853" if scipy else solver,
             )
         ax.axhline(TARGET_ERROR[task], color="grey", lw=0.8, ls=":")
         unit = {"phase_diagram": " per point", "hstop_curve": " per angle"}.get(task, "")
@@ -599,6 +598,30 @@ def _plots(out, rows, batch, cost, quick):
     fig.tight_layout()
     fig.savefig(os.path.join(out, "scaling.png"), dpi=120)
     plt.close(fig)
+
+
+def replot(out, quick=False):
+    """Redraw the plots of an output directory from its CSV files."""
+
+    def load(name, numeric):
+        path = os.path.join(out, name)
+        if not os.path.exists(path):
+            return []
+        with open(path) as fh:
+            rows = list(csv.DictReader(fh))
+        for r in rows:
+            for k in numeric:
+                if k in r and r[k] != "":
+                    r[k] = float(r[k])
+        return rows
+
+    rows = load("work_precision.csv", ("rtol", "time_s", "error", "scipy_points"))
+    for r in rows:
+        if r.get("scipy_points") == "":
+            r["scipy_points"] = None
+    batch = load("scaling_batch.csv", ("batch", "points_per_s"))
+    cost = load("cost_vs_H.csv", ("H", "time_s"))
+    _plots(out, rows, batch, cost, quick)
 
 
 def machine():

@@ -33,7 +33,7 @@ def rhs(z, y, theta, par, printed=False):
     t = np.maximum(t, 1e-30)  # trial steps past t = 0 (the event stops the trajectory there)
     c = np.cos(theta)
     sigma = np.tan(theta) * (p - par["z0"] * c)
-    alpha = t / (p + t)
+    alpha = np.maximum(t / (p + t), 0.0)  # trial steps can overshoot p + t < 0
     ig = inv_g(alpha, par["beta"], par["alpha0"])
     dp = -c * (t if printed else p) / (p + t)
     dt = q * np.sqrt(t) / (p + t)

@@ -153,14 +153,11 @@ def test_vmap_and_curve_equal_pointwise(thresholds, paper):
 
 def test_scipy_baseline_h_stop_from_scratch(thresholds):
     """The benchmark's scipy baseline (ascending H sweep, bisection, fold-Newton with
-    finite differences; no jaxchute code) finds the same fold at 25 deg, and its
-    continuation (from scratch at 22 deg, one fold-Newton step to 21 deg) the same folds."""
+    finite differences; no jaxchute code) finds the same folds: from scratch at 22 deg,
+    then by one continuation step at 21 deg."""
     from jaxchute import _scipy_baseline as sb
 
-    tH, H, ok = sb.h_stop(25.0, rtol=1e-11)
-    assert ok
-    np.testing.assert_allclose(H, float(thresholds[25.0].H_stop), rtol=1e-7)
-    np.testing.assert_allclose(tH, float(thresholds[25.0].tH), rtol=1e-4)
-    _, H2 = sb.hstop_curve([21.0, 22.0], rtol=1e-11)
-    for h, th in zip(H2, (21.0, 22.0)):
-        np.testing.assert_allclose(h, float(thresholds[th].H_stop), rtol=1e-7)
+    tH, H = sb.hstop_curve([21.0, 22.0], rtol=1e-11)
+    for i, th in enumerate((21.0, 22.0)):
+        np.testing.assert_allclose(H[i], float(thresholds[th].H_stop), rtol=1e-7)
+        np.testing.assert_allclose(tH[i], float(thresholds[th].tH), rtol=1e-4)
