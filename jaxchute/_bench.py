@@ -214,7 +214,7 @@ def work_precision(jc, quick, tasks, rows_out):
         t0 = time.perf_counter()
         if quick:  # the independent scipy computation is the reference
             ref = _scipy_fns(task, quick)[0](1e-12)
-            check = 0.0
+            check = float("nan")  # the reference is scipy itself
         else:
             ref = run(_options(jc, *REFERENCE))
             check = _scipy_reference_check(task, ref, quick)

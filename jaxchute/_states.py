@@ -49,6 +49,24 @@ def _ms_cells(u, H, theta, params, options):
     return t[::-1]
 
 
+def _status(valid, failed, all_usable, ill_conditioned, flowing):
+    """The single-shooting status, by precedence: invalid input, a failed integration or
+    Newton, an ill-conditioned stable root, then flowing or jammed."""
+    return RESULTS.where(
+        ~valid,
+        RESULTS.invalid_input,
+        RESULTS.where(
+            failed,
+            RESULTS.where(all_usable, RESULTS.not_converged, RESULTS.integration_failed),
+            RESULTS.where(
+                ill_conditioned,
+                RESULTS.ill_conditioned,
+                RESULTS.where(flowing, RESULTS.successful, RESULTS.jammed),
+            ),
+        ),
+    )
+
+
 def _states_and_nodes(
     H, theta_deg, params: Params, options: Options, max_roots: int, thick_path: bool = True
 ):
@@ -89,18 +107,12 @@ def _states_and_nodes(
     good_sorted = good[order]
     nan = jnp.nan
     fail = jnp.any(lane & ~roots.converged) | ~jnp.all(usable)
-    result = RESULTS.where(
-        ~valid,
-        RESULTS.invalid_input,
-        RESULTS.where(
-            fail,
-            RESULTS.where(jnp.all(usable), RESULTS.not_converged, RESULTS.integration_failed),
-            RESULTS.where(
-                jnp.any(stable & (jnp.abs(roots.slope) > options.max_slope)),
-                RESULTS.ill_conditioned,
-                RESULTS.where(jnp.any(stable), RESULTS.successful, RESULTS.jammed),
-            ),
-        ),
+    result = _status(
+        valid,
+        fail,
+        jnp.all(usable),
+        jnp.any(stable & (jnp.abs(roots.slope) > options.max_slope)),
+        jnp.any(stable),
     )
     thin_states = FlowingStates(
         tH=jnp.where(good_sorted, jnp.exp(roots.x[order]), nan),
@@ -194,18 +206,12 @@ def _stable_state(H, theta_deg, params: Params, options: Options, max_roots: int
     )
     _, stable, x, slope, failed = jax.lax.while_loop(cond, body, init)
     all_usable = jnp.all(usable)
-    result = RESULTS.where(
-        ~valid,
-        RESULTS.invalid_input,
-        RESULTS.where(
-            failed | ~all_usable,
-            RESULTS.where(all_usable, RESULTS.not_converged, RESULTS.integration_failed),
-            RESULTS.where(
-                stable & (jnp.abs(slope) > options.max_slope),
-                RESULTS.ill_conditioned,
-                RESULTS.where(stable, RESULTS.successful, RESULTS.jammed),
-            ),
-        ),
+    result = _status(
+        valid,
+        failed | ~all_usable,
+        all_usable,
+        stable & (jnp.abs(slope) > options.max_slope),
+        stable,
     )
     flowing = stable & valid
     return flowing, jnp.where(flowing, jnp.exp(x), jnp.nan), jnp.where(valid, n_change, 0), result
