@@ -2,11 +2,13 @@
 flow down an inclined plane (PRL 89, 184301, 2002).
 
 jaxchute needs float64: call `jax.config.update("jax_enable_x64", True)` first (every entry
-point raises a clear error otherwise).
+point raises a clear error otherwise). Call `jaxchute.enable_compilation_cache()` to keep
+compiled programs on disk: a later process then loads them instead of compiling again.
 """
 
 import importlib.metadata
 
+from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._data import HstopData as HstopData
 from ._data import load_hstop_csv as load_hstop_csv
 from ._fit import DEFAULT_OPTIMIZER as DEFAULT_OPTIMIZER

@@ -13,7 +13,6 @@ starts the fit, repairs a point whose continuation fails, and checks the final a
 """
 
 import dataclasses
-import functools as ft
 import sys
 import time
 from typing import NamedTuple
@@ -144,13 +143,13 @@ def _track_newton(u0, fixed, params, options, mode):
     instead of wandering: a step beyond the trust scale, a step that does not contract (Newton
     near a regular root converges quadratically), or more than `_TRACK_ITERS` iterations.
     Returns (u, ok, J), J the Jacobian at the last iterate."""
-    G = ft.partial(fold_system, fixed=fixed, params=params, options=options, mode=mode)
     scale = jnp.array([1.0, 1.0 if mode == "H" else 0.035])
 
     def body(state):
         k, u, _, _, prev, _ = state
-        g, J = G(u), jax.jacfwd(G)(u)
-        step = jnp.linalg.solve(J, g)
+        jet = fold_system(u, fixed, params, options, mode)
+        J = jet.J
+        step = jnp.linalg.solve(J, jet.G)
         size = jnp.max(jnp.abs(step) / scale)
         bad = ~jnp.isfinite(size) | (size > 1.0) | ((k > 1) & (size > 0.9 * prev) & (size > 1e-9))
         done = size < 1e-11
@@ -174,7 +173,7 @@ def _tracked(params, us, fixed, options, mode):
         u, conv, J = _track_newton(u0, f, params, options, mode)
         birth = (J[1, 0] < 0) & (J[0, 1] > 0)  # still the birth of a pair as y grows
         ok = conv & birth
-        return implicit_fold(jnp.where(ok, u, u0), f, params, options, mode), ok
+        return implicit_fold(jnp.where(ok, u, u0), f, params, options, mode, ok), ok
 
     return jax.vmap(one)(us, fixed)
 

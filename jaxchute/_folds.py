@@ -2,8 +2,8 @@ r"""The jamming threshold: folds of the stable branch of flowing states.
 
 At $H = H_{stop}(\theta)$ the stable flowing state is born with its unstable partner at a
 fold of the shooting residual: $F = 0$ and $\partial F/\partial x = 0$ together ($x = \log t_H$).
-The 2x2 fold system is solved by damped Newton with the Jacobian from forward-mode autodiff
-(second derivatives through diffrax), in unknowns $(x, \log H)$ at fixed theta (`h_stop`) or
+The 2x2 fold system is solved by damped Newton with the Jacobian from the kernel's second
+variational equations, in unknowns $(x, \log H)$ at fixed theta (`h_stop`) or
 $(x, \theta)$ at fixed H (`theta_stop`).
 
 The system has other solutions: folds of the small-$t_H$ branches, at other H. The initial
@@ -14,15 +14,24 @@ top of the F-hump of the stable pair at its upper end.
 Gradients come from the implicit function theorem on the fold system.
 """
 
-import functools as ft
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 from ._bulk import theta_inf_rad
+from ._implicit import implicit_solution
 from ._results import RESULTS
-from ._shooting import _value_and_slope, bracketed_newton, scan_residual
+from ._shooting import (
+    H_IN,
+    N_INPUTS,
+    THETA,
+    FoldJet,
+    bracketed_newton,
+    fold_jet,
+    fold_residual_of_inputs,
+    pack,
+    scan_residual,
+)
 from ._stability import leading_eigenvalue
 
 
@@ -33,62 +42,71 @@ def _split(u, fixed, mode):
     return u[0], fixed, u[1]  # unknowns (x, theta), H fixed
 
 
-def fold_system(u, fixed, params, options, mode):
+def _y_direction(u, mode):
+    """d(kernel inputs)/dy for the second unknown y."""
+    if mode == "H":
+        return jnp.exp(u[1]) * jnp.eye(N_INPUTS)[H_IN]
+    return jnp.eye(N_INPUTS)[THETA]
+
+
+def fold_system(u, fixed, params, options, mode) -> FoldJet:
+    """G = (F, dF/dx) at u = (x, y) and its Jacobian, from one integration."""
     x, H, theta = _split(u, fixed, mode)
-    value, slope = _value_and_slope(x, H, theta, params, options)
-    return jnp.stack([value, slope])
+    return fold_jet(x, H, theta, params, options, _y_direction(u, mode))
+
+
+class _FoldNewtonState(eqx.Module):
+    k: jax.Array
+    u: jax.Array
+    done: jax.Array
+    J: jax.Array  # Jacobian at the last evaluated iterate
+    G: jax.Array  # fold residual there
 
 
 def _fold_newton(u0, fixed, params, options, mode):
     """Newton on the fold system from u0, steps capped at one e-fold in tH and in H (or 2
-    degrees in theta). Returns (u, converged, J), J the Jacobian at the last iterate."""
-    G = ft.partial(fold_system, fixed=fixed, params=params, options=options, mode=mode)
+    degrees in theta). Returns (u, converged, J), J the Jacobian at the last iterate.
+    (Hand-written rather than `optimistix.Newton`: the step cap, which keeps the iteration
+    on the stable branch's fold instead of jumping to a small-tH one, has no counterpart
+    there.)"""
     cap = jnp.array([1.0, 1.0 if mode == "H" else 0.035])
 
-    def body(state):
-        k, u, _, _, _ = state
-        g, J = G(u), jax.jacfwd(G)(u)
-        step = jnp.linalg.solve(J, g)
+    def body(s: _FoldNewtonState):
+        jet = fold_system(s.u, fixed, params, options, mode)
+        step = jnp.linalg.solve(jet.J, jet.G)
         finite = jnp.all(jnp.isfinite(step))
         step = jnp.where(finite, step, jnp.zeros_like(step))
         step = step / jnp.maximum(1.0, jnp.max(jnp.abs(step) / cap))
         done = (jnp.max(jnp.abs(step)) < 1e-11) | ~finite
-        return k + 1, u - step, done & finite, J, g
+        return _FoldNewtonState(s.k + 1, s.u - step, done & finite, jet.J, jet.G)
 
-    def cond(state):
-        return (state[0] < options.fold_iters) & ~state[2]
+    def cond(s: _FoldNewtonState):
+        return (s.k < options.fold_iters) & ~s.done
 
-    init = (0, u0, jnp.asarray(False), jnp.eye(2), jnp.full(2, jnp.inf))
-    _, u, done, J, g = jax.lax.while_loop(cond, body, init)
-    converged = done & jnp.all(jnp.isfinite(u)) & (jnp.linalg.norm(g) < 1e-7)
-    return u, converged, J
-
-
-@ft.partial(jax.custom_jvp, nondiff_argnums=(3, 4))
-def implicit_fold(u_star, fixed, params, options, mode):
-    """Identity on a solution u* of the fold system; the derivative is the implicit function
-    theorem's, du* = -J_u^{-1} (dG/d(fixed, params)) d(fixed, params), with the coefficient
-    matrix formed explicitly so that reverse mode can transpose it."""
-    return u_star
+    init = _FoldNewtonState(0, u0, jnp.asarray(False), jnp.eye(2), jnp.full(2, jnp.inf))
+    s = jax.lax.while_loop(cond, body, init)
+    converged = s.done & jnp.all(jnp.isfinite(s.u)) & (jnp.linalg.norm(s.G) < 1e-7)
+    return s.u, converged, s.J
 
 
-@implicit_fold.defjvp
-def _implicit_fold_jvp(options, mode, primals, tangents):
-    u_star, fixed, params = primals
-    _, dfixed, dparams = tangents
-    u_star = jax.lax.stop_gradient(u_star)
-    G = lambda u, f, p: fold_system(u, f, p, options, mode)  # noqa: E731
-    J = jax.jacfwd(G, argnums=0)(u_star, fixed, params)
-    Gp = jax.jacfwd(G, argnums=(1, 2))(u_star, fixed, params)
-    ok = jnp.all(jnp.isfinite(J)) & (jnp.abs(jnp.linalg.det(J)) > 0)
-    Jinv = jnp.where(ok, jnp.linalg.inv(jnp.where(ok, J, jnp.eye(2))), 0.0)
-    coef = jax.tree_util.tree_map(
-        lambda g: jnp.where(jnp.isfinite(g), -jnp.tensordot(Jinv, g, axes=1), 0.0), Gp
-    )
-    du = jax.tree_util.tree_reduce(
-        jnp.add, jax.tree_util.tree_map(lambda c, d: c * d, coef, (dfixed, dparams))
-    )
-    return u_star, du
+class FoldResidual(eqx.Module):
+    """The fold system as a function of the unknowns, for the implicit function theorem."""
+
+    options: object = eqx.field(static=True)
+    mode: str = eqx.field(static=True)
+
+    def __call__(self, u, args):
+        fixed, params = args
+        x, H, theta = _split(u, fixed, self.mode)
+        pi = pack(x, H, theta, params)
+        return fold_residual_of_inputs(pi, params.momentum, self.options)
+
+
+def implicit_fold(u_star, fixed, params, options, mode, ok=True):
+    """Identity on a solution u* of the fold system; its derivatives w.r.t. the fixed
+    variable and the parameters are the implicit function theorem's (zero where `ok` is
+    False)."""
+    return implicit_solution(u_star, ok, FoldResidual(options, mode), (fixed, params))
 
 
 class _Bracket(eqx.Module):
@@ -100,8 +118,8 @@ class _Bracket(eqx.Module):
 
 def _top_pair(H, theta, params, options):
     """On a coarse x scan: the largest root, whether it is stable, and the top of its hump."""
-    xs, f, usable = scan_residual(H, theta, params, options)
-    f = jnp.where(usable, f, -jnp.inf)
+    scan = scan_residual(H, theta, params, options)
+    xs, f = scan.x, jnp.where(scan.usable, scan.value, -jnp.inf)
     down = (f[:-1] > 0) & (f[1:] <= 0)  # + to -: the upper root of a pair
     idx = jnp.arange(xs.shape[0] - 1)
     i = jnp.max(jnp.where(down, idx, -1))
@@ -116,6 +134,17 @@ def _top_pair(H, theta, params, options):
     in_run = (j > last_neg) & (j <= i)
     x_top = xs[jnp.argmax(jnp.where(in_run, f, -jnp.inf))]
     return stable, x_top
+
+
+class _BracketSearch(eqx.Module):
+    """Loop state of the bracketing sweep and its bisections."""
+
+    k: jax.Array  # sweep index (of the first stable grid value once `hit`)
+    hit: jax.Array  # a stable state was found on the grid
+    n_bisect: jax.Array
+    y_lo: jax.Array
+    y_hi: jax.Array
+    x_hi: jax.Array  # top of the stable pair's F-hump at y_hi
 
 
 def _bracket(fixed, params, options, mode) -> _Bracket:
@@ -138,36 +167,35 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
         ys = lo + (jnp.deg2rad(85.0) - lo) * jnp.linspace(1e-3, 1.0, n) ** 2
         top = lambda y: _top_pair(fixed, y, params, options)  # noqa: E731
 
-    def sweep_cond(carry):
-        k, stable, _ = carry
-        return (k < n) & ~stable
+    def cond(s: _BracketSearch):
+        sweeping = ~s.hit & (s.k < n)
+        bisecting = s.hit & (s.k > 0) & (s.n_bisect < options.fold_bisections)
+        return sweeping | bisecting
 
-    def sweep(carry):
-        k, _, _ = carry
-        stable, x_top = top(ys[k])
-        return k + 1, stable, x_top
-
-    k, hit, x_hi = jax.lax.while_loop(sweep_cond, sweep, (0, jnp.asarray(False), jnp.asarray(0.0)))
-    k = k - 1  # the grid value last evaluated: the first stable one when hit
-    # a stable state at the lowest grid value is not a bracket
-    found = hit & (k > 0)
-    y_lo, y_hi = ys[jnp.maximum(k - 1, 0)], ys[k]
-
-    def bisect(_, carry):
-        y_lo, y_hi, x_hi = carry
-        mid = 0.5 * (y_lo + y_hi)
-        stable, x_top = top(mid)
-        return (
-            jnp.where(stable, y_lo, mid),
-            jnp.where(stable, mid, y_hi),
-            jnp.where(stable, x_top, x_hi),
+    def body(s: _BracketSearch):
+        # one stability evaluation per iteration (one compiled copy of the scan, roots and
+        # stability): a sweep point until the first stable one, then bisections
+        y = jnp.where(s.hit, 0.5 * (s.y_lo + s.y_hi), ys[jnp.minimum(s.k, n - 1)])
+        stable, x_top = top(y)
+        first_hit = ~s.hit & stable
+        # sweep: the lower end is the previous grid value; bisection keeps the stable half
+        y_lo = jnp.where(s.hit, jnp.where(stable, s.y_lo, y), ys[jnp.maximum(s.k - 1, 0)])
+        y_hi = jnp.where(stable | ~s.hit, y, s.y_hi)
+        return _BracketSearch(
+            k=jnp.where(s.hit, s.k, jnp.where(stable, s.k, s.k + 1)),
+            hit=s.hit | stable,
+            n_bisect=s.n_bisect + s.hit.astype(int),
+            y_lo=jnp.where(s.hit | first_hit, y_lo, s.y_lo),
+            y_hi=jnp.where(s.hit | first_hit, y_hi, s.y_hi),
+            x_hi=jnp.where(stable, x_top, s.x_hi),
         )
 
-    y_lo, y_hi, x_hi = jax.lax.cond(
-        found,
-        lambda: jax.lax.fori_loop(0, options.fold_bisections, bisect, (y_lo, y_hi, x_hi)),
-        lambda: (y_lo, y_hi, x_hi),
-    )
+    # without a stable grid value the bracket is the grid's last interval (not `found`)
+    init = _BracketSearch(0, jnp.asarray(False), 0, ys[n - 2], ys[n - 1], jnp.asarray(0.0))
+    s = jax.lax.while_loop(cond, body, init)
+    # a stable state at the lowest grid value is not a bracket
+    found = s.hit & (s.k > 0)
+    y_lo, y_hi, x_hi = s.y_lo, s.y_hi, s.x_hi
     return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, found=found)
 
 
@@ -186,7 +214,7 @@ def _solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
     birth = (J[1, 0] < 0) & (J[0, 1] > 0)
     near = jnp.abs(u[0] - u0[0]) < 1.0
     ok = found & converged & inside & birth & near
-    u = implicit_fold(jnp.where(ok, u, u0), fixed, params, options, mode)
+    u = implicit_fold(jnp.where(ok, u, u0), fixed, params, options, mode, ok)
     result = RESULTS.where(
         found, RESULTS.where(ok, RESULTS.successful, RESULTS.not_converged), RESULTS.beyond_range
     )

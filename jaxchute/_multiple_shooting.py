@@ -31,17 +31,66 @@ on the multiple-shooting system (`implicit_nodes`), never from the Newton iterat
 import functools as ft
 
 import diffrax as dfx
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import lineax as lx
+import numpy as np
 
+from ._implicit import implicit_solution
+from ._kernel import integrate
 from ._model import top_pressure
 from ._options import Options
-from ._shooting import integrate_from_top, integrate_segment
+from ._shooting import PARAMETER_INPUTS, _finite, params_of, trajectory
+
+N_SEGMENT_INPUTS = 5 + len(PARAMETER_INPUTS)  # (p, log sqrt t, q/sqrt t), H, theta, params
+
+
+class SegmentProblem(eqx.Module):
+    """Inputs -> (start state, integration arguments) of one segment from its node state
+    (p, log sqrt t, q/sqrt t); the temperature variables are scaled by the node's sqrt t."""
+
+    momentum: str = eqx.field(static=True)
+    velocity: bool = eqx.field(static=True, default=False)
+
+    def __call__(self, pi):
+        p, ell, qh, H, theta = pi[0], pi[1], pi[2], pi[3], pi[4]
+        params = params_of(pi[5:], self.momentum)
+        y0 = [p, jnp.ones_like(p), qh] + ([jnp.zeros_like(p)] if self.velocity else [])
+        return jnp.stack(y0), (H, theta, params, jnp.exp(ell))
+
+
+def _segment_inputs(n, H, theta, params):
+    leaves = [n[0], n[1], n[2], H, theta] + [getattr(params, k) for k in PARAMETER_INPUTS]
+    return jnp.stack([jnp.asarray(v, dtype=float) for v in leaves])
+
+
+def _segment_ok(result):
+    # an event (t = 0 inside a segment) or exhausted steps: not a valid trial point
+    return (result == dfx.RESULTS.successful).astype(float)
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(3, 4))
+def _segment_map(zeta0, zeta1, pi, momentum, options):
+    """End state of a segment and 1.0 if it integrated to its end; derivatives w.r.t. every
+    input from the kernel's first variational equation."""
+    jet = integrate(SegmentProblem(momentum), pi, None, zeta0, zeta1, options, order=0)
+    return jet.y, _segment_ok(jet.result)
+
+
+@_segment_map.defjvp
+def _segment_map_jvp(momentum, options, primals, tangents):
+    zeta0, zeta1, pi = primals
+    dpi = tangents[2]
+    U = jnp.eye(N_SEGMENT_INPUTS)
+    jet = integrate(SegmentProblem(momentum), pi, U, zeta0, zeta1, options, order=1)
+    dy = _finite(jet.first).T @ dpi
+    return (jet.y, _segment_ok(jet.result)), (dy, jnp.zeros(()))
 
 
 def node_zetas(n_segments):
-    return jnp.linspace(0.0, 1.0, n_segments + 1)
+    """zeta of the nodes, top (0) to bottom (1): numpy constants."""
+    return np.linspace(0.0, 1.0, n_segments + 1)
 
 
 def n_unknowns(options: Options):
@@ -55,20 +104,11 @@ def nodes(u, theta, params, n_segments):
 
 
 def _segment_end(zeta0, zeta1, n, H, theta, params, options):
-    sol = integrate_segment(
-        zeta0,
-        zeta1,
-        (n[0], jnp.ones_like(n[0]), n[2]),
-        jnp.exp(n[1]),
-        H,
-        theta,
-        params,
-        options,
-        saveat=dfx.SaveAt(t1=True),
-    )
-    end = jnp.stack([sol.ys[0][-1], sol.ys[1][-1], sol.ys[2][-1]])
-    # an event (t = 0 inside a segment) or exhausted steps: not a valid trial point
-    return end, sol.result == dfx.RESULTS.successful
+    """End state (p, w/w_node, q/w_node) of the segment started at node state n, and
+    whether it integrated to its end. Differentiable in every argument."""
+    pi = _segment_inputs(n, H, theta, params)
+    end, ok = _segment_map(zeta0, zeta1, pi, params.momentum, options)
+    return end, ok > 0.5
 
 
 def _ends(N, H, theta, params, options):
@@ -101,12 +141,10 @@ def linearise(u, H, theta, params, options: Options):
     z = node_zetas(M)
 
     def seg(z0, z1, n):
-        def f(n_):
-            end, ok = _segment_end(z0, z1, n_, H, theta, params, options)
-            return end, (end, ok)
-
-        JE, (E, ok) = jax.jacfwd(f, has_aux=True)(n)
-        return E, JE, ok
+        U = jnp.eye(N_SEGMENT_INPUTS)[:3]  # the node state's directions
+        pi = _segment_inputs(n, H, theta, params)
+        jet = integrate(SegmentProblem(params.momentum), pi, U, z0, z1, options, order=1)
+        return jet.y, jet.first.T, jet.result == dfx.RESULTS.successful
 
     E, JE, ok = jax.vmap(seg)(z[:-1], z[1:], N)
 
@@ -167,10 +205,8 @@ def ms_newton(u0, H, theta, params, options: Options, tol=1e-10):
 def nodes_from_top(x, H, theta, params, options: Options):
     """The multiple-shooting unknowns of the single-shooting trajectory with log tH = x."""
     M = options.n_segments
-    sol = integrate_from_top(
-        x, H, theta, params, options, saveat=dfx.SaveAt(ts=node_zetas(M)[1:-1])
-    )
-    p, wh, qh = sol.ys
+    y = trajectory(x, H, theta, params, options, node_zetas(M)[1:-1])
+    p, wh, qh = y[:, 0], y[:, 1], y[:, 2]
     n = jnp.stack([p, 0.5 * x + jnp.log(wh), qh / wh], axis=1)
     return jnp.concatenate([jnp.reshape(x, (1,)), n.ravel()])
 
@@ -236,68 +272,69 @@ def continue_states(u_a, start, end, params, options: Options):
     )
 
 
-@ft.partial(jax.custom_jvp, nondiff_argnums=(4,))
-def implicit_nodes(u_star, H, theta, params, options):
-    """Identity on a solution u* of the multiple-shooting system; its derivative is the
-    implicit function theorem's, du* = -J^{-1} (dr/d(H, theta, params)) d(H, theta, params),
-    with the coefficients formed explicitly so that reverse mode can transpose them."""
-    return u_star
+class MultipleShootingResidual(eqx.Module):
+    """The multiple-shooting system as a function of its unknowns (for the implicit
+    function theorem)."""
+
+    options: Options = eqx.field(static=True)
+
+    def __call__(self, u, args):
+        H, theta, params = args
+        return ms_residual(u, H, theta, params, self.options)
 
 
-@implicit_nodes.defjvp
-def _implicit_nodes_jvp(options, primals, tangents):
-    u_star, H, theta, params = primals
-    _, dH, dtheta, dparams = tangents
-    u_star = jax.lax.stop_gradient(u_star)
-    grads = jax.jacfwd(
-        lambda H_, th_, pa_: ms_residual(u_star, H_, th_, pa_, options), argnums=(0, 1, 2)
-    )(H, theta, params)
-    _, J, ok = linearise(u_star, H, theta, params, options)
-    ok = ok & jnp.all(jnp.isfinite(J))
-    J = jnp.where(ok, J, jnp.eye(J.shape[0]))
-
-    def coefficient(g):
-        c = -jnp.linalg.solve(J, g)
-        return jnp.where(ok & jnp.all(jnp.isfinite(c)), c, 0.0)
-
-    coef = jax.tree_util.tree_map(coefficient, grads)
-    du = jax.tree_util.tree_reduce(
-        jnp.add, jax.tree_util.tree_map(lambda c, d: c * d, coef, (dH, dtheta, dparams))
-    )
-    return u_star, du
+def implicit_nodes(u_star, H, theta, params, options, ok=True):
+    """Identity on a solution u* of the multiple-shooting system; its derivatives w.r.t. H,
+    theta and the parameters are the implicit function theorem's."""
+    return implicit_solution(u_star, ok, MultipleShootingResidual(options), (H, theta, params))
 
 
 def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False):
-    """(p, t[, v]) of the multiple-shooting solution at `zeta_points` (ascending in zeta,
-    i.e. from the top down); v is -v + v(H), accumulated over the segments."""
+    """(p, t[, v]) of the multiple-shooting solution at the concrete `zeta_points`
+    (ascending in zeta, i.e. from the top down); v is -v + v(H), accumulated over the
+    segments.
+
+    A point on a node takes that node's state; any other point is integrated from the node
+    above it (one short integration per point, vmapped, with diffrax saving only the end:
+    no save times to check, so no host callback is compiled).
+    """
     M = options.n_segments
     N = nodes(u, theta, params, M)
-    z = node_zetas(M)
+    z = np.asarray(zeta_points, dtype=float)
+    scaled = z * M
+    on_node = np.isclose(scaled, np.round(scaled), rtol=0.0, atol=1e-12)
+    k = np.clip(np.floor(scaled + 1e-12).astype(int), 0, M - 1)
+    problem = SegmentProblem(params.momentum, velocity)
+    adjoint = dfx.RecursiveCheckpointAdjoint()
 
-    def seg(z0, z1, n):
-        y0 = (n[0], jnp.ones_like(n[0]), n[2])
-        if velocity:
-            y0 = y0 + (jnp.zeros_like(n[0]),)
-        sol = integrate_segment(
+    def run(z0, z1, n):
+        jet = integrate(
+            problem,
+            _segment_inputs(n, H, theta, params),
+            None,
             z0,
             z1,
-            y0,
-            jnp.exp(n[1]),
-            H,
-            theta,
-            params,
             options,
-            saveat=dfx.SaveAt(ts=jnp.clip(zeta_points, z0, z1), t1=True),
+            order=0,
             velocity=velocity,
-            adjoint=dfx.RecursiveCheckpointAdjoint(),
+            adjoint=adjoint,
         )
-        w = sol.ys[1] * jnp.exp(n[1])
-        v = sol.ys[3] if velocity else jnp.zeros_like(w)
-        return sol.ys[0][:-1], (w * w)[:-1], v[:-1], v[-1]
+        return jet.y
 
-    p, t, v, v_end = jax.vmap(seg)(z[:-1], z[1:], N)
-    k = jnp.clip(jnp.floor(zeta_points * M).astype(int), 0, M - 1)
-    cols = jnp.arange(zeta_points.shape[0])
-    offset = jnp.concatenate([jnp.zeros(1), jnp.cumsum(v_end[:-1])])
-    out_v = v[k, cols] + offset[k] if velocity else None
-    return p[k, cols], t[k, cols], out_v
+    # inside a segment: from node k down to the point (on a node: length zero, not used)
+    z_start = k / M
+    z_end = np.where(on_node, np.minimum(z_start + 1.0 / M, 1.0), z)
+    y = jax.vmap(run)(jnp.asarray(z_start), jnp.asarray(z_end), N[k])
+    w = y[:, 1] * jnp.exp(N[k, 1])
+    # on a node: its own state (the bottom, zeta = 1, is the end of the last segment)
+    k_node = np.clip(np.round(scaled).astype(int), 0, M - 1)
+    at_bottom = np.isclose(z, 1.0)
+    p = jnp.where(on_node & ~at_bottom, N[k_node, 0], y[:, 0])
+    w = jnp.where(on_node & ~at_bottom, jnp.exp(N[k_node, 1]), w)
+    if not velocity:
+        return p, w * w, None
+    ends = jax.vmap(run)(jnp.asarray(node_zetas(M)[:-1]), jnp.asarray(node_zetas(M)[1:]), N)
+    offset = jnp.concatenate([jnp.zeros(1), jnp.cumsum(ends[:-1, 3])])
+    v_local = jnp.where(on_node & ~at_bottom, 0.0, y[:, 3])
+    v = jnp.where(on_node & ~at_bottom, offset[k_node], offset[k] + v_local)
+    return p, w * w, v

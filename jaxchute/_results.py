@@ -40,3 +40,27 @@ def messages(result) -> list[str]:
 
     table = RESULTS._index_to_message
     return [table[int(i)] for i in np.asarray(result._value).ravel()]
+
+
+def raise_if_failed(result, failed: tuple, where: str):
+    """Raise `RuntimeError` when any entry of `result` is one of the statuses `failed`.
+
+    Called on concrete results, outside jit: programs then hold no host callback, so JAX's
+    persistent compilation cache can store them. Inside a user's own `jax.jit` (a traced
+    result) the check falls back to `equinox`'s runtime error, which does compile one.
+    """
+    import jax
+    import numpy as np
+
+    value = result._value
+    if isinstance(value, jax.core.Tracer):
+        mask = False
+        for status in failed:
+            mask = mask | (result == status)
+        return result.error_if(result, mask)
+    codes = np.asarray(value)
+    hit = np.isin(codes, [s._value for s in failed])
+    if hit.any():
+        message = RESULTS._index_to_message[int(codes[hit].ravel()[0])]
+        raise RuntimeError(f"{where}: {message} (pass throw=False to get the status instead)")
+    return result

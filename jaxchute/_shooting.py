@@ -1,13 +1,17 @@
-"""Shooting from the free top: the residual F(tH) and its roots.
+"""Shooting from the free top: the residual F(tH), its derivatives, and its roots.
 
-Integration runs on zeta = 1 - z/H in [0, 1] (top to bottom), so H enters only through
-`args` and never changes a shape: a new (H, theta) never recompiles.
+Integration runs on zeta = 1 - z/H in [0, 1] (top to bottom), so H enters only as an input
+of the integration and never changes a shape: a new (H, theta) never recompiles.
 
 F(tH) is the scaled bottom heat flux q(0)/sqrt(tH) of the trajectory started at the top with
-t(H) = tH, q(H) = 0, p(H) = p0. Where the trajectory reaches t = 0 inside the layer, an event
-stops it there and F is the flux at that depth. That flux is strictly positive (w = sqrt t can
-only decrease towards the bottom with q > 0) and equals q(0) when the event depth reaches the
-bottom, so F is continuous in tH and has no spurious roots there.
+t(H) = tH, q(H) = 0, p(H) = p0. Where the trajectory reaches t = 0 inside the layer, the
+integration stops at the end of that step and F is the flux there. That flux is strictly
+positive (w = sqrt t can only decrease towards the bottom with q > 0), so F keeps its sign
+across those top temperatures and has no spurious roots there.
+
+Every integration goes through the one kernel of `_kernel`, with its inputs packed into one
+vector (`pack`): log tH, H, theta (radians), then the numeric `Params` leaves. Derivatives
+are the kernel's variational equations, never autodiff through diffrax.
 """
 
 import functools as ft
@@ -16,132 +20,170 @@ import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optimistix as optx
+from jaxtyping import Array, Bool, Float
 
-from ._model import top_pressure, vector_field
+from ._implicit import implicit_solution
+from ._kernel import integrate, sample
+from ._model import top_pressure
 from ._options import Options
+from ._params import Params
+
+PARAMETER_INPUTS = ("a", "b", "beta", "alpha0", "z0", "k")
+N_INPUTS = 3 + len(PARAMETER_INPUTS)  # log tH, H, theta, then the parameters
+X, H_IN, THETA = 0, 1, 2  # positions in the packed inputs
 
 
-def _make_term(velocity: bool):
-    def rhs(zeta, y, args):
-        H, theta, params, w_scale = args
-        dp, dw, dq, dv = vector_field(y[0], y[1], y[2], w_scale, theta, params)
-        out = (-H * dp, -H * dw, -H * dq)
-        if velocity:
-            out = out + (-H * dv,)
-        return out
-
-    return dfx.ODETerm(rhs)
+def pack(x, H, theta, params: Params):
+    """The kernel's input vector (log tH, H, theta, a, b, beta, alpha0, z0, k)."""
+    leaves = [x, H, theta] + [getattr(params, n) for n in PARAMETER_INPUTS]
+    return jnp.stack([jnp.asarray(v, dtype=float) for v in leaves])
 
 
-def _t_zero_event():
-    # Terminate where w = sqrt(t) reaches 0 inside the layer; Newton locates the depth.
-    return dfx.Event(
-        cond_fn=lambda t, y, args, **kwargs: y[1],
-        root_finder=optx.Newton(rtol=1e-12, atol=1e-12),
+def params_of(v, momentum: str) -> Params:
+    return Params(**{n: v[i] for i, n in enumerate(PARAMETER_INPUTS)}, momentum=momentum)
+
+
+class TopProblem(eqx.Module):
+    """Inputs -> (start state, integration arguments) for shooting from the free top."""
+
+    momentum: str = eqx.field(static=True)
+    velocity: bool = eqx.field(static=True, default=False)
+
+    def __call__(self, pi):
+        x, H, theta = pi[X], pi[H_IN], pi[THETA]
+        params = params_of(pi[3:], self.momentum)
+        y0 = [top_pressure(theta, params), jnp.ones_like(x), jnp.zeros_like(x)]
+        if self.velocity:
+            y0.append(jnp.zeros_like(x))
+        return jnp.stack(y0), (H, theta, params, jnp.exp(0.5 * x))
+
+
+def _top(params, velocity=False):
+    return TopProblem(momentum=params.momentum, velocity=velocity)
+
+
+def _finite(a):
+    """Zero where not finite: a masked lane's derivatives must not poison a batch (reverse
+    mode multiplies them by zero cotangents)."""
+    return jnp.where(jnp.isfinite(a), a, 0.0)
+
+
+class Shot(eqx.Module):
+    """F and dF/dlog tH at one trial top temperature."""
+
+    value: Float[Array, ""]  # q(end)/sqrt(tH)
+    slope: Float[Array, ""]  # dF/dx, x = log tH
+    reached_bottom: Bool[Array, ""]  # False where t = 0 was reached inside the layer
+    ok: Bool[Array, ""]  # the integration succeeded (steps not exhausted)
+
+
+def _integration_ok(result):
+    return (result == dfx.RESULTS.successful) | (result == dfx.RESULTS.event_occurred)
+
+
+def shoot(x, H, theta, params: Params, options: Options, slope: bool = True) -> Shot:
+    """The shooting residual and (if `slope`, static) its slope at log top temperature x
+    (theta in radians). Without the slope the integration is half as costly."""
+    order = 1 if slope else 0
+    U = jnp.eye(N_INPUTS)[X : X + 1] if slope else None
+    jet = integrate(_top(params), pack(x, H, theta, params), U, 0.0, 1.0, options, order=order)
+    return Shot(
+        value=jet.y[2],
+        slope=jet.first[0, 2] if slope else jnp.full_like(jet.y[2], jnp.nan),
+        reached_bottom=jet.reached,
+        ok=_integration_ok(jet.result),
     )
 
 
-def integrate_segment(
-    zeta0,
-    zeta1,
-    y0,
-    w_scale,
-    H,
-    theta,
-    params,
-    options: Options,
-    *,
-    saveat,
-    velocity=False,
-    adjoint=None,
-):
-    """Integrate the steady equations over zeta in [zeta0, zeta1] (downwards in z) from the
-    scaled state y0 = (p, w/w_scale, q/w_scale[, v]); stops where w reaches 0."""
-    return dfx.diffeqsolve(
-        _make_term(velocity),
-        options.solver,
-        t0=zeta0,
-        t1=zeta1,
-        dt0=None,
-        y0=y0,
-        args=(H, theta, params, w_scale),
-        saveat=saveat,
-        stepsize_controller=dfx.PIDController(rtol=options.rtol, atol=options.atol),
-        event=_t_zero_event(),
-        max_steps=options.max_steps,
-        adjoint=dfx.ForwardMode() if adjoint is None else adjoint,
-        throw=False,
+def trajectory(x, H, theta, params, options: Options, ts, *, velocity=False, adjoint=None):
+    """The scaled state (p, w/sqrt(tH), q/sqrt(tH)[, v(H) - v]) at the points `ts` of zeta
+    from the top with log t(H) = x; shape (len(ts), 3 or 4)."""
+    ts = jnp.asarray(ts, dtype=float)
+    pi = pack(x, H, theta, params)
+    return sample(_top(params, velocity), pi, options, ts, velocity=velocity, adjoint=adjoint)
+
+
+# --- F and (F, dF/dx) as functions of the inputs, with the kernel's derivatives ------------
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
+def residual_of_inputs(pi, momentum: str, options: Options):
+    """F at the packed inputs; its derivative (any mode, any order one) is the kernel's
+    first variational equation in every input direction."""
+    jet = integrate(TopProblem(momentum), pi, None, 0.0, 1.0, options, order=0)
+    return jet.y[2]
+
+
+@residual_of_inputs.defjvp
+def _residual_jvp(momentum, options, primals, tangents):
+    (pi,), (dpi,) = primals, tangents
+    jet = integrate(TopProblem(momentum), pi, jnp.eye(N_INPUTS), 0.0, 1.0, options, order=1)
+    return jet.y[2], _finite(jet.first[:, 2]) @ dpi
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
+def fold_residual_of_inputs(pi, momentum: str, options: Options):
+    """(F, dF/dx) at the packed inputs: zero at a fold. Its derivative is the kernel's second
+    variational equation (mixed derivatives with x)."""
+    U = jnp.eye(N_INPUTS)[X : X + 1]
+    jet = integrate(TopProblem(momentum), pi, U, 0.0, 1.0, options, order=1)
+    return jnp.stack([jet.y[2], jet.first[0, 2]])
+
+
+@fold_residual_of_inputs.defjvp
+def _fold_residual_jvp(momentum, options, primals, tangents):
+    (pi,), (dpi,) = primals, tangents
+    jet = integrate(TopProblem(momentum), pi, jnp.eye(N_INPUTS), 0.0, 1.0, options, order=2)
+    value = jnp.stack([jet.y[2], jet.first[X, 2]])
+    tangent = jnp.stack([_finite(jet.first[:, 2]) @ dpi, _finite(jet.second[:, 2]) @ dpi])
+    return value, tangent
+
+
+class FoldJet(eqx.Module):
+    """The fold system G = (F, dF/dx) at (x, y) and its Jacobian in (x, y)."""
+
+    G: Float[Array, " 2"]
+    J: Float[Array, "2 2"]
+    ok: Bool[Array, ""]  # the trajectory reached the bottom
+
+
+def fold_jet(x, H, theta, params, options: Options, y_direction) -> FoldJet:
+    """G and dG/d(x, y) in one integration; `y_direction` is d(inputs)/dy (e.g. H e_H for
+    y = log H, e_theta for y = theta)."""
+    U = jnp.stack([jnp.eye(N_INPUTS)[X], y_direction])
+    jet = integrate(_top(params), pack(x, H, theta, params), U, 0.0, 1.0, options, order=2)
+    F_x, F_y = jet.first[0, 2], jet.first[1, 2]
+    F_xx, F_xy = jet.second[0, 2], jet.second[1, 2]
+    return FoldJet(
+        G=jnp.stack([jet.y[2], F_x]),
+        J=jnp.array([[F_x, F_y], [F_xx, F_xy]]),
+        ok=jet.reached,
     )
 
 
-def integrate_from_top(
-    x, H, theta, params, options: Options, *, saveat, velocity=False, adjoint=None
-):
-    """Integrate the steady equations from the top with log t(H) = x.
-
-    Returns the diffrax solution; its state is (p, w/sqrt(tH), q/sqrt(tH)[, -v + v(H)]).
-    """
-    y0 = (top_pressure(theta, params), jnp.ones_like(x), jnp.zeros_like(x))
-    if velocity:
-        y0 = y0 + (jnp.zeros_like(x),)
-    return integrate_segment(
-        0.0,
-        1.0,
-        y0,
-        jnp.exp(0.5 * x),
-        H,
-        theta,
-        params,
-        options,
-        saveat=saveat,
-        velocity=velocity,
-        adjoint=adjoint,
-    )
-
-
-class Residual(eqx.Module):
-    """F(tH) at one trial top temperature."""
-
-    value: jax.Array  # q(end)/sqrt(tH)
-    reached_bottom: jax.Array  # False where t = 0 was reached inside the layer
-    ok: jax.Array  # the integration succeeded (steps not exhausted)
-
-
-def residual(x, H, theta, params, options: Options) -> Residual:
-    """The shooting residual at log top temperature x (theta in radians)."""
-    sol = integrate_from_top(x, H, theta, params, options, saveat=dfx.SaveAt(t1=True))
-    ok = (sol.result == dfx.RESULTS.successful) | (sol.result == dfx.RESULTS.event_occurred)
-    reached = sol.ts[-1] >= 1.0 - 1e-12
-    return Residual(value=sol.ys[2][-1], reached_bottom=reached & ok, ok=ok)
-
-
-def residual_value(x, H, theta, params, options):
-    return residual(x, H, theta, params, options).value
-
-
-def _value_slope_reached(x, H, theta, params, options):
-    """F, dF/dx (forward mode) and whether the trajectory reached the bottom, in one solve."""
-
-    def f(x_):
-        r = residual(x_, H, theta, params, options)
-        return r.value, r.reached_bottom
-
-    value, slope, reached = jax.jvp(f, (x,), (jnp.ones_like(x),), has_aux=True)
-    return value, slope, reached
-
-
-def _value_and_slope(x, H, theta, params, options):
-    value, slope, _ = _value_slope_reached(x, H, theta, params, options)
-    return value, slope
+# --- roots ----------------------------------------------------------------------------
 
 
 class Root(eqx.Module):
-    x: jax.Array  # log tH
-    value: jax.Array  # F at x
-    slope: jax.Array  # dF/dx at x: its size measures the conditioning of the root
-    reached_bottom: jax.Array  # the trajectory from x reaches z = 0 with t > 0
-    converged: jax.Array
+    x: Float[Array, ""]  # log tH
+    value: Float[Array, ""]  # F at x
+    slope: Float[Array, ""]  # dF/dx at x: its size measures the conditioning of the root
+    reached_bottom: Bool[Array, ""]  # the trajectory from x reaches z = 0 with t > 0
+    converged: Bool[Array, ""]
+
+
+class _NewtonState(eqx.Module):
+    """Safeguarded Newton on one bracket; `x` is the point to evaluate next."""
+
+    k: Array
+    lo: Array
+    hi: Array
+    f_lo: Array  # F at lo (its sign decides which end a new point replaces)
+    x: Array
+    shot: Shot  # at the previously evaluated point
+    x_eval: Array  # that point
+    step_old: Array
+    done: Array
 
 
 def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-12) -> Root:
@@ -149,79 +191,56 @@ def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-1
 
     A Newton step that would leave the bracket, or that does not shrink the step fast enough,
     is replaced by bisection (`rtsafe`), so every trial point stays inside the physical domain
-    and inside the bracket. Newton's derivative comes from forward-mode autodiff through the
-    integration.
+    and inside the bracket. Newton's derivative is the kernel's variational equation.
+    (A hand-written loop rather than `optimistix.Newton`: the bracket, which keeps trial
+    points away from the t = 0 region and from neighbouring roots, has no optimistix
+    counterpart; `optimistix.Bisection` alone converges linearly.)
     """
     lo, hi = jax.lax.stop_gradient((lo, hi))
+    nan = jnp.asarray(jnp.nan)
 
-    def body(state):
-        k, lo, hi, f_lo, x, fx, dfx_, _, dx_old, done = state
-        newton = x - fx / dfx_
-        use_bisect = (
+    def body(s: _NewtonState):
+        shot = shoot(s.x, H, theta, params, options)
+        same = jnp.sign(shot.value) == jnp.sign(s.f_lo)
+        lo = jnp.where(same, s.x, s.lo)
+        hi = jnp.where(same, s.hi, s.x)
+        f_lo = jnp.where(same, shot.value, s.f_lo)
+        newton = s.x - shot.value / shot.slope
+        bisect = (
             ~jnp.isfinite(newton)
             | (newton <= lo)
             | (newton >= hi)
-            | (jnp.abs(2.0 * fx) > jnp.abs(dx_old * dfx_))
+            | (jnp.abs(2.0 * shot.value) > jnp.abs(s.step_old * shot.slope))
         )
-        x_new = jnp.where(use_bisect, 0.5 * (lo + hi), newton)
-        f_new, df_new, reached = _value_slope_reached(x_new, H, theta, params, options)
-        same = jnp.sign(f_new) == jnp.sign(f_lo)
-        lo2 = jnp.where(same, x_new, lo)
-        f_lo2 = jnp.where(same, f_new, f_lo)
-        hi2 = jnp.where(same, hi, x_new)
-        step = jnp.abs(x_new - x)
-        done2 = (step < xtol * (1.0 + jnp.abs(x_new))) | (f_new == 0) | (hi2 - lo2 < xtol)
-        return k + 1, lo2, hi2, f_lo2, x_new, f_new, df_new, reached, step, done2
+        x_next = jnp.where(bisect, 0.5 * (lo + hi), newton)
+        step = jnp.abs(x_next - s.x)
+        done = (step < xtol * (1.0 + jnp.abs(s.x))) | (shot.value == 0) | (hi - lo < xtol)
+        return _NewtonState(s.k + 1, lo, hi, f_lo, x_next, shot, s.x, step, done)
 
-    def cond(state):
-        return (state[0] < options.newton_iters) & ~state[-1]
+    def cond(s: _NewtonState):
+        return (s.k < options.newton_iters) & ~s.done
 
-    x0 = 0.5 * (lo + hi)
-    f0, df0, reached0 = _value_slope_reached(x0, H, theta, params, options)
-    same = jnp.sign(f0) == jnp.sign(f_lo)
-    lo, hi, f_lo = jnp.where(same, x0, lo), jnp.where(same, hi, x0), jnp.where(same, f0, f_lo)
-    init = (0, lo, hi, f_lo, x0, f0, df0, reached0, hi - lo, f0 == 0)
-    k, lo, hi, f_lo, x, fx, dfx_, reached, _, done = jax.lax.while_loop(cond, body, init)
+    blank = Shot(nan, nan, jnp.asarray(False), jnp.asarray(False))
+    init = _NewtonState(0, lo, hi, f_lo, 0.5 * (lo + hi), blank, nan, hi - lo, jnp.asarray(False))
+    s = jax.lax.while_loop(cond, body, init)
     return Root(
-        x=x, value=fx, slope=dfx_, reached_bottom=reached, converged=done & jnp.isfinite(fx)
+        x=s.x_eval,
+        value=s.shot.value,
+        slope=s.shot.slope,
+        reached_bottom=s.shot.reached_bottom,
+        converged=s.done & jnp.isfinite(s.shot.value),
     )
 
 
-@ft.partial(jax.custom_jvp, nondiff_argnums=(4,))
-def implicit_root(x_star, H, theta, params, options):
-    """Identity on a converged root x* of F; its derivative is the implicit function
-    theorem's: dx* = -(dF/d(H, theta, params) . d(H, theta, params)) / (dF/dx).
+class ResidualScan(eqx.Module):
+    """F on a sorted grid of log top temperatures."""
 
-    The gradient of F is formed explicitly (forward mode through diffrax), so the tangent is
-    linear in the inputs' tangents and reverse mode (`jax.grad`) transposes it; Newton's
-    iterations are never differentiated.
-    """
-    return x_star
+    x: Float[Array, " n"]
+    value: Float[Array, " n"]
+    usable: Bool[Array, " n"]  # the integration succeeded and F is finite
 
 
-@implicit_root.defjvp
-def _implicit_root_jvp(options, primals, tangents):
-    x_star, H, theta, params = primals
-    _, dH, dtheta, dparams = tangents
-    x_star = jax.lax.stop_gradient(x_star)
-    grads = jax.jacfwd(
-        lambda H_, th_, pa_: residual_value(x_star, H_, th_, pa_, options), argnums=(0, 1, 2)
-    )(H, theta, params)
-    _, slope = _value_and_slope(x_star, H, theta, params, options)
-    # Where x* is not a regular root (a masked lane: jammed, failed), the tangent is zero
-    # rather than inf/NaN; the coefficients are sanitised too, so that reverse mode, which
-    # multiplies them by a zero cotangent, stays finite.
-    ok = jnp.isfinite(slope) & (slope != 0)
-    coef = jax.tree_util.tree_map(
-        lambda g: jnp.where(ok & jnp.isfinite(g), -g / jnp.where(ok, slope, 1.0), 0.0), grads
-    )
-    dx = jax.tree_util.tree_reduce(
-        jnp.add, jax.tree_util.tree_map(lambda c, d: c * d, coef, (dH, dtheta, dparams))
-    )
-    return x_star, dx
-
-
-def scan_residual(H, theta, params, options: Options):
+def scan_residual(H, theta, params, options: Options) -> ResidualScan:
     """F on a log-spaced grid of top temperatures, adaptively refined.
 
     The F-humps that hold a pair of roots narrow as the layer thickens (about 0.08 in log tH
@@ -230,42 +249,57 @@ def scan_residual(H, theta, params, options: Options):
     its smaller end value: a cliff, or a local maximum close to zero) are each refined with
     `options.refine_points` interior points, `options.refine_levels` times.
 
-    Returns (xs, values, usable), sorted by xs; `usable` excludes failed integrations.
+    Every evaluation goes through one vmapped batch of `refine_intervals * refine_points`
+    trial points (one compiled integration for the whole scan): the uniform grid is
+    `options.n_scan` points rounded up to a whole number of such batches.
     """
-    xs = jnp.linspace(jnp.log(options.tH_min), jnp.log(options.tH_max), options.n_scan)
-
-    def evaluate(x):
-        r = jax.vmap(lambda x_: residual(x_, H, theta, params, options))(x)
-        return r.value, r.ok & jnp.isfinite(r.value)
-
-    f, ok = evaluate(xs)
-    n_new = options.refine_intervals * options.refine_points
-    n_total = options.n_scan + options.refine_levels * n_new
-    pad = n_total - options.n_scan
-    # fixed-size buffers (padding at +inf sorts last) so that one compiled integration serves
-    # every refinement level
-    xs = jnp.concatenate([xs, jnp.full(pad, jnp.inf)])
-    f = jnp.concatenate([f, jnp.zeros(pad)])
-    ok = jnp.concatenate([ok, jnp.zeros(pad, dtype=bool)])
+    batch = options.refine_intervals * options.refine_points
+    n_blocks = -(-options.n_scan // batch)
+    n_grid = n_blocks * batch
+    grid = jnp.linspace(jnp.log(options.tH_min), jnp.log(options.tH_max), n_grid)
+    n_total = n_grid + options.refine_levels * batch
     frac = jnp.arange(1, options.refine_points + 1) / (options.refine_points + 1)
 
-    def level(k, carry):
-        xs, f, ok = carry
+    def refinement(xs, f, ok):
         a, b = f[:-1], f[1:]
         both = ok[:-1] & ok[1:]
         same = jnp.sign(a) == jnp.sign(b)
         score = jnp.abs(b - a) / (jnp.minimum(jnp.abs(a), jnp.abs(b)) + 1e-300)
         score = jnp.where(both & same, score, -1.0)  # sign changes are already bracketed
         _, idx = jax.lax.top_k(score, options.refine_intervals)
-        new_x = (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
-        new_f, new_ok = evaluate(new_x)
-        start = options.n_scan + k * n_new
-        xs = jax.lax.dynamic_update_slice(xs, new_x, (start,))
-        f = jax.lax.dynamic_update_slice(f, new_f, (start,))
-        ok = jax.lax.dynamic_update_slice(ok, new_ok, (start,))
+        return (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
+
+    def level(k, carry):
+        xs, f, ok = carry
+        uniform = jax.lax.dynamic_slice(grid, (jnp.minimum(k, n_blocks - 1) * batch,), (batch,))
+        new_x = jnp.where(k < n_blocks, uniform, refinement(xs, f, ok))
+        s = jax.vmap(lambda x_: shoot(x_, H, theta, params, options, slope=False))(new_x)
+        # fixed-size buffers: unfilled slots hold +inf and sort last
+        xs = jax.lax.dynamic_update_slice(xs, new_x, (k * batch,))
+        f = jax.lax.dynamic_update_slice(f, s.value, (k * batch,))
+        ok = jax.lax.dynamic_update_slice(ok, s.ok & jnp.isfinite(s.value), (k * batch,))
         order = jnp.argsort(xs)
         return xs[order], f[order], ok[order]
 
-    xs, f, ok = jax.lax.fori_loop(0, options.refine_levels, level, (xs, f, ok))
-    # the padding slots are all filled after the last level
-    return xs, f, ok
+    init = (jnp.full(n_total, jnp.inf), jnp.zeros(n_total), jnp.zeros(n_total, dtype=bool))
+    xs, f, ok = jax.lax.fori_loop(0, n_blocks + options.refine_levels, level, init)
+    return ResidualScan(x=xs, value=f, usable=ok)
+
+
+# --- derivatives of a root --------------------------------------------------------------
+
+
+class RootResidual(eqx.Module):
+    """F(x; H, theta, params) as the residual of the implicit function theorem."""
+
+    options: Options = eqx.field(static=True)
+
+    def __call__(self, x, args):
+        H, theta, params = args
+        return residual_of_inputs(pack(x, H, theta, params), params.momentum, self.options)
+
+
+def implicit_root(x_star, H, theta, params, options: Options, ok=True):
+    """Identity on a converged root x* of F; its derivatives w.r.t. H, theta and the
+    parameters are the implicit function theorem's (zero where `ok` is False)."""
+    return implicit_solution(x_star, ok, RootResidual(options), (H, theta, params))

@@ -9,17 +9,22 @@ autodiff. A state is stable when every eigenvalue of $\mathrm{diag}(\phi)^{-1} J
 real part; `c > 0` only rescales time, so the spectrum is reported for c = 1.
 """
 
-import diffrax as dfx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._model import density, inv_g_over_w, pressure_slope, shear_stress, top_pressure
 from ._options import Options
-from ._shooting import integrate_from_top
+from ._shooting import trajectory
 
 
 def cell_centres(H, n):
     return (jnp.arange(n) + 0.5) * (H / n)
+
+
+def cell_zetas(n):
+    """zeta = 1 - z/H of the cell centres, ascending (from the top down): numpy constants."""
+    return 1.0 - (np.arange(n)[::-1] + 0.5) / n
 
 
 def energy_residual(t, H, theta, params):
@@ -62,10 +67,8 @@ def energy_residual(t, H, theta, params):
 
 def steady_temperature_on_cells(x, H, theta, params, options: Options):
     """t at the cell centres of the steady state with log t(H) = x."""
-    n = options.n_cells
-    zeta = 1.0 - cell_centres(H, n)[::-1] / H  # ascending in zeta
-    sol = integrate_from_top(x, H, theta, params, options, saveat=dfx.SaveAt(ts=zeta))
-    w = sol.ys[1][::-1] * jnp.exp(0.5 * x)
+    y = trajectory(x, H, theta, params, options, cell_zetas(options.n_cells))
+    w = y[::-1, 1] * jnp.exp(0.5 * x)
     return w * w
 
 

@@ -14,14 +14,9 @@ from ._model import density, shear_stress, top_pressure
 from ._multiple_shooting import implicit_nodes
 from ._options import Options
 from ._params import Params
-from ._results import RESULTS
-from ._shooting import (
-    bracketed_newton,
-    implicit_root,
-    integrate_from_top,
-    scan_residual,
-)
-from ._stability import cell_centres, leading_eigenvalue_on_cells, steady_temperature_on_cells
+from ._results import RESULTS, raise_if_failed
+from ._shooting import bracketed_newton, implicit_root, scan_residual, trajectory
+from ._stability import cell_zetas, leading_eigenvalue_on_cells, steady_temperature_on_cells
 
 
 class FlowingStates(eqx.Module):
@@ -43,9 +38,7 @@ class FlowingStates(eqx.Module):
 
 def _ms_cells(u, H, theta, params, options):
     """t at the stability grid's cell centres from a multiple-shooting solution."""
-    n = options.n_cells
-    zeta = 1.0 - cell_centres(H, n)[::-1] / H
-    _, t, _ = ms.sample(u, zeta, H, theta, params, options)
+    _, t, _ = ms.sample(u, cell_zetas(options.n_cells), H, theta, params, options)
     return t[::-1]
 
 
@@ -86,7 +79,8 @@ def _states_and_nodes(
     theta_a = jnp.where(
         thick, jnp.minimum(theta + jnp.deg2rad(options.ms_theta_lift), jnp.deg2rad(89.0)), theta
     )
-    xs, f, usable = scan_residual(H_a, theta_a, params, options)
+    scan = scan_residual(H_a, theta_a, params, options)
+    xs, f, usable = scan.x, scan.value, scan.usable
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
     n_change = jnp.sum(change)
     (idx,) = jnp.nonzero(change, size=max_roots, fill_value=0)
@@ -177,7 +171,8 @@ def _stable_state(H, theta_deg, params: Params, options: Options, max_roots: int
     """
     valid = inputs_valid(H, theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
-    xs, f, usable = scan_residual(H, theta, params, options)
+    scan = scan_residual(H, theta, params, options)
+    xs, f, usable = scan.x, scan.value, scan.usable
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
     n_change = jnp.minimum(jnp.sum(change), max_roots)
     (idx,) = jnp.nonzero(change, size=max_roots, fill_value=0)
@@ -234,10 +229,18 @@ def may_be_thick(H, options: Options) -> bool:
 _flowing_states_jit = eqx.filter_jit(_flowing_states)
 
 
-def _throw_if_failed(result, throw):
+_FAILED = (
+    RESULTS.not_converged,
+    RESULTS.integration_failed,
+    RESULTS.ill_conditioned,
+    RESULTS.beyond_range,
+    RESULTS.invalid_input,
+)
+
+
+def _throw_if_failed(result, throw, where):
     if throw:
-        failed = (result != RESULTS.successful) & (result != RESULTS.jammed)
-        return result.error_if(result, failed)
+        return raise_if_failed(result, _FAILED, where)
     return result
 
 
@@ -276,7 +279,7 @@ def flowing_states(
     states = _flowing_states_jit(
         H, theta_deg, params, options, max_roots, may_be_thick(H, options)
     )
-    return eqx.tree_at(lambda s: s.result, states, _throw_if_failed(states.result, throw))
+    return eqx.tree_at(lambda s: s.result, states, _throw_if_failed(states.result, throw, "flowing_states"))
 
 
 class Solution(eqx.Module):
@@ -311,23 +314,23 @@ class Profiles(eqx.Module):
 
 
 def _profiles(x, H, theta, params, options, n_points, velocity):
-    s = jnp.linspace(0.0, 1.0, n_points)  # z/H, ascending
-    sol = integrate_from_top(
+    s = np.linspace(0.0, 1.0, n_points)  # z/H, ascending
+    y = trajectory(
         x,
         H,
         theta,
         params,
         options,
-        saveat=dfx.SaveAt(ts=1.0 - s[::-1]),
+        1.0 - s[::-1],
         velocity=velocity,
         adjoint=dfx.RecursiveCheckpointAdjoint(),
-    )
-    w = sol.ys[1][::-1] * jnp.exp(0.5 * x)
-    p = sol.ys[0][::-1]
+    )[::-1]
+    w = y[:, 1] * jnp.exp(0.5 * x)
+    p = y[:, 0]
     t = w * w
     v = None
     if velocity:
-        u = sol.ys[3][::-1]
+        u = y[:, 3]
         v = u - u[0]
     return Profiles(
         z=s * H, t=t, phi=density(p, t), p=p, sigma=shear_stress(p, theta, params), v=v
@@ -384,7 +387,7 @@ def profiles(
 
 
 def _ms_profiles(u, H, theta, params, options, n_points, velocity):
-    s = jnp.linspace(0.0, 1.0, n_points)  # z/H, ascending
+    s = np.linspace(0.0, 1.0, n_points)  # z/H, ascending
     p, t, u_v = ms.sample(u, 1.0 - s[::-1], H, theta, params, options, velocity=velocity)
     p, t = p[::-1], t[::-1]
     v = None
@@ -404,11 +407,11 @@ def _solve(H, theta_deg, params, options, max_roots, n_points, velocity, thick_p
 
     def single():
         x_sel = jnp.log(jnp.where(flowing, states.tH[i], 1.0))
-        x = implicit_root(jax.lax.stop_gradient(x_sel), H, theta, params, options)
+        x = implicit_root(jax.lax.stop_gradient(x_sel), H, theta, params, options, flowing)
         return x, _profiles(x, H, theta, params, options, n_points, velocity)
 
     def multiple():
-        u = implicit_nodes(jax.lax.stop_gradient(us[i]), H, theta, params, options)
+        u = implicit_nodes(jax.lax.stop_gradient(us[i]), H, theta, params, options, flowing)
         return u[0], _ms_profiles(u, H, theta, params, options, n_points, velocity)
 
     x, flow = jax.lax.cond(thick & flowing, multiple, single) if thick_path else single()
@@ -466,4 +469,4 @@ def solve(
     sol = _solve_jit(
         H, theta_deg, params, options, max_roots, n_points, velocity, may_be_thick(H, options)
     )
-    return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw))
+    return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw, "solve"))

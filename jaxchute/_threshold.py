@@ -12,7 +12,7 @@ from ._inputs import check_H, check_theta, inputs_valid, prepare_params
 from ._multiple_shooting import n_unknowns
 from ._options import Options
 from ._params import Params, params_valid
-from ._results import RESULTS
+from ._results import RESULTS, raise_if_failed
 from ._states import may_be_thick
 from ._thick_fold import continue_fold, fold_start, implicit_extended
 
@@ -89,10 +89,9 @@ _h_stop_jit = eqx.filter_jit(_h_stop)
 _theta_stop_jit = eqx.filter_jit(_theta_stop)
 
 
-def _check(result, throw):
+def _check(result, throw, where):
     if throw:
-        bad = (result == RESULTS.not_converged) | (result == RESULTS.invalid_input)
-        return result.error_if(result, bad)
+        return raise_if_failed(result, (RESULTS.not_converged, RESULTS.invalid_input), where)
     return result
 
 
@@ -128,7 +127,7 @@ def h_stop(
     theta_deg = jnp.asarray(theta_deg, dtype=float)
     check_theta(theta_deg)
     out = _h_stop_jit(theta_deg, params, options)
-    out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw))
+    out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
     return out if full_output else out.H_stop
 
 
@@ -147,7 +146,7 @@ def theta_stop(
     H = jnp.asarray(H, dtype=float)
     check_H(H)
     out = _theta_stop_jit(H, params, options, may_be_thick(H, options))
-    out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw))
+    out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))
     return out if full_output else out.theta_stop_deg
 
 

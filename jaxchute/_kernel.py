@@ -1,0 +1,201 @@
+r"""The one shooting kernel: the steady equations integrated together with their variational
+equations, as one augmented ODE solved by diffrax.
+
+Every algorithm of the package (root scans, Newton on roots and folds, multiple-shooting
+segments, implicit-function-theorem derivatives) needs the end state of a trajectory and
+some of its derivatives with respect to the inputs. Differentiating *through*
+`diffeqsolve` (`jax.jvp`, `jax.jacfwd`, jvp-of-jvp) gives them too, but every such
+transformation re-traces the whole solver loop, and those traces made programs of tens of
+seconds to compile. Here the derivatives are a bigger state instead: for inputs
+$\pi$ and directions $u_0, \dots, u_{k-1}$ the kernel integrates
+
+$$y' = f(y, \pi),\qquad Y_j' = Df(y, \pi)[Y_j, u_j],\qquad
+Z_j' = Df(y, \pi)[Z_j, 0] + D^2 f(y, \pi)[(Y_0, u_0), (Y_j, u_j)],$$
+
+so that $Y_j = \partial_{u_j} y$ and $Z_j = \partial_{u_0}\partial_{u_j} y$ (``order=2``; the
+first direction is the one of the mixed second derivatives: Newton on a fold needs
+$F_{xx}$ and $F_{xy}$, a Moore-Spence system $D^2 r[v, \cdot]$). The derivatives of the
+vector field are taken by `jax.jvp` of the vector field alone, which is cheap to trace.
+
+The step size is controlled on the primal state only, so the primal trajectory (and hence
+F) is the same whatever derivatives are carried, and the tangents are exactly the
+derivatives of the discrete Runge-Kutta map along those steps: Newton sees a consistent
+pair (F, F').
+
+Where the temperature reaches zero inside the interval, a boolean event stops the
+integration at the end of that step (no nested root find: the depth of t = 0 is never
+needed, only the fact and the positive flux there; see `_shooting`).
+"""
+
+import functools as ft
+from collections.abc import Callable
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array, Bool, Float
+
+from ._model import vector_field
+from ._options import Options
+
+
+class JetState(eqx.Module):
+    """State of the augmented ODE: the primal state and its derivatives."""
+
+    y: Float[Array, " n"]  # (p, w/w_scale, q/w_scale[, v])
+    first: Float[Array, "k n"] | None  # d y / d u_j
+    second: Float[Array, "k n"] | None  # d^2 y / (d u_0 d u_j)
+
+
+class Jet(eqx.Module):
+    """The end state of one integration and its derivatives along the directions."""
+
+    y: Float[Array, " n"]
+    first: Float[Array, "k n"] | None
+    second: Float[Array, "k n"] | None
+    reached: Bool[Array, ""]  # integrated to the end without t reaching 0
+    result: dfx.RESULTS  # diffrax's status (event_occurred where t reached 0)
+
+
+def _field(velocity: bool):
+    def f(zeta, y, args):
+        """d(state)/dzeta, zeta = 1 - z/H (downwards)."""
+        H, theta, params, w_scale = args
+        dp, dw, dq, dv = vector_field(y[0], y[1], y[2], w_scale, theta, params)
+        out = [dp, dw, dq] + ([dv] if velocity else [])
+        return -H * jnp.stack(out)
+
+    return f
+
+
+def _augmented_rhs(problem: Callable, order: int, velocity: bool):
+    """The vector field of `JetState` for inputs pi and directions U (rows)."""
+    f = _field(velocity)
+
+    def rhs(zeta, s: JetState, args):
+        pi, U = args
+
+        def g(y, p):
+            return f(zeta, y, problem(p)[1])
+
+        dy = g(s.y, pi)
+        if order == 0:
+            return JetState(dy, None, None)
+
+        def d1(Yj, uj):
+            return jax.jvp(g, (s.y, pi), (Yj, uj))[1]
+
+        dY = jax.vmap(d1)(s.first, U)
+        if order == 1:
+            return JetState(dy, dY, None)
+
+        def d2(Yj, uj, Zj):
+            inner = lambda y, p, Y: jax.jvp(g, (y, p), (Y, uj))[1]  # noqa: E731
+            return jax.jvp(inner, (s.y, pi, Yj), (s.first[0], U[0], Zj))[1]
+
+        dZ = jax.vmap(d2)(s.first, U, s.second)
+        return JetState(dy, dY, dZ)
+
+    return rhs
+
+
+def _initial(problem: Callable, pi, U, order: int) -> JetState:
+    y0 = lambda p: problem(p)[0]  # noqa: E731
+    y = y0(pi)
+    if order == 0:
+        return JetState(y, None, None)
+    first = jax.vmap(lambda u: jax.jvp(y0, (pi,), (u,))[1])(U)
+    if order == 1:
+        return JetState(y, first, None)
+    d1 = lambda p, u: jax.jvp(y0, (p,), (u,))[1]  # noqa: E731
+    second = jax.vmap(lambda u: jax.jvp(lambda p: d1(p, u), (pi,), (U[0],))[1])(U)
+    return JetState(y, first, second)
+
+
+def _t_zero(zeta, s, args, **kwargs):
+    return s.y[1] <= 0.0
+
+
+def _controller(options: Options):
+    return dfx.PIDController(
+        rtol=options.rtol, atol=options.atol, norm=lambda s: optx.rms_norm(s.y)
+    )
+
+
+def _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint):
+    return dfx.diffeqsolve(
+        dfx.ODETerm(_augmented_rhs(problem, order, velocity)),
+        options.solver,
+        t0=zeta0,
+        t1=zeta1,
+        dt0=None,
+        y0=_initial(problem, pi, U, order),
+        args=(pi, U),
+        saveat=saveat,
+        stepsize_controller=_controller(options),
+        event=dfx.Event(_t_zero),
+        max_steps=options.max_steps,
+        adjoint=dfx.ForwardMode() if adjoint is None else adjoint,
+        throw=False,
+    )
+
+
+@ft.partial(jax.jit, static_argnames=("problem", "options", "order", "velocity", "adjoint"))
+def integrate(
+    problem: Callable,
+    pi: Float[Array, " m"],
+    U: Float[Array, "k m"] | None,
+    zeta0,
+    zeta1,
+    options: Options,
+    *,
+    order: int,
+    velocity: bool = False,
+    adjoint: dfx.AbstractAdjoint | None = None,
+) -> Jet:
+    """Integrate the problem `problem(pi) -> (y0, (H, theta, params, w_scale))` over zeta in
+    [zeta0, zeta1] with the derivatives of `order` (0, 1 or 2) along the rows of U; returns
+    the `Jet` of the end state.
+
+    `problem` must be hashable (an `eqx.Module` with static fields): the function is jitted
+    on its own, so that every call site with the same static configuration shares one
+    trace. No host callback is compiled (diffrax's `throw=False`), so programs that call it
+    can be stored in JAX's persistent compilation cache.
+    """
+    if order not in (0, 1, 2):
+        raise ValueError(f"order must be 0, 1 or 2, got {order}")
+    if order > 0 and U is None:
+        raise ValueError("derivatives need directions U")
+    saveat = dfx.SaveAt(t1=True)
+    sol = _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint)
+    end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+    return Jet(
+        y=end.y,
+        first=end.first,
+        second=end.second,
+        reached=sol.result == dfx.RESULTS.successful,
+        result=sol.result,
+    )
+
+
+@ft.partial(jax.jit, static_argnames=("problem", "options", "velocity", "adjoint"))
+def sample(
+    problem: Callable,
+    pi: Float[Array, " m"],
+    options: Options,
+    ts: Float[Array, " n_save"],
+    *,
+    velocity: bool = False,
+    adjoint: dfx.AbstractAdjoint | None = None,
+) -> Float[Array, "n_save n"]:
+    """The primal state at the points `ts` of zeta in [0, 1], from the solver's dense
+    output (the same interpolant `SaveAt(ts=...)` uses; `SaveAt(ts=...)` itself would
+    compile host callbacks that check the save times, and programs with host callbacks are
+    not stored in JAX's persistent cache). Past an early stop the last state is held."""
+    saveat = dfx.SaveAt(dense=True, t1=True)
+    sol = _solve(problem, pi, None, 0.0, 1.0, options, 0, saveat, velocity, adjoint)
+    t_end = sol.ts[-1]
+    y = jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)).y)(ts)
+    return y
