@@ -11,9 +11,12 @@ import pathlib
 
 import jax
 
+from ._programs import set_program_dir
+
 
 def default_cache_dir() -> pathlib.Path:
-    """`$JAXCHUTE_CACHE_DIR`, else `$XDG_CACHE_HOME/jaxchute` (`~/.cache/jaxchute`)."""
+    """`$JAXCHUTE_CACHE_DIR` if set and not empty, else `$XDG_CACHE_HOME/jaxchute`
+    (`~/.cache/jaxchute`)."""
     env = os.environ.get("JAXCHUTE_CACHE_DIR")
     if env:
         return pathlib.Path(env).expanduser()
@@ -27,7 +30,10 @@ def enable_compilation_cache(path=None) -> pathlib.Path:
     Call it once, before the first computation; the command-line interface calls it for
     you. Compiled programs are then read back from `path` by later processes on this
     machine instead of being compiled again (JAX keys them by the program, the jax version
-    and the device, so a stale entry is never used).
+    and the device, so a stale entry is never used). The traced programs of the public
+    entry points are kept there too (`path/programs`, keyed by jaxchute's source, the jax
+    version and the static options), so that a later process does not trace them either.
+    Like JAX's own cache, the directory is trusted: do not share it with untrusted users.
 
     **Arguments:**
 
@@ -46,6 +52,7 @@ def enable_compilation_cache(path=None) -> pathlib.Path:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    set_program_dir(path / "programs")
     try:  # a cache already initialised by an earlier compilation is re-read from `path`
         from jax.experimental.compilation_cache import compilation_cache
 

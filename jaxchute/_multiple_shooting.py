@@ -107,12 +107,13 @@ def _segment_end(zeta0, zeta1, n, H, theta, params, options):
     """End state (p, w/w_node, q/w_node) of the segment started at node state n, and
     whether it integrated to its end. Differentiable in every argument."""
     pi = _segment_inputs(n, H, theta, params)
+    zeta0, zeta1 = jnp.asarray(zeta0, dtype=float), jnp.asarray(zeta1, dtype=float)
     end, ok = _segment_map(zeta0, zeta1, pi, params.momentum, options)
     return end, ok > 0.5
 
 
 def _ends(N, H, theta, params, options):
-    z = node_zetas(options.n_segments)
+    z = jnp.asarray(node_zetas(options.n_segments))
     return jax.vmap(lambda z0, z1, n: _segment_end(z0, z1, n, H, theta, params, options))(
         z[:-1], z[1:], N
     )
@@ -138,7 +139,7 @@ def linearise(u, H, theta, params, options: Options):
     segment integrated to its end."""
     M = options.n_segments
     N = nodes(u, theta, params, M)
-    z = node_zetas(M)
+    z = jnp.asarray(node_zetas(M))
 
     def seg(z0, z1, n):
         U = jnp.eye(N_SEGMENT_INPUTS)[:3]  # the node state's directions

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from . import _programs as programs
 from ._inputs import prepare
 from ._options import Options
 from ._params import Params
@@ -39,13 +40,15 @@ def _classify(H, theta_deg, params, options, max_roots, thick_path):
     )
 
 
-@eqx.filter_jit
-def _chunk(H, theta_deg, params, options, max_roots, thick_path, lanes):
+def _chunk_of(H, theta_deg, params, options, max_roots, thick_path, lanes):
     """One chunk: `lax.map` over groups of `lanes` points, each group vmapped (static)."""
     f = lambda a: _classify(a[0], a[1], params, options, max_roots, thick_path)  # noqa: E731
     if lanes >= H.shape[0]:
         return jax.vmap(f)((H, theta_deg))
     return jax.lax.map(f, (H, theta_deg), batch_size=lanes if lanes > 1 else None)
+
+
+_chunk = eqx.filter_jit(_chunk_of)
 
 
 def _default_lanes(device, chunk):
@@ -120,7 +123,8 @@ def phase_diagram(
         )
         device = devices[i % len(devices)]
         n_lanes = _default_lanes(device, chunk) if lanes is None else int(lanes)
-        outs.append(_chunk(h, th, p, options, max_roots, thick_path, max(1, n_lanes)))
+        static = (options, max_roots, thick_path, max(1, n_lanes))
+        outs.append(programs.run("phase_diagram", _chunk_of, _chunk, (h, th, p), static))
     host = []
     for i, out in enumerate(outs):
         host.append(jax.device_get(out))

@@ -8,6 +8,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _multiple_shooting as ms
+from . import _programs as programs
 from ._config import is_concrete
 from ._inputs import _check_scalar_range, inputs_valid, prepare
 from ._model import density, shear_stress, top_pressure
@@ -276,10 +277,13 @@ def flowing_states(
     Works under `jax.jit` and `jax.vmap` (vmap over H and theta_deg).
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
-    states = _flowing_states_jit(
-        H, theta_deg, params, options, max_roots, may_be_thick(H, options)
+    static = (options, max_roots, may_be_thick(H, options))
+    states = programs.run(
+        "flowing_states", _flowing_states, _flowing_states_jit, (H, theta_deg, params), static
     )
-    return eqx.tree_at(lambda s: s.result, states, _throw_if_failed(states.result, throw, "flowing_states"))
+    return eqx.tree_at(
+        lambda s: s.result, states, _throw_if_failed(states.result, throw, "flowing_states")
+    )
 
 
 class Solution(eqx.Module):
@@ -351,11 +355,11 @@ def _jammed_profiles(H, theta, params, n_points, velocity):
     )
 
 
-_profiles_jit = eqx.filter_jit(
-    lambda tH, H, theta_deg, params, options, n_points, velocity: _profiles(
-        jnp.log(tH), H, jnp.deg2rad(theta_deg), params, options, n_points, velocity
-    )
-)
+def _profiles_of(tH, H, theta_deg, params, options, n_points, velocity):
+    return _profiles(jnp.log(tH), H, jnp.deg2rad(theta_deg), params, options, n_points, velocity)
+
+
+_profiles_jit = eqx.filter_jit(_profiles_of)
 
 
 def profiles(
@@ -383,7 +387,8 @@ def profiles(
     H, theta_deg, params = prepare(H, theta_deg, params)
     tH = jnp.asarray(tH, dtype=float)
     _check_scalar_range("tH", tH, lambda v: v > 0, "tH > 0")
-    return _profiles_jit(tH, H, theta_deg, params, options, n_points, velocity)
+    args, static = (tH, H, theta_deg, params), (options, n_points, velocity)
+    return programs.run("profiles", _profiles_of, _profiles_jit, args, static)
 
 
 def _ms_profiles(u, H, theta, params, options, n_points, velocity):
@@ -466,7 +471,6 @@ def solve(
     `tH` supports forward and reverse mode, the profiles reverse mode (`jax.grad`, `jax.vjp`).
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
-    sol = _solve_jit(
-        H, theta_deg, params, options, max_roots, n_points, velocity, may_be_thick(H, options)
-    )
+    static = (options, max_roots, n_points, velocity, may_be_thick(H, options))
+    sol = programs.run("solve", _solve, _solve_jit, (H, theta_deg, params), static)
     return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw, "solve"))

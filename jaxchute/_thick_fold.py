@@ -58,7 +58,7 @@ def _expansion(w, H, params, options):
     M = options.n_segments
     N = ms.nodes(u, theta, params, M)
     at = jnp.concatenate([N, jnp.broadcast_to(theta, (M, 1))], axis=1)
-    z = ms.node_zetas(M)
+    z = jnp.asarray(ms.node_zetas(M))
 
     def seg(z0, z1, a):
         def f(a_):

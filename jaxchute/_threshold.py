@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _programs as programs
 from ._bulk import theta_inf_rad
 from ._folds import _fold_newton, _solve_fold, implicit_fold
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params
@@ -126,7 +127,7 @@ def h_stop(
     params = prepare_params(params)
     theta_deg = jnp.asarray(theta_deg, dtype=float)
     check_theta(theta_deg)
-    out = _h_stop_jit(theta_deg, params, options)
+    out = programs.run("h_stop", _h_stop, _h_stop_jit, (theta_deg, params), (options,))
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
     return out if full_output else out.H_stop
 
@@ -145,7 +146,8 @@ def theta_stop(
     params = prepare_params(params)
     H = jnp.asarray(H, dtype=float)
     check_H(H)
-    out = _theta_stop_jit(H, params, options, may_be_thick(H, options))
+    static = (options, may_be_thick(H, options))
+    out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, (H, params), static)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))
     return out if full_output else out.theta_stop_deg
 
@@ -222,7 +224,8 @@ def hstop_curve(
     theta_deg = jnp.asarray(theta_deg, dtype=float)
     check_theta(theta_deg)
     shape = theta_deg.shape
-    out = _hstop_curve_jit(theta_deg.ravel(), params, options)
+    args = (theta_deg.ravel(), params)
+    out = programs.run("hstop_curve", _hstop_curve, _hstop_curve_jit, args, (options,))
     out = jax.tree_util.tree_map(lambda a: a.reshape(shape), out)
     if throw:
         res = np.asarray(out.result._value)

@@ -30,12 +30,13 @@ def _setup():
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    cache = os.environ.get("JAXCHUTE_CACHE", os.path.expanduser("~/.cache/jaxchute/jax"))
-    if cache:
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     import jaxchute
 
+    # compiled (and traced) programs are kept on disk: the second run of a command neither
+    # compiles nor traces. JAXCHUTE_CACHE_DIR moves the cache; JAXCHUTE_CACHE_DIR="" (empty)
+    # switches it off.
+    if os.environ.get("JAXCHUTE_CACHE_DIR", None) != "":
+        jaxchute.enable_compilation_cache()
     return jaxchute
 
 

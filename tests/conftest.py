@@ -14,12 +14,13 @@ _OWNER = "JAXCHUTE_TEST_CACHE" not in os.environ
 if _OWNER:
     os.environ["JAXCHUTE_TEST_CACHE"] = tempfile.mkdtemp(prefix="jaxchute-test-cache-")
 CACHE = os.environ["JAXCHUTE_TEST_CACHE"]
-jax.config.update("jax_compilation_cache_dir", CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 import pytest  # noqa: E402
 
 import jaxchute as jc  # noqa: E402
+
+# compiled and traced programs shared by the workers (and by the subprocesses of the tests)
+jc.enable_compilation_cache(CACHE)
 
 PAPER = jc.Params()
 

@@ -1,0 +1,124 @@
+"""Latency of every public entry point: a fresh process to its first answer, cold and warm.
+
+    python benchmarks/latency.py [--out benchmarks/results/latency] [--only NAME,...]
+
+For each entry point two fresh Python processes run, one after the other, with one new,
+empty compilation cache (`jaxchute.enable_compilation_cache`): the first compiles (cold),
+the second finds everything in the cache (warm). Each process reports the time to import
+jaxchute, the time from the call to its answer (tracing, lowering, compilation or cache
+loading, and the computation itself), the number of XLA compilations (JAX's monitoring event
+`/jax/core/compile/backend_compile_duration`) and the time they took. A third process with
+the store of traced programs switched off (`JAXCHUTE_NO_PROGRAMS=1`, the persistent cache
+still on and warm) shows what tracing and lowering cost. The program size is that of the
+serialised StableHLO the cold process stored (`cache/programs/*.jaxexport`).
+
+Writes `latency.json` and `latency.md` (a table) to `--out`.
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+import textwrap
+
+ENTRY_POINTS = {
+    "solve": "jc.solve(40.0, 22.5).tH",
+    "flowing_states": "jc.flowing_states(40.0, 22.5).tH",
+    "h_stop": "jc.h_stop(22.0)",
+    "sensitivity": "jc.sensitivity([22.0]).derivative['a']",
+    "grad h_stop": "jax.grad(jc.h_stop)(22.0)",
+    "theta_stop": "jc.theta_stop(20.0)",
+    "hstop_curve": "jc.hstop_curve([22.0, 23.0, 25.0])",
+    "phase_diagram": "jc.phase_diagram([20.0, 30.0, 60.0], [22.0, 23.0, 21.0]).flowing",
+    "fit (1 step)": (
+        "jc.fit(jc.load_hstop_csv(DATA), free=('a', 'b'), max_steps=1).params.a"
+    ),
+}
+
+WORKER = textwrap.dedent(
+    """
+    import json, os, sys, time
+    t0 = time.perf_counter()
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import jaxchute as jc
+    t_import = time.perf_counter() - t0
+    jc.enable_compilation_cache(sys.argv[1])
+    if os.environ.get("JAXCHUTE_NO_PROGRAMS"):
+        from jaxchute import _programs
+        _programs.set_program_dir(None)
+    DATA = sys.argv[3]
+    compiles = []
+    def listener(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    t1 = time.perf_counter()
+    value = jax.block_until_ready(eval(sys.argv[2]))
+    t_answer = time.perf_counter() - t1
+    print(json.dumps({"import_s": t_import, "answer_s": t_answer,
+                      "n_compiles": len(compiles), "compile_s": sum(compiles)}))
+    """
+)
+
+
+def _run(code, cache, data, env_extra=None):
+    env = dict(os.environ, **(env_extra or {}))
+    proc = subprocess.run(
+        [sys.executable, "-c", WORKER, cache, code, data],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(proc.stderr[-2000:])
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="benchmarks/results/latency")
+    ap.add_argument("--only", default="", help="comma-separated entry point names")
+    args = ap.parse_args(argv)
+    root = pathlib.Path(__file__).resolve().parents[1]
+    data = str(root / "fits" / "forterre_pouliquen_2003_glass.csv")
+    names = [n for n in ENTRY_POINTS if not args.only or n in args.only.split(",")]
+    rows = {}
+    for name in names:
+        code = ENTRY_POINTS[name]
+        with tempfile.TemporaryDirectory(prefix="jaxchute-latency-") as cache:
+            cold = _run(code, cache, data)
+            stored = list(pathlib.Path(cache, "programs").glob("*.jaxexport"))
+            cold["program_kB"] = sum(f.stat().st_size for f in stored) / 1e3
+            warm = _run(code, cache, data)
+            untraced = _run(code, cache, data, {"JAXCHUTE_NO_PROGRAMS": "1"})
+        rows[name] = {"cold": cold, "warm": warm, "warm_traced": untraced}
+        sys.stderr.write(
+            f"{name:16s} cold {cold['answer_s']:6.2f} s ({cold['n_compiles']} compiles)  "
+            f"warm {warm['answer_s']:5.2f} s ({warm['n_compiles']} compiles)  "
+            f"warm, traced {untraced['answer_s']:5.2f} s  import {warm['import_s']:.2f} s\n"
+        )
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "latency.json").write_text(json.dumps(rows, indent=1))
+    lines = [
+        "| entry point | cold: first answer (compiles) | warm: first answer (compiles) "
+        "| warm, traced again | import | program |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, r in rows.items():
+        c, w, t = r["cold"], r["warm"], r["warm_traced"]
+        lines.append(
+            f"| `{name}` | {c['answer_s']:.2f} s ({c['n_compiles']}) | "
+            f"{w['answer_s']:.2f} s ({w['n_compiles']}) | {t['answer_s']:.2f} s | "
+            f"{w['import_s']:.2f} s | {c['program_kB']:.0f} kB |"
+        )
+    (out / "latency.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

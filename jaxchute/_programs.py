@@ -1,0 +1,127 @@
+"""Traced programs kept on disk, so that a fresh process neither compiles nor traces them.
+
+JAX's persistent compilation cache (see `_cache`) stores compiled executables, but finds
+them by the lowered program: every process still traces and lowers each entry point before
+it can look it up, and for a solver built on diffrax that costs seconds. With the cache
+switched on, a public entry point called with concrete arguments (not under the caller's
+own `jit`, `vmap` or `grad`) is instead exported once with `jax.export`, serialised next to
+the compiled programs, and later processes deserialise it and call it: no tracing, and a
+cache hit for the compilation.
+
+A stored program is found by a key of everything it depends on: the source of every
+jaxchute module, the jax and jaxlib versions, the backend and device kind, float64, the
+entry point's static configuration (its `Options`, sizes and flags) and the shapes, dtypes
+and tree structure of its arguments. Any change gives a new key, so a stale program is never
+used. Where a program cannot be exported (a custom call outside JAX's stable set, say) or
+read back, the entry point is traced as usual.
+"""
+
+import hashlib
+import pathlib
+import pickle
+
+import jax
+import numpy as np
+
+_PACKAGE = pathlib.Path(__file__).parent
+_state = {"dir": None, "source": None}
+_loaded: dict = {}  # key -> (callable of the flat arguments, output tree structure)
+_failed: set = set()
+
+
+def set_program_dir(path):
+    """Where programs are kept (`None` switches the store off)."""
+    _state["dir"] = None if path is None else pathlib.Path(path)
+    _loaded.clear()
+
+
+def _source_hash():
+    if _state["source"] is None:
+        h = hashlib.sha256()
+        for f in sorted(_PACKAGE.glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+        _state["source"] = h.hexdigest()
+    return _state["source"]
+
+
+def _key(name, static, treedef, leaves):
+    import jaxlib
+
+    device = jax.devices()[0]
+    parts = [
+        _source_hash(),
+        jax.__version__,
+        jaxlib.__version__,
+        device.platform,
+        getattr(device, "device_kind", ""),
+        str(jax.config.read("jax_enable_x64")),
+        name,
+        repr(static),
+        str(treedef),
+        repr([(np.shape(x), str(np.asarray(x).dtype)) for x in leaves]),
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+
+
+def _concrete(leaves):
+    return not any(isinstance(x, jax.core.Tracer) for x in leaves)
+
+
+def _export(fn, static, treedef, leaves):
+    out_tree = []
+
+    def flat(*xs):
+        out = fn(*jax.tree_util.tree_unflatten(treedef, xs), *static)
+        out_leaves, tree = jax.tree_util.tree_flatten(out)
+        out_tree.append(tree)
+        return out_leaves
+
+    specs = [jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for x in leaves]
+    exported = jax.export.export(jax.jit(flat))(*specs)
+    return exported, out_tree[0]
+
+
+def _load(path):
+    blob = pickle.loads(path.read_bytes())
+    exported = jax.export.deserialize(bytearray(blob["program"]))
+    return exported, jax.tree_util.tree_structure(pickle.loads(blob["template"]))
+
+
+def run(name: str, fn, jitted, args: tuple, static: tuple):
+    """`fn(*args, *static)`: through a stored program where the store is on and `args` are
+    concrete, else by `jitted` (the same function, jitted) as usual. `static` is the
+    hashable configuration (options, sizes, flags)."""
+    out = _stored(name, fn, args, static)
+    return jitted(*args, *static) if out is None else out
+
+
+def _stored(name: str, fn, args: tuple, static: tuple):
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    directory = _state["dir"]
+    if directory is None or not _concrete(leaves) or len(jax.devices()) > 1:
+        return None
+    key = _key(name, static, treedef, leaves)
+    if key in _failed:
+        return None
+    if key not in _loaded:
+        path = directory / f"{name}-{key}.jaxexport"
+        try:
+            if path.exists():
+                exported, out_tree = _load(path)
+            else:
+                exported, out_tree = _export(fn, static, treedef, leaves)
+                # the output structure travels as a pickled template (its treedef does not
+                # round-trip through pickle for equinox modules)
+                template = jax.tree_util.tree_unflatten(out_tree, [0] * out_tree.num_leaves)
+                blob = {"program": exported.serialize(), "template": pickle.dumps(template)}
+                directory.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(f".tmp{np.random.randint(1 << 30)}")
+                tmp.write_bytes(pickle.dumps(blob))
+                tmp.replace(path)  # atomic: concurrent processes never read a partial file
+        except Exception:  # noqa: BLE001 - not exportable or unreadable: trace as usual
+            _failed.add(key)
+            return None
+        _loaded[key] = (jax.jit(exported.call), out_tree)
+    program, out_tree = _loaded[key]
+    return jax.tree_util.tree_unflatten(out_tree, program(*leaves))

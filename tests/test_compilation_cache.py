@@ -1,0 +1,71 @@
+"""Compilation is paid once per machine: a second fresh process compiles nothing.
+
+Each run is a fresh Python process that switches the persistent cache on with
+`jaxchute.enable_compilation_cache` and calls every public entry point; JAX's own monitoring
+event for a backend compilation (`/jax/core/compile/backend_compile_duration`, emitted only
+when XLA compiles, not on a cache hit) is counted. The cache directory is the test run's
+shared one, so programs the other tests compiled are reused.
+"""
+
+import json
+import os
+import random
+import subprocess
+import sys
+import textwrap
+
+from conftest import CACHE
+
+SCRIPT = textwrap.dedent(
+    """
+    import json, sys
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import jaxchute as jc
+    jc.enable_compilation_cache(sys.argv[1])
+    compiles = []
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    out = {}
+    nonce = float(sys.argv[2])
+    def run(name, f):
+        before = len(compiles)
+        value = jax.block_until_ready(f())
+        out[name] = len(compiles) - before
+        return value
+    # a program no earlier process compiled: shows that the count sees compilations
+    run("probe", lambda: jax.jit(lambda x: x * nonce + 1.0)(2.0))
+    run("solve", lambda: jc.solve(40.0, 22.5).tH)
+    run("flowing_states", lambda: jc.flowing_states(40.0, 22.5).tH)
+    run("h_stop", lambda: jc.h_stop(22.0))
+    run("grad h_stop", lambda: jax.grad(jc.h_stop)(22.0))
+    run("theta_stop", lambda: jc.theta_stop(20.0))
+    run("hstop_curve", lambda: jc.hstop_curve([22.0, 24.0]))
+    run("phase_diagram", lambda: jc.phase_diagram([20.0, 30.0], [22.0, 23.0]).flowing)
+    print(json.dumps(out))
+    """
+)
+
+
+def _run(nonce):
+    env = dict(os.environ, JAX_ENABLE_X64="1")
+    proc = subprocess.run(
+        [sys.executable, "-c", SCRIPT, CACHE, repr(nonce)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_second_process_compiles_nothing():
+    nonce = 1.0 + random.random()
+    first = _run(nonce)
+    second = _run(nonce)
+    assert first["probe"] >= 1, first
+    assert set(second) == set(first)
+    assert all(n == 0 for n in second.values()), second
