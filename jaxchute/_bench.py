@@ -344,11 +344,10 @@ def _worker_setup(cache_dir=None):
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    if cache_dir:
-        jax.config.update("jax_compilation_cache_dir", cache_dir)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     import jaxchute
 
+    if cache_dir:  # compiled and traced programs, as the CLI keeps them
+        jaxchute.enable_compilation_cache(cache_dir)
     return jax, jaxchute
 
 

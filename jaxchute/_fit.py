@@ -322,13 +322,16 @@ def _check_free(free):
     return free
 
 
-def _solve_all(fixed, params, options, mode):
-    """Bracketed folds at every data point (one vmapped call) and theta_c by multiple
-    shooting. Returns (u, ok, (theta_c, error)) as numpy."""
+def _solve_all(fixed, params, options, mode, limit=False):
+    """Bracketed folds at every data point (one vmapped call) and, with `limit`, theta_c
+    by multiple shooting (costly: only for the final report). Returns
+    (u, ok, (theta_c, error)) as numpy (NaN without `limit`)."""
     u, ok = _full(fixed, params, options, mode)
-    lim = theta_c(params, options=options)
-    limit = (float(lim.theta_c_deg), float(lim.error_deg))
-    return u, np.asarray(ok), limit
+    bounds = (float("nan"), float("nan"))
+    if limit:
+        lim = theta_c(params, options=options)
+        bounds = (float(lim.theta_c_deg), float(lim.error_deg))
+    return u, np.asarray(ok), bounds
 
 
 def fit(
@@ -478,7 +481,9 @@ def fit(
     # folds still the stable branch's? (residuals and Jacobian from the step at z; its
     # update is discarded)
     out = _step(z, opt_state, us, *args)
-    us_full, ok_full, (theta_c_deg, theta_c_err) = _solve_all(fixed, params, options, mode)
+    us_full, ok_full, (theta_c_deg, theta_c_err) = _solve_all(
+        fixed, params, options, mode, limit=True
+    )
     gap = np.max(np.abs(np.asarray(us_full - out[2])), axis=1)
     switched = ok_full & (gap > 1e-7) & (np.asarray(weight) > 0)
     if switched.any() or not bool(out[5]):

@@ -1,5 +1,6 @@
 """Validation of the physical inputs: eager errors outside jit, a traced mask inside."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -58,3 +59,18 @@ def inputs_valid(H, theta_deg, params):
     ok_H = jnp.isfinite(H) & (H > 0)
     ok_theta = jnp.isfinite(theta_deg) & (theta_deg > 0) & (theta_deg < 90)
     return ok_H & ok_theta & params_valid(params)
+
+
+def safe_inputs(valid, H, theta_deg, params):
+    """(H, theta_deg, params) with an invalid lane's values replaced by harmless ones (the
+    paper's parameters, H = 20, 45 deg). The solvers run on every lane of a batch in
+    lock-step; on NaN or out-of-range inputs their loops would run to their iteration
+    limits and hold the whole batch back. The lane's result is masked by its
+    `invalid_input` status anyway."""
+    default = Params(momentum=params.momentum)
+    H = jnp.where(valid, H, 20.0)
+    theta_deg = jnp.where(valid, theta_deg, 45.0)
+    params = jax.tree_util.tree_map(
+        lambda x, d: jnp.where(valid, x, d), params, eqx.filter(default, eqx.is_array)
+    )
+    return H, theta_deg, params

@@ -114,11 +114,16 @@ def _stored(name: str, fn, args: tuple, static: tuple):
                 # the output structure travels as a pickled template (its treedef does not
                 # round-trip through pickle for equinox modules)
                 template = jax.tree_util.tree_unflatten(out_tree, [0] * out_tree.num_leaves)
-                blob = {"program": exported.serialize(), "template": pickle.dumps(template)}
+                blob = pickle.dumps(
+                    {"program": exported.serialize(), "template": pickle.dumps(template)}
+                )
                 directory.mkdir(parents=True, exist_ok=True)
                 tmp = path.with_suffix(f".tmp{np.random.randint(1 << 30)}")
-                tmp.write_bytes(pickle.dumps(blob))
+                tmp.write_bytes(blob)
                 tmp.replace(path)  # atomic: concurrent processes never read a partial file
+                # call what later processes will load (an exported program and its
+                # deserialised copy lower to different modules: two compilations)
+                exported, out_tree = _load(path)
         except Exception:  # noqa: BLE001 - not exportable or unreadable: trace as usual
             _failed.add(key)
             return None

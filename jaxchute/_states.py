@@ -10,7 +10,7 @@ from jaxtyping import Array, Bool, Float, Int
 from . import _multiple_shooting as ms
 from . import _programs as programs
 from ._config import is_concrete
-from ._inputs import _check_scalar_range, inputs_valid, prepare
+from ._inputs import _check_scalar_range, inputs_valid, prepare, safe_inputs
 from ._model import density, shear_stress, top_pressure
 from ._multiple_shooting import implicit_nodes
 from ._options import Options
@@ -71,6 +71,7 @@ def _states_and_nodes(
     (H_switch, theta + ms_theta_lift): `n_roots` is then 1 (flowing) or 0, and the unstable
     states of thick layers are not reported."""
     valid = inputs_valid(H, theta_deg, params)
+    H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     # Single shooting at min(H, H_switch). Thicker layers continue its stable root along a path
     # in (H, theta) that starts `Options.ms_theta_lift` degrees steeper: theta_stop falls
@@ -171,6 +172,7 @@ def _stable_state(H, theta_deg, params: Params, options: Options, max_roots: int
     sign changes of the (continuous) residual.
     """
     valid = inputs_valid(H, theta_deg, params)
+    H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     scan = scan_residual(H, theta, params, options)
     xs, f, usable = scan.x, scan.value, scan.usable

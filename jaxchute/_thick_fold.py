@@ -7,11 +7,11 @@ as the extended (Moore-Spence) system in $(u, v, \theta)$,
 $$r(u, \theta) = 0,\qquad J(u, \theta)\,v = 0,\qquad v_0 = 1,$$
 
 ($v$ the null vector, normalised by its top-temperature component) by Newton's method. Its
-Jacobian needs second derivatives of the segment maps; each segment's are computed by nested
-forward-mode autodiff in its own four variables (node state and theta), and the extended
-Jacobian is assembled by differentiating the algebraic conditions through each segment's
-second-order expansion: exact at the current iterate, with 4 + 16 tangents per segment
-instead of (6M)^2. The start is the single-shooting fold at `Options.H_switch` (found there
+Jacobian needs second derivatives of the segment maps; each segment's come from the kernel's
+second variational equations in its own four variables (node state and theta), and the
+extended Jacobian is assembled by differentiating the algebraic conditions through each
+segment's second-order expansion: exact at the current iterate, with 4 + 16 derivatives per
+segment instead of (6M)^2. The start is the single-shooting fold at `Options.H_switch` (found there
 by the bracketed search), continued in H by geometric steps with the bulk rescaling of
 `_multiple_shooting`. The derivative of theta_stop is the implicit function theorem's on the
 extended system.
@@ -23,12 +23,8 @@ import jax
 import jax.numpy as jnp
 
 from . import _multiple_shooting as ms
+from ._kernel import integrate
 from ._options import Options
-
-
-def _segment_map(z0, z1, n_theta, H, params, options):
-    end, ok = ms._segment_end(z0, z1, n_theta[:3], H, n_theta[3], params, options)
-    return end, ok
 
 
 def _extended(w, H, params, options, quad):
@@ -60,17 +56,23 @@ def _expansion(w, H, params, options):
     at = jnp.concatenate([N, jnp.broadcast_to(theta, (M, 1))], axis=1)
     z = jnp.asarray(ms.node_zetas(M))
 
+    # d(segment inputs)/d(node p, log sqrt t, q/sqrt t, theta)
+    D = jnp.eye(ms.N_SEGMENT_INPUTS)[jnp.array([0, 1, 2, 4])]
+    problem = ms.SegmentProblem(params.momentum)
+
     def seg(z0, z1, a):
-        def f(a_):
-            return _segment_map(z0, z1, a_, H, params, options)[0]
+        pi = ms._segment_inputs(a[:3], H, a[3], params)
 
-        def jac(a_):
-            J = jax.jacfwd(f)(a_)
-            return J, J
+        def row(i):
+            # the kernel's mixed second derivatives d^2/(d a_i d a_j), every j
+            U = jnp.concatenate([D[i][None], D])
+            return integrate(problem, pi, U, z0, z1, options, order=2)
 
-        Hs, J = jax.jacfwd(jac, has_aux=True)(a)
-        E, ok = _segment_map(z0, z1, a, H, params, options)
-        return E, J, Hs, ok
+        jets = jax.vmap(row)(jnp.arange(4))
+        E = jets.y[0]
+        J = jets.first[0, 1:].T  # (3, 4)
+        Hs = jnp.transpose(jets.second[:, 1:], (2, 0, 1))  # (3, 4, 4): [out, i, j]
+        return E, J, Hs, jets.reached[0]
 
     E, J, Hs, ok = jax.vmap(seg)(z[:-1], z[1:], at)
     return {"at": at, "E": E, "J": J, "H": Hs}, jnp.all(ok)

@@ -9,7 +9,7 @@ from jaxtyping import Array, Float
 from . import _programs as programs
 from ._bulk import theta_inf_rad
 from ._folds import _fold_newton, _solve_fold, implicit_fold
-from ._inputs import check_H, check_theta, inputs_valid, prepare_params
+from ._inputs import check_H, check_theta, inputs_valid, prepare_params, safe_inputs
 from ._multiple_shooting import n_unknowns
 from ._options import Options
 from ._params import Params, params_valid
@@ -50,6 +50,7 @@ def _finish(u, ok, found, result, H, theta, below_inf, valid):
 
 def _h_stop(theta_deg, params, options):
     valid = inputs_valid(jnp.asarray(1.0), theta_deg, params)
+    _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     below_inf = theta <= theta_inf_rad(params)
     u, ok, found, result = _solve_fold(theta, params, options, "H")
@@ -69,6 +70,7 @@ def _thick_fold(u_a, H_a, H, params, options):
 
 def _theta_stop(H, params, options, thick_path=True):
     valid = inputs_valid(H, jnp.asarray(45.0), params)
+    H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
     # single shooting up to Options.H_switch, multiple shooting beyond
     H_a = jnp.minimum(H, options.H_switch)
     u, ok, found, result = _solve_fold(H_a, params, options, "theta")

@@ -56,7 +56,10 @@ def _stack(params_list):
 
 @eqx.filter_jit
 def _batched_states(H, theta, params):
-    return jax.vmap(lambda h, th, p: _flowing_states(h, th, p, jc.Options(), 8))(H, theta, params)
+    # every H of the matrix is single-shooting (thick_path=False: under vmap, lax.cond would
+    # run the multiple-shooting branch on every lane only to discard it)
+    f = lambda h, th, p: _flowing_states(h, th, p, jc.Options(), 8, thick_path=False)  # noqa: E731
+    return jax.vmap(f)(H, theta, params)
 
 
 @pytest.fixture(scope="module")

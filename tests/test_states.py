@@ -102,8 +102,12 @@ def test_gradients_match_finite_differences(paper):
     H, theta = 40.0, 21.5
     names = ("a", "b", "beta", "alpha0", "z0")
 
+    # H = 40 is single-shooting: H_switch = inf keeps multiple shooting (whose gradients
+    # test_thick_layers checks) out of this program
+    thin = jc.Options(H_switch=float("inf"))
+
     def obs(H, theta, params):
-        sol = jc.solve(H, theta, params, n_points=21)
+        sol = jc.solve(H, theta, params, n_points=21, options=thin)
         return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0]])
 
     jac = jax.jacrev(obs, argnums=(0, 1, 2))(H, theta, paper)
@@ -131,15 +135,22 @@ def test_vmap_equals_single_calls_and_traces_once(paper):
     Hs = jnp.array([40.0, 5.0, 30.0])
     thetas = jnp.array([22.5, 21.0, 24.0])
 
+    # every H here is single-shooting: H_switch = inf keeps multiple shooting out (under
+    # vmap its lax.cond would run on every lane only to be discarded)
+    thin = jc.Options(H_switch=float("inf"))
+
     @eqx.filter_jit
     @eqx.debug.assert_max_traces(max_traces=1)
     def batch(Hs, thetas):
-        return jax.vmap(lambda H, th: jc.solve(H, th, paper, n_points=11, throw=False))(Hs, thetas)
+        def one(H, th):
+            return jc.solve(H, th, paper, n_points=11, options=thin, throw=False)
+
+        return jax.vmap(one)(Hs, thetas)
 
     out = batch(Hs, thetas)
     batch(Hs + 1.0, thetas + 0.5)  # new values: no retrace (the decorator would raise)
     for i in range(3):
-        single = jc.solve(Hs[i], thetas[i], paper, n_points=11)
+        single = jc.solve(Hs[i], thetas[i], paper, n_points=11, options=thin)
         assert bool(out.flowing[i]) == bool(single.flowing)
         # batched and single runs agree to the solver's accuracy (not bitwise: XLA fuses
         # the batched arithmetic differently)
