@@ -6,8 +6,9 @@ For each entry point two fresh Python processes run, one after the other, with o
 empty compilation cache (`jaxchute.enable_compilation_cache`): the first compiles (cold),
 the second finds everything in the cache (warm). Each process reports the time to import
 jaxchute, the time from the call to its answer (tracing, lowering, compilation or cache
-loading, and the computation itself), the number of XLA compilations (JAX's monitoring event
-`/jax/core/compile/backend_compile_duration`) and the time they took. A third process with
+loading, and the computation itself), the number of XLA compilations (JAX's monitoring
+events: compilation requests `/jax/core/compile/backend_compile_duration` less persistent
+cache hits `/jax/compilation_cache/cache_hits`) and the time they took. A third process with
 the store of traced programs switched off (`JAXCHUTE_NO_PROGRAMS=1`, the persistent cache
 still on and warm) shows what tracing and lowering cost. The program size is that of the
 serialised StableHLO the cold process stored (`cache/programs/*.jaxexport`).
@@ -51,16 +52,21 @@ WORKER = textwrap.dedent(
         from jaxchute import _programs
         _programs.set_program_dir(None)
     DATA = sys.argv[3]
-    compiles = []
+    compiles, hits = [], []
     def listener(event, duration, **kw):
         if event == "/jax/core/compile/backend_compile_duration":
             compiles.append(duration)
+    def on_hit(event, **kw):
+        if event == "/jax/compilation_cache/cache_hits":
+            hits.append(1)
     jax.monitoring.register_event_duration_secs_listener(listener)
+    jax.monitoring.register_event_listener(on_hit)
     t1 = time.perf_counter()
     value = jax.block_until_ready(eval(sys.argv[2]))
     t_answer = time.perf_counter() - t1
     print(json.dumps({"import_s": t_import, "answer_s": t_answer,
-                      "n_compiles": len(compiles), "compile_s": sum(compiles)}))
+                      "n_compiles": len(compiles) - len(hits),
+                      "n_cache_hits": len(hits), "compile_s": sum(compiles)}))
     """
 )
 

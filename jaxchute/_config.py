@@ -17,3 +17,15 @@ def check_float64() -> None:
 def is_concrete(x) -> bool:
     """True when `x` holds a value now (not a tracer inside jit/vmap/grad)."""
     return not isinstance(x, jax.core.Tracer)
+
+
+def as_float64(x):
+    """`x` as a float64 JAX array. Python and numpy values are put on the device as they
+    are: `jnp.asarray` would compile a small conversion program for them, which JAX does not
+    keep in its persistent cache, so that every process would pay it again."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    if isinstance(x, jax.Array | jax.core.Tracer):
+        return jnp.asarray(x, dtype=float)
+    return jax.device_put(np.asarray(x, dtype=np.float64))

@@ -7,13 +7,13 @@ R(u, args) = 0 is passed through an identity map whose tangent is
     du* = -(dR/du)^{-1} (dR/d args) d args,
 
 with dR/du materialised (it is small: 1x1, 2x2, or the multiple-shooting system) and the
-linear system solved by lineax. The residuals' own derivatives come from the kernel's
-variational equations (their `custom_jvp` rules), so no derivative traces diffrax.
+linear system solved by LU (`jnp.linalg.solve`). The residuals' own derivatives come from
+the kernel's variational equations (their `custom_jvp` rules), so no derivative traces diffrax.
 
 Why not `optimistix.ImplicitAdjoint` / `implicit_jvp`, which does the same: it calls
 `lineax.linear_solve` with `throw=True`, which compiles a host callback into every gradient
 program, and JAX (0.10) does not store programs with host callbacks in its persistent
-compilation cache. Here the solve has `throw=False`; a lane whose Jacobian is singular or not
+compilation cache. Here a lane whose Jacobian is singular or not
 finite (a jammed or failed lane) gets a zero tangent instead, decided from primal values
 only, so that the tangent stays linear in `d args` and reverse mode can transpose it.
 """
@@ -22,7 +22,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
-import lineax as lx
 
 
 def _is_none(x):
@@ -50,8 +49,10 @@ def _identity_jvp(primals, tangents):
     good = ok & jnp.all(jnp.isfinite(J)) & (jnp.abs(jnp.linalg.det(J)) > 0)
     J = jnp.where(good, J, jnp.eye(n))
     dR = jnp.where(good, dR, 0.0)
-    operator = lx.MatrixLinearOperator(J)
-    du = -lx.linear_solve(operator, dR, lx.LU(), throw=False).value
+    # `jnp.linalg.solve` rather than `lineax.linear_solve`: lineax's transpose rule (reverse
+    # mode) compiles a host callback even with `throw=False`, which keeps gradient programs
+    # out of the persistent cache
+    du = -jnp.linalg.solve(J, dR)
     return solution, du
 
 

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._config import check_float64, is_concrete
+from ._config import as_float64, check_float64, is_concrete
 from ._params import Params, params_valid
 
 
@@ -38,7 +38,7 @@ def prepare_params(params):
     """float64 check, type check, and array leaves (see `prepare`)."""
     check_float64()
     check_params(params)
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=float), params)
+    return jax.tree_util.tree_map(lambda x: as_float64(x), params)
 
 
 def prepare(H, theta_deg, params):
@@ -48,8 +48,8 @@ def prepare(H, theta_deg, params):
     put in by `eqx.tree_at` would otherwise be static under jit and recompile per value.
     """
     params = prepare_params(params)
-    H = jnp.asarray(H, dtype=float)
-    theta_deg = jnp.asarray(theta_deg, dtype=float)
+    H = as_float64(H)
+    theta_deg = as_float64(theta_deg)
     check_H(H)
     check_theta(theta_deg)
     return H, theta_deg, params

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._config import is_concrete
+from ._config import as_float64, is_concrete
 
 # (field, predicate on the value, description of the allowed range)
 _RANGES = (
@@ -21,7 +21,7 @@ _RANGES = (
 
 
 def _as_f64(x):
-    return jnp.asarray(x, dtype=float)
+    return as_float64(x)
 
 
 class Params(eqx.Module):

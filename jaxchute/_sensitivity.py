@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._config import as_float64
 from ._folds import implicit_fold
 from ._inputs import check_theta, prepare_params
 from ._options import Options
@@ -52,7 +53,7 @@ def sensitivity(theta_deg, params: Params = Params(), *, options: Options = Opti
     function theorem on the fold system at each point (exact, not finite differences).
     Returns a `Sensitivity`."""
     params = prepare_params(params)
-    theta_deg = jnp.asarray(theta_deg, dtype=float)
+    theta_deg = as_float64(theta_deg)
     if theta_deg.ndim != 1:
         raise ValueError(f"Argument `theta_deg` must be a 1-d array, got shape {theta_deg.shape}")
     check_theta(theta_deg)

@@ -9,7 +9,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from . import _multiple_shooting as ms
 from . import _programs as programs
-from ._config import is_concrete
+from ._config import as_float64, is_concrete
 from ._inputs import _check_scalar_range, inputs_valid, prepare, safe_inputs
 from ._model import density, shear_stress, top_pressure
 from ._multiple_shooting import implicit_nodes
@@ -387,7 +387,7 @@ def profiles(
     shooting there.
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
-    tH = jnp.asarray(tH, dtype=float)
+    tH = as_float64(tH)
     _check_scalar_range("tH", tH, lambda v: v > 0, "tH > 0")
     args, static = (tH, H, theta_deg, params), (options, n_points, velocity)
     return programs.run("profiles", _profiles_of, _profiles_jit, args, static)

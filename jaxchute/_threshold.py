@@ -8,6 +8,7 @@ from jaxtyping import Array, Float
 
 from . import _programs as programs
 from ._bulk import theta_inf_rad
+from ._config import as_float64
 from ._folds import _fold_newton, _solve_fold, implicit_fold
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params, safe_inputs
 from ._multiple_shooting import n_unknowns
@@ -127,7 +128,7 @@ def h_stop(
     theorem on the fold system.
     """
     params = prepare_params(params)
-    theta_deg = jnp.asarray(theta_deg, dtype=float)
+    theta_deg = as_float64(theta_deg)
     check_theta(theta_deg)
     out = programs.run("h_stop", _h_stop, _h_stop_jit, (theta_deg, params), (options,))
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
@@ -146,7 +147,7 @@ def theta_stop(
     has a linearly stable flowing state (the inverse of `h_stop`; finite for every H > 0
     that single shooting resolves). Arguments and gradients as in `h_stop`."""
     params = prepare_params(params)
-    H = jnp.asarray(H, dtype=float)
+    H = as_float64(H)
     check_H(H)
     static = (options, may_be_thick(H, options))
     out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, (H, params), static)
@@ -223,7 +224,7 @@ def hstop_curve(
     `h_stop`. **Returns:** an array of H_stop of the same shape (or a `Threshold`).
     """
     params = prepare_params(params)
-    theta_deg = jnp.asarray(theta_deg, dtype=float)
+    theta_deg = as_float64(theta_deg)
     check_theta(theta_deg)
     shape = theta_deg.shape
     args = (theta_deg.ravel(), params)
@@ -275,7 +276,7 @@ def theta_c(
     Differentiable w.r.t. every `Params` leaf (implicit function theorem).
     """
     params = prepare_params(params)
-    H = jnp.asarray(H, dtype=float)
+    H = as_float64(H)
     if H.ndim != 1 or H.shape[0] < 2 or not bool(jnp.all(jnp.diff(H) > 0)):
         raise ValueError(f"Argument `H` must hold at least 2 ascending thicknesses, got {H}")
     if float(H[0]) <= options.H_switch:

@@ -2,8 +2,9 @@
 
 Each run is a fresh Python process that switches the persistent cache on with
 `jaxchute.enable_compilation_cache` and calls every public entry point; JAX's own monitoring
-event for a backend compilation (`/jax/core/compile/backend_compile_duration`, emitted only
-when XLA compiles, not on a cache hit) is counted. The cache directory is the test run's
+events count the compilations: each `/jax/core/compile/backend_compile_duration` (a request
+to compile) that is not a `/jax/compilation_cache/cache_hits` (the executable was read from
+the persistent cache) is one. The cache directory is the test run's
 shared one, so programs the other tests compiled are reused.
 """
 
@@ -23,17 +24,21 @@ SCRIPT = textwrap.dedent(
     jax.config.update("jax_enable_x64", True)
     import jaxchute as jc
     jc.enable_compilation_cache(sys.argv[1])
-    compiles = []
+    compiles = []  # +1 per backend compilation request, -1 per persistent-cache hit
     def listener(event, duration, **kwargs):
         if event == "/jax/core/compile/backend_compile_duration":
-            compiles.append(duration)
+            compiles.append(1)
+    def hits(event, **kwargs):
+        if event == "/jax/compilation_cache/cache_hits":
+            compiles.append(-1)
     jax.monitoring.register_event_duration_secs_listener(listener)
+    jax.monitoring.register_event_listener(hits)
     out = {}
     nonce = float(sys.argv[2])
     def run(name, f):
-        before = len(compiles)
+        before = sum(compiles)
         value = jax.block_until_ready(f())
-        out[name] = len(compiles) - before
+        out[name] = sum(compiles) - before
         return value
     # a program no earlier process compiled: shows that the count sees compilations
     run("probe", lambda: jax.jit(lambda x: x * nonce + 1.0)(2.0))
