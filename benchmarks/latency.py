@@ -34,9 +34,7 @@ ENTRY_POINTS = {
     "theta_stop": "jc.theta_stop(20.0)",
     "hstop_curve": "jc.hstop_curve([22.0, 23.0, 25.0])",
     "phase_diagram": "jc.phase_diagram([20.0, 30.0, 60.0], [22.0, 23.0, 21.0]).flowing",
-    "fit (1 step)": (
-        "jc.fit(jc.load_hstop_csv(DATA), free=('a', 'b'), max_steps=1).params.a"
-    ),
+    "fit (1 step)": ("jc.fit(jc.load_hstop_csv(DATA), free=('a', 'b'), max_steps=1).params.a"),
 }
 
 WORKER = textwrap.dedent(
