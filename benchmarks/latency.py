@@ -9,8 +9,9 @@ jaxchute, the time from the call to its answer (tracing, lowering, compilation o
 loading, and the computation itself), the number of XLA compilations (JAX's monitoring
 events: compilation requests `/jax/core/compile/backend_compile_duration` less persistent
 cache hits `/jax/compilation_cache/cache_hits`) and the time they took. A third process with
-the store of traced programs switched off (`JAXCHUTE_NO_PROGRAMS=1`, the persistent cache
-still on and warm) shows what tracing and lowering cost. The program size is that of the
+the store of traced programs switched off (`JAXCHUTE_NO_PROGRAMS=1`) traces the entry point
+as a user's own `jit` would; the program it lowers is not the stored one, so it also
+compiles: that column is the cold time without the store. The program size is that of the
 serialised StableHLO the cold process stored (`cache/programs/*.jaxexport`).
 
 Writes `latency.json` and `latency.md` (a table) to `--out`.
@@ -103,14 +104,14 @@ def main(argv=None):
         sys.stderr.write(
             f"{name:16s} cold {cold['answer_s']:6.2f} s ({cold['n_compiles']} compiles)  "
             f"warm {warm['answer_s']:5.2f} s ({warm['n_compiles']} compiles)  "
-            f"warm, traced {untraced['answer_s']:5.2f} s  import {warm['import_s']:.2f} s\n"
+            f"no store {untraced['answer_s']:5.2f} s  import {warm['import_s']:.2f} s\n"
         )
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "latency.json").write_text(json.dumps(rows, indent=1))
     lines = [
         "| entry point | cold: first answer (compiles) | warm: first answer (compiles) "
-        "| warm, traced again | import | program |",
+        "| cold, without the program store | import | program |",
         "|---|---|---|---|---|---|",
     ]
     for name, r in rows.items():

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _programs as programs
 from ._config import as_float64
 from ._folds import implicit_fold
 from ._inputs import check_theta, prepare_params
@@ -34,7 +35,6 @@ class Sensitivity(eqx.Module):
     result: RESULTS
 
 
-@eqx.filter_jit
 def _derivatives(u, theta, params, options):
     def one(u, th):
         def H_of(th, p):
@@ -44,6 +44,9 @@ def _derivatives(u, theta, params, options):
 
     d_theta, d_params = jax.vmap(one)(u, theta)
     return d_theta, d_params
+
+
+_derivatives_jit = eqx.filter_jit(_derivatives)
 
 
 def sensitivity(theta_deg, params: Params = Params(), *, options: Options = Options()):
@@ -64,7 +67,10 @@ def sensitivity(theta_deg, params: Params = Params(), *, options: Options = Opti
     H = np.where(ok, np.asarray(curve.H_stop), 1.0)
     tH = np.where(ok, np.asarray(curve.tH), 1.0)
     u = jnp.stack([jnp.log(tH), jnp.log(H)], axis=-1)
-    d_theta, d_params = _derivatives(u, jnp.deg2rad(theta_deg), params, options)
+    args = (jnp.asarray(u), jnp.deg2rad(theta_deg), params)
+    d_theta, d_params = programs.run(
+        "sensitivity", _derivatives, _derivatives_jit, args, (options,)
+    )
     nan = np.full(theta_deg.shape, np.nan)
     derivative = {"theta_deg": np.where(ok, np.deg2rad(1.0) * np.asarray(d_theta), nan)}
     elasticity = {}
