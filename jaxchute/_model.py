@@ -18,7 +18,8 @@ $$w' = \frac{q}{2(p+t)},\qquad q' = -\frac{a\sigma^2}{g\sqrt t} + b\,p\,w .$$
 
 In these variables the vector field is regular at $w = 0$: $1/(g\sqrt t)$ behaves like
 $w^{2\beta-1}$, so a trajectory that reaches $t = 0$ inside the layer does so at a finite depth
-with a finite flux, which the shooting code detects with an event.
+with a finite flux, which the shooting code detects with an event (the integration stops at
+the end of that step).
 """
 
 import jax.numpy as jnp

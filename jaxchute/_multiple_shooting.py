@@ -14,8 +14,9 @@ $n_k = (p_k, \ell_k, \hat q_k)$ with $\ell_k = \log\sqrt{t_k}$ and $\hat q_k = q
 $\sqrt{t_k}$, so every segment integrates O(1) numbers. Residuals: continuity of
 $(p, \sqrt t, q)$ at the interior nodes (relative) and $q = 0$ at the bottom.
 
-The Newton Jacobian is structured: each segment's 3x3 Jacobian comes from forward-mode
-autodiff through its integration (three tangents, not 3M), and the block-bidiagonal matrix is
+The Newton Jacobian is structured: each segment's 3x3 Jacobian comes from the kernel's
+variational equations along its node state (three tangents, not 3M), and the block-bidiagonal
+matrix is
 assembled by differentiating the algebraic continuity conditions through the segments'
 linearisations; `lineax` solves the linear systems. Steps are damped so that $\log t$ moves by
 at most 1 and every pressure stays positive.
@@ -25,7 +26,8 @@ continued in H by geometric steps (ratio `Options.ms_growth`). Between steps the
 are rescaled with the bulk similarity of thick layers: deep in the layer the local balance
 fixes alpha = t/(p + t), so p - p0 and t grow in proportion to H at fixed zeta while
 $\hat q$ does not change. Derivatives of the solution come from the implicit function theorem
-on the multiple-shooting system (`implicit_nodes`), never from the Newton iterations.
+on the multiple-shooting system (`implicit_nodes`, through `_implicit`), never from the
+Newton iterations.
 """
 
 import functools as ft

@@ -13,8 +13,11 @@ class Options(eqx.Module):
     - `rtol`, `atol`: tolerances of the adaptive step-size controller. The temperature
       variables are scaled by their top value, so `atol` is relative to it.
     - `max_steps`: bound on integrator steps; exhaustion is reported as
-      `RESULTS.integration_failed`, never a hang.
-    - `n_scan`: number of log-spaced trial top temperatures in the root scan.
+      `RESULTS.integration_failed`, never a hang. (It also sizes the dense-output buffer
+      of the stability computation's profile: max_steps x 16 float64.)
+    - `n_scan`: number of log-spaced trial top temperatures in the root scan, rounded up to
+      a multiple of `refine_intervals * refine_points` (the scan evaluates batches of that
+      size: 144 points by default).
     - `tH_min`, `tH_max`: range of the scan of the top temperature t(H).
     - `refine_levels`, `refine_intervals`, `refine_points`: adaptive refinement of the scan
       (levels x intervals x points extra evaluations) where narrow pairs of roots hide.
