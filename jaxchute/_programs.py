@@ -129,4 +129,9 @@ def _stored(name: str, fn, args: tuple, static: tuple):
             return None
         _loaded[key] = (jax.jit(exported.call), out_tree)
     program, out_tree = _loaded[key]
-    return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
+    try:
+        return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
+    except Exception:  # noqa: BLE001 - a stored program that cannot run here: trace instead
+        _failed.add(key)
+        _loaded.pop(key, None)
+        return None
