@@ -407,6 +407,10 @@ def _ms_profiles(u, H, theta, params, options, n_points, velocity):
 
 
 def _solve(H, theta_deg, params, options, max_roots, n_points, velocity, thick_path=True):
+    valid = inputs_valid(H, theta_deg, params)
+    # an invalid lane integrates harmless inputs (its loops would otherwise run to their
+    # limits and hold a vmapped batch back); its profiles are NaN below
+    H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
     states, us, thick = _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)
     theta = jnp.deg2rad(theta_deg)
     flowing = jnp.any(states.stable)
@@ -424,6 +428,7 @@ def _solve(H, theta_deg, params, options, max_roots, n_points, velocity, thick_p
     x, flow = jax.lax.cond(thick & flowing, multiple, single) if thick_path else single()
     jam = _jammed_profiles(H, theta, params, n_points, velocity)
     prof = jax.tree_util.tree_map(lambda a, b: jnp.where(flowing, a, b), flow, jam)
+    prof = jax.tree_util.tree_map(lambda a: jnp.where(valid, a, jnp.nan), prof)
     return Solution(
         flowing=flowing,
         tH=jnp.where(flowing, jnp.exp(x), jnp.nan),

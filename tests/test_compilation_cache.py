@@ -74,3 +74,24 @@ def test_second_process_compiles_nothing():
     assert first["probe"] >= 1, first
     assert set(second) == set(first)
     assert all(n == 0 for n in second.values()), second
+
+
+def test_stored_program_equals_traced_and_is_keyed_by_options(paper):
+    """A stored program gives the traced program's answer, and other static options get
+    another stored program (never the first one's answer)."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxchute as jc
+    from jaxchute import _programs, _states
+
+    args = (jnp.asarray(1.68), jnp.asarray(40.0), jnp.asarray(22.5), paper)
+    loose = jc.Options(rtol=1e-6, atol=1e-8)
+    stored = jc.profiles(*args, n_points=11)
+    stored_loose = jc.profiles(*args, n_points=11, options=loose)
+    traced = _states._profiles_jit(*args, jc.Options(), 11, True)
+    keys = [k for k in _programs._loaded]
+    assert len(keys) >= 2  # the store was used, once per configuration
+    np.testing.assert_array_equal(np.asarray(stored.t), np.asarray(traced.t))
+    assert not np.array_equal(np.asarray(stored.t), np.asarray(stored_loose.t))
+    np.testing.assert_allclose(np.asarray(stored_loose.t), np.asarray(stored.t), rtol=1e-4)
