@@ -18,10 +18,6 @@ from ._options import Options
 from ._shooting import trajectory
 
 
-def cell_centres(H, n):
-    return (jnp.arange(n) + 0.5) * (H / n)
-
-
 def cell_zetas(n):
     """zeta = 1 - z/H of the cell centres, ascending (from the top down): numpy constants."""
     return 1.0 - (np.arange(n)[::-1] + 0.5) / n
