@@ -23,8 +23,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from . import _programs as programs
 from ._data import HstopData, load_hstop_csv
-from ._folds import _solve_fold, fold_system, implicit_fold
+from ._folds import fold_curve, fold_system, implicit_fold
 from ._inputs import prepare_params
 from ._options import Options
 from ._params import Params
@@ -189,8 +190,7 @@ def _dphys_dz(z, names):
     return jnp.stack([jax.grad(_TRANSFORMS[n][1])(z[i]) for i, n in enumerate(names)])
 
 
-@eqx.filter_jit
-def _step(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer, options, mode):
+def _step_of(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer, options, mode):
     """One optimiser step: residuals r and their Jacobian dr/dz by forward mode through the
     implicit function theorem (a few tangents, no reverse pass), the gradient of the loss
     mean(r**2) as 2 J^T r/n, and the optax update. Returns the new z and state, the folds
@@ -216,11 +216,37 @@ def _step(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer
     return z_new, opt_state, u, loss, optax.tree.norm(grad), all_ok, r, J
 
 
-@eqx.filter_jit
+_step_jit = eqx.filter_jit(_step_of)
+
+
+def _step(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer, options, mode):
+    """`_step_of`, through a stored program where the optimiser has a stable name (as
+    `levenberg_marquardt`'s; an optax transformation is traced in every process)."""
+    arrays = (z, opt_state, us, fixed, target, scale, weight, base)
+    static = (names, optimizer, options, mode)
+    return programs.run("fit_step", _step_of, _step_jit, arrays, static)
+
+
+def _full_of(fixed, params, options, mode):
+    u, ok, _, _ = fold_curve(fixed, params, options, mode)
+    return u, ok
+
+
+_full_jit = eqx.filter_jit(_full_of)
+
+
 def _full(fixed, params, options, mode):
-    """Bracketed fold solves (the stable branch's birth), one per point."""
-    u, ok, _, _ = jax.vmap(lambda f: _solve_fold(f, params, options, mode))(fixed)
-    return jax.lax.stop_gradient(u), ok
+    """The stable branch's fold at every point, by continuation from the steep end with
+    the bracketing search as the fallback (`fold_curve`)."""
+    return programs.run("fit_folds", _full_of, _full_jit, (fixed, params), (options, mode))
+
+
+class _Named(optax.GradientTransformationExtraArgs):
+    """An optax transformation whose repr names its configuration, not the addresses of
+    its functions: the key of its stored fit-step program (see `_programs`)."""
+
+    def __repr__(self):
+        return self.name
 
 
 class _LMState(NamedTuple):
@@ -269,7 +295,9 @@ def levenberg_marquardt(
         lam = jnp.where(accepted, jnp.maximum(lam * decrease, 1e-12), lam)
         return jnp.where(accepted, d, 0.0), _LMState(lam, k)
 
-    return optax.GradientTransformationExtraArgs(init, update)
+    named = _Named(init, update)
+    named.name = f"levenberg_marquardt({damping0!r}, {increase!r}, {decrease!r}, {max_trials!r})"
+    return named
 
 
 # Levenberg-Marquardt: the residuals' Jacobian comes with every step for free (the step

@@ -219,3 +219,57 @@ def _solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
         found, RESULTS.where(ok, RESULTS.successful, RESULTS.not_converged), RESULTS.beyond_range
     )
     return u, ok, found, result
+
+
+def fold_curve(fixed, params, options, mode):
+    """The stable branch's fold at many values of the fixed variable (angles in radians
+    with mode "H", thicknesses with mode "theta"), by continuation (`lax.scan`) from the
+    steep end (the steepest angle, or the thinnest layer), where the fold is easy to find.
+
+    Each point's Newton starts from the previous point's fold; a step whose Newton fails or
+    jumps branch (tH or H by more than a factor e, theta by more than 5 degrees) falls back
+    to the full bracketing search, which also starts the chain. Angles at or below
+    theta_inf (mode "H") have no fold and are skipped (`found` False). Returns
+    (u, ok, found, result) per point, in the input order, without derivatives (apply
+    `implicit_fold`).
+    """
+    order = jnp.argsort(-fixed if mode == "H" else fixed)
+    sorted_fixed = fixed[order]
+    jump = jnp.array([1.0, 1.0 if mode == "H" else jnp.deg2rad(5.0)])
+    lim = theta_inf_rad(jax.lax.stop_gradient(params))
+
+    def full(f):
+        u, ok, found, result = _solve_fold(f, params, options, mode)
+        return jax.lax.stop_gradient(u), ok, found, result
+
+    def skipped(f):
+        return jnp.zeros(2), jnp.asarray(False), jnp.asarray(False), RESULTS.jammed
+
+    def step(carry, f):
+        u_prev, ok_prev = carry
+
+        def continued():
+            u, conv, J = _fold_newton(u_prev, f, params, options, mode)
+            near = jnp.all(jnp.abs(u - u_prev) < jump)
+            birth = (J[1, 0] < 0) & (J[0, 1] > 0)
+            return u, conv & near & birth
+
+        u_c, ok_c = jax.lax.cond(ok_prev, continued, lambda: (u_prev, jnp.asarray(False)))
+        jammed = (f <= lim) if mode == "H" else jnp.asarray(False)
+        branch = jnp.where(ok_c, 0, jnp.where(jammed, 1, 2))
+        out = jax.lax.switch(
+            branch,
+            [
+                lambda f: (u_c, jnp.asarray(True), jnp.asarray(True), RESULTS.successful),
+                skipped,
+                full,
+            ],
+            f,
+        )
+        u = jax.lax.stop_gradient(out[0])
+        return (u, out[1]), (u,) + tuple(out[1:])
+
+    init = (jnp.zeros(2), jnp.asarray(False))
+    _, (us, oks, founds, results) = jax.lax.scan(step, init, sorted_fixed)
+    inverse = jnp.argsort(order)
+    return jax.tree_util.tree_map(lambda a: a[inverse], (us, oks, founds, results))

@@ -223,19 +223,21 @@ def rescale(u, H_old, H_new, theta, params, options: Options):
     return jnp.concatenate([u[:1], jnp.stack([p, ell, n[:, 2]], axis=1).ravel()])
 
 
-def continuation(step, rescale_fn, w0, start, end, options: Options):
+def continuation(step, rescale_fn, w0, start, end, options: Options, first_growth=None):
     """Continue a solution w0 at (H, theta) = `start` to `end` along the path
     H = H_a (H_b/H_a)**lam, theta = theta_a + (theta_b - theta_a) lam, lam from 0 to 1, with
-    adaptive steps: the first is a thickness ratio `Options.ms_first_growth` (a quarter of
-    the path when H does not change); each converged step grows by 1.5 (at most a ratio
-    `Options.ms_growth`), each failed one is halved and retried from the last converged
-    state. `step(w_guess, H, theta)` returns (w, converged); `rescale_fn(w, H_old, H_new)`
-    maps a solution to a guess. Returns (w, converged)."""
+    adaptive steps: the first is a thickness ratio `first_growth` (default
+    `Options.ms_first_growth`; a quarter of the path when H does not change); each converged
+    step grows by 1.5 (at most a ratio `Options.ms_growth`), each failed one is halved and
+    retried from the last converged state. `step(w_guess, H, theta)` returns
+    (w, converged); `rescale_fn(w, H_old, H_new)` maps a solution to a guess. Returns
+    (w, converged)."""
+    first_growth = options.ms_first_growth if first_growth is None else first_growth
     (H_a, th_a), (H_b, th_b) = start, end
     log_ratio = jnp.log(H_b / H_a)
     moves_H = jnp.abs(log_ratio) > 1e-12
     safe = jnp.where(moves_H, jnp.abs(log_ratio), 1.0)
-    d_first = jnp.where(moves_H, jnp.minimum(jnp.log(options.ms_first_growth) / safe, 1.0), 0.25)
+    d_first = jnp.where(moves_H, jnp.minimum(jnp.log(first_growth) / safe, 1.0), 0.25)
     d_max = jnp.where(moves_H, jnp.minimum(jnp.log(options.ms_growth) / safe, 1.0), 1.0)
 
     def point(lam):

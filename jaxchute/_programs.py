@@ -101,6 +101,8 @@ def _stored(name: str, fn, args: tuple, static: tuple):
     directory = _state["dir"]
     if directory is None or not _concrete(leaves) or len(jax.devices()) > 1:
         return None
+    if " at 0x" in repr(static):  # an object named by its address: no stable key
+        return None
     key = _key(name, static, treedef, leaves)
     if key in _failed:
         return None

@@ -19,8 +19,10 @@ extended system.
 
 import functools as ft
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import _multiple_shooting as ms
 from ._kernel import integrate
@@ -59,20 +61,16 @@ def _expansion(w, H, params, options):
     # d(segment inputs)/d(node p, log sqrt t, q/sqrt t, theta)
     D = jnp.eye(ms.N_SEGMENT_INPUTS)[jnp.array([0, 1, 2, 4])]
     problem = ms.SegmentProblem(params.momentum)
+    # (i, j) -> index of d^2/(d a_i d a_j) in the kernel's list of pairs i <= j
+    i, j = np.triu_indices(4)
+    pair = np.zeros((4, 4), dtype=int)
+    pair[i, j] = pair[j, i] = np.arange(i.size)
 
     def seg(z0, z1, a):
         pi = ms._segment_inputs(a[:3], H, a[3], params)
-
-        def row(i):
-            # the kernel's mixed second derivatives d^2/(d a_i d a_j), every j
-            U = jnp.concatenate([D[i][None], D])
-            return integrate(problem, pi, U, z0, z1, options, order=2)
-
-        jets = jax.vmap(row)(jnp.arange(4))
-        E = jets.y[0]
-        J = jets.first[0, 1:].T  # (3, 4)
-        Hs = jnp.transpose(jets.second[:, 1:], (2, 0, 1))  # (3, 4, 4): [out, i, j]
-        return E, J, Hs, jets.reached[0]
+        jet = integrate(problem, pi, D, z0, z1, options, order="hessian")
+        Hs = jnp.transpose(jet.second[pair], (2, 0, 1))  # (3, 4, 4): [out, i, j]
+        return jet.y, jet.first.T, Hs, jet.reached
 
     E, J, Hs, ok = jax.vmap(seg)(z[:-1], z[1:], at)
     return {"at": at, "E": E, "J": J, "H": Hs}, jnp.all(ok)
@@ -86,12 +84,24 @@ def _exact_extended(w, H, params, options):
     return jnp.concatenate([r, Jv, v[:1] - 1.0])
 
 
-def _newton(w0, H, params, options, tol=1e-10):
+class _ExtendedNewtonState(eqx.Module):
+    k: jax.Array
+    w: jax.Array
+    done: jax.Array  # converged
+    stop: jax.Array  # converged, or an iterate that cannot be integrated
+
+
+def _newton(w0, H, params, options, tol=1e-8):
+    """Newton on the extended system from w0, each step scaled so that no node's pressure
+    changes by more than half, log tH and log sqrt t by more than 1, theta by more than
+    0.02 rad. Converged when the residual and the step in (x, theta) are below `tol`: the
+    step then taken is a full Newton step at an exact Jacobian, whose error is of the order
+    of the square of the last step."""
     m = ms.n_unknowns(options)
     M = options.n_segments
 
-    def body(state):
-        k, w, _, _ = state
+    def body(state: _ExtendedNewtonState):
+        w = state.w
         quad, ok = _expansion(w, H, params, options)
         G = _extended(w, H, params, options, quad)
         JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w)
@@ -115,17 +125,17 @@ def _newton(w0, H, params, options, tol=1e-10):
             ok
             & finite
             & (jnp.max(jnp.abs(G[:m])) < tol)
-            & (jnp.max(jnp.abs(step[jnp.array([0, 2 * m])])) < 1e-10)
+            & (jnp.max(jnp.abs(step[jnp.array([0, 2 * m])])) < tol)
         )
         stop = done | ~ok | ~finite
-        return k + 1, w - scale * step, done, stop
+        return _ExtendedNewtonState(state.k + 1, w - scale * step, done, stop)
 
-    def cond(state):
-        return (state[0] < options.ms_iters) & ~state[3]
+    def cond(state: _ExtendedNewtonState):
+        return (state.k < options.ms_iters) & ~state.stop
 
-    init = (0, w0, jnp.asarray(False), ~jnp.all(jnp.isfinite(w0)))
-    _, w, done, _ = jax.lax.while_loop(cond, body, init)
-    return w, done
+    init = _ExtendedNewtonState(0, w0, jnp.asarray(False), ~jnp.all(jnp.isfinite(w0)))
+    out = jax.lax.while_loop(cond, body, init)
+    return out.w, out.done
 
 
 def fold_start(x, theta, H, params, options: Options):
@@ -148,8 +158,9 @@ def _rescale(w, H_old, H_new, params, options):
     return jnp.concatenate([u, w[m:]])
 
 
-def continue_fold(w_a, H_a, H, params, options: Options):
-    """Continue the fold from thickness H_a to H >= H_a. Returns (w, converged)."""
+def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None):
+    """Continue the fold from thickness H_a to H >= H_a (first step: a thickness ratio
+    `first_growth`, see `_multiple_shooting.continuation`). Returns (w, converged)."""
     m = ms.n_unknowns(options)
 
     def step(w_guess, H_, _):
@@ -165,6 +176,7 @@ def continue_fold(w_a, H_a, H, params, options: Options):
         (H_a, zero),
         (jnp.maximum(H, H_a), zero),
         options,
+        first_growth,
     )
 
 

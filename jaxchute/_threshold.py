@@ -9,7 +9,7 @@ from jaxtyping import Array, Float
 from . import _programs as programs
 from ._bulk import theta_inf_rad
 from ._config import as_float64
-from ._folds import _fold_newton, _solve_fold, implicit_fold
+from ._folds import _solve_fold, fold_curve, implicit_fold
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params, safe_inputs
 from ._multiple_shooting import n_unknowns
 from ._options import Options
@@ -164,45 +164,17 @@ def theta_inf(params: Params = Params()):
 
 
 def _hstop_curve(theta_deg, params, options):
-    """Continuation in theta (lax.scan) from the steepest angle down."""
+    """Continuation in theta from the steepest angle down (`fold_curve`)."""
     theta = jnp.deg2rad(theta_deg)
-    order = jnp.argsort(-theta)
-    th_sorted = theta[order]
     valid = params_valid(params) & jnp.all(jnp.isfinite(theta))
+    us, oks, founds, results = fold_curve(theta, params, options, "H")
+    us = jax.vmap(lambda u, th: implicit_fold(u, th, params, options, "H"))(us, theta)
     lim = theta_inf_rad(params)
-
-    def full(th):
-        u, ok, found, result = _solve_fold(th, params, options, "H")
-        return jax.lax.stop_gradient(u), ok, found, result
-
-    def step(carry, th):
-        u_prev, ok_prev = carry
-
-        def continued():
-            u, conv, _ = _fold_newton(u_prev, th, params, options, "H")
-            # stay on the branch: a jump in tH or H means another fold was found
-            near = (jnp.abs(u[0] - u_prev[0]) < 1.0) & (jnp.abs(u[1] - u_prev[1]) < 1.0)
-            return u, conv & near
-
-        u_c, ok_c = jax.lax.cond(ok_prev, continued, lambda: (u_prev, jnp.asarray(False)))
-        u, ok, found, result = jax.lax.cond(
-            ok_c,
-            lambda: (u_c, jnp.asarray(True), jnp.asarray(True), RESULTS.successful),
-            lambda: full(th),
-        )
-        u = jax.lax.stop_gradient(u)
-        return (u, ok), (u, ok, found, result)
-
-    u0 = jnp.array([0.0, 0.0])
-    _, (us, oks, founds, results) = jax.lax.scan(step, (u0, jnp.asarray(False)), th_sorted)
-    us = jax.vmap(lambda u, th: implicit_fold(u, th, params, options, "H"))(us, th_sorted)
-    out = jax.vmap(
+    return jax.vmap(
         lambda u, ok, found, result, th: _finish(
             u, ok, found, result, jnp.exp(u[1]), th, th <= lim, valid
         )
-    )(us, oks, founds, results, th_sorted)
-    inverse = jnp.argsort(order)
-    return jax.tree_util.tree_map(lambda a: a[inverse], out)
+    )(us, oks, founds, results, theta)
 
 
 _hstop_curve_jit = eqx.filter_jit(_hstop_curve)
@@ -253,6 +225,34 @@ class ThickLayerLimit(eqx.Module):
     result: RESULTS
 
 
+def _theta_c(H, params, options):
+    """theta_stop (degrees) at each of the ascending thicknesses H > H_switch, and whether
+    it converged: the single-shooting fold at H_switch continued by multiple shooting
+    through every H in turn (one chain, each thickness starting from the previous one)."""
+    valid = params_valid(params)
+    H_a = jnp.asarray(options.H_switch, dtype=H.dtype)
+    _, _, params = safe_inputs(valid, H_a, jnp.asarray(45.0), params)
+    u, ok, _, _ = _solve_fold(H_a, params, options, "theta")
+    u = jax.lax.stop_gradient(u)
+    w_a = fold_start(u[0], u[1], H_a, params, options)
+
+    def step(carry, H_next):
+        w, H_prev, ok_prev = carry
+        # from a thick layer's fold the bulk rescaling predicts well: start with long steps
+        growth = jnp.where(H_prev > H_a, options.ms_growth, options.ms_first_growth)
+        w_new, ok_new = continue_fold(w, H_prev, H_next, params, options, growth)
+        ok_new = ok_prev & ok_new
+        return (jax.lax.stop_gradient(w_new), H_next, ok_new), (w_new, ok_new)
+
+    _, (ws, oks) = jax.lax.scan(step, (w_a, H_a, ok & valid), H)
+    ws = jax.vmap(lambda w, h: implicit_extended(w, h, params, options))(ws, H)
+    theta = ws[:, 2 * n_unknowns(options)]
+    return jnp.where(oks, jnp.rad2deg(theta), jnp.nan), oks
+
+
+_theta_c_jit = eqx.filter_jit(_theta_c)
+
+
 # thicknesses at which theta_stop is solved for theta_c by default
 THETA_C_H = (250.0, 500.0, 1000.0)
 
@@ -268,7 +268,8 @@ def theta_c(
     Computed, not assumed equal to `theta_inf`: `theta_stop` at each of the ascending
     thicknesses `H` (default 250, 500, 1000 grain diameters, all > H_switch), i.e. the fold
     of the stable branch found by single shooting at `Options.H_switch` and continued by
-    multiple shooting.
+    multiple shooting through the thicknesses in turn (one chain, each thickness starting
+    from the previous one's fold).
     `theta_c_deg` is theta_stop at max(H) and `error_deg` the change from the previous
     thickness. For the paper's parameters theta_stop(H) converges exponentially in H (the
     marginal state's deep part becomes bulk-like), so `error_deg` bounds the error; a large
@@ -285,10 +286,7 @@ def theta_c(
             f"Options.H_switch = {options.H_switch}"
         )
     check_H(H)
-    # one compiled theta_stop (its multiple-shooting path) serves every thickness
-    outs = [theta_stop(h, params, options=options, full_output=True, throw=False) for h in H]
-    th = jnp.stack([o.theta_stop_deg for o in outs])
-    good = jnp.stack([o.result._value == RESULTS.successful._value for o in outs])
+    th, good = programs.run("theta_c", _theta_c, _theta_c_jit, (H, params), (options,))
     ok = jnp.all(good)
     valid = params_valid(params)
     nan = jnp.nan

@@ -37,6 +37,12 @@ def fig2_solutions():
     return {th: jc.solve(40.0, th, PAPER) for th in angles}
 
 
+def pytest_collection_modifyitems(items):
+    """Run the fresh-process compilation test last: by then the other tests have filled
+    the shared cache with most programs it calls, and its first process loads them."""
+    items.sort(key=lambda item: item.fspath.basename == "test_compilation_cache.py")
+
+
 def pytest_sessionfinish(session):
     if _OWNER and not hasattr(session.config, "workerinput"):  # after every worker
         shutil.rmtree(CACHE, ignore_errors=True)
