@@ -190,7 +190,9 @@ def _dphys_dz(z, names):
     return jnp.stack([jax.grad(_TRANSFORMS[n][1])(z[i]) for i, n in enumerate(names)])
 
 
-def _step_of(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer, options, mode):
+def _step_of(
+    z, opt_state, us, fixed, target, scale, weight, base, names, optimizer, options, mode
+):
     """One optimiser step: residuals r and their Jacobian dr/dz by forward mode through the
     implicit function theorem (a few tangents, no reverse pass), the gradient of the loss
     mean(r**2) as 2 J^T r/n, and the optax update. Returns the new z and state, the folds
