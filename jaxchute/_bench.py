@@ -356,7 +356,7 @@ def _worker_batch(spec):
     jax, jc = _worker_setup(spec.get("cache_dir"))
     import jax.numpy as jnp
 
-    from ._scan import _chunk, _classify
+    from ._scan import classify, classify_chunk
 
     P, opts = jc.Params(), jc.Options()
     mode = spec["mode"]
@@ -365,11 +365,11 @@ def _worker_batch(spec):
         H, th = _batch_points(n, seed=1)
         H, th = jnp.asarray(H), jnp.asarray(th)
         if mode == "vmap":
-            f = lambda: _chunk(H, th, P, opts, 8, False, n)  # noqa: E731
+            f = lambda: classify_chunk(H, th, P, opts, 8, False, n)  # noqa: E731
         elif mode == "lax.map":
             g = jax.jit(
                 lambda H, th: jax.lax.map(
-                    lambda a: _classify(a[0], a[1], P, opts, 8, False), (H, th)
+                    lambda a: classify(a[0], a[1], P, opts, 8, False), (H, th)
                 )
             )
             f = lambda: g(H, th)  # noqa: E731

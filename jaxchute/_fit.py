@@ -8,8 +8,10 @@ finite where $H_{stop}$ diverges; optionally in thickness, $r_i = (\log H_{stop}
 Each point's fold is tracked by continuation in the parameters: one optimiser step runs a
 few Newton iterations of the 2x2 fold system from the previous step's solution (no
 bracketing scan), differentiates through the implicit function theorem, and applies the optax
-update, all in one jitted call. The bracketing solve (which finds the *stable* branch's fold)
-starts the fit, repairs a point whose continuation fails, and checks the final answer.
+update, all in one jitted call. The full solve of every point's fold (`fold_curve`: the
+bracketing search, which finds the *stable* branch's fold, at the steep end of the data,
+then continuation from point to point with the bracketing search as the fallback) starts
+the fit, repairs a point whose tracking fails, and checks the final answer.
 """
 
 import dataclasses

@@ -199,7 +199,7 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
     return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, found=found)
 
 
-def _solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
+def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
     if u0 is None:
         br = _bracket(fixed, params, options, mode)
         u0, y_lo, y_hi, found = br.u0, br.y_lo, br.y_hi, br.found
@@ -239,7 +239,7 @@ def fold_curve(fixed, params, options, mode):
     lim = theta_inf_rad(jax.lax.stop_gradient(params))
 
     def full(f):
-        u, ok, found, result = _solve_fold(f, params, options, mode)
+        u, ok, found, result = solve_fold(f, params, options, mode)
         return jax.lax.stop_gradient(u), ok, found, result
 
     def skipped(f):

@@ -9,7 +9,7 @@ from ._config import as_float64, check_float64, is_concrete
 from ._params import Params, params_valid
 
 
-def _check_scalar_range(name, value, ok, allowed):
+def check_range(name, value, ok, allowed):
     if is_concrete(value):
         v = np.asarray(value, dtype=float)
         bad = ~(np.isfinite(v) & ok(v))
@@ -20,13 +20,11 @@ def _check_scalar_range(name, value, ok, allowed):
 
 
 def check_H(H):
-    _check_scalar_range("H", H, lambda v: v > 0, "H > 0 (grain diameters), finite")
+    check_range("H", H, lambda v: v > 0, "H > 0 (grain diameters), finite")
 
 
 def check_theta(theta_deg):
-    _check_scalar_range(
-        "theta_deg", theta_deg, lambda v: (v > 0) & (v < 90), "0 < theta_deg < 90, finite"
-    )
+    check_range("theta_deg", theta_deg, lambda v: (v > 0) & (v < 90), "0 < theta_deg < 90, finite")
 
 
 def check_params(params):

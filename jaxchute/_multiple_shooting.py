@@ -43,7 +43,7 @@ from ._implicit import implicit_solution
 from ._kernel import integrate
 from ._model import top_pressure
 from ._options import Options
-from ._shooting import PARAMETER_INPUTS, _finite, params_of, trajectory
+from ._shooting import PARAMETER_INPUTS, params_of, trajectory, zero_if_nonfinite
 
 N_SEGMENT_INPUTS = 5 + len(PARAMETER_INPUTS)  # (p, log sqrt t, q/sqrt t), H, theta, params
 
@@ -62,7 +62,7 @@ class SegmentProblem(eqx.Module):
         return jnp.stack(y0), (H, theta, params, jnp.exp(ell))
 
 
-def _segment_inputs(n, H, theta, params):
+def segment_inputs(n, H, theta, params):
     leaves = [n[0], n[1], n[2], H, theta] + [getattr(params, k) for k in PARAMETER_INPUTS]
     return jnp.stack([jnp.asarray(v, dtype=float) for v in leaves])
 
@@ -86,7 +86,7 @@ def _segment_map_jvp(momentum, options, primals, tangents):
     dpi = tangents[2]
     U = jnp.eye(N_SEGMENT_INPUTS)
     jet = integrate(SegmentProblem(momentum), pi, U, zeta0, zeta1, options, order=1)
-    dy = _finite(jet.first).T @ dpi
+    dy = zero_if_nonfinite(jet.first).T @ dpi
     return (jet.y, _segment_ok(jet.result)), (dy, jnp.zeros(()))
 
 
@@ -108,7 +108,7 @@ def nodes(u, theta, params, n_segments):
 def _segment_end(zeta0, zeta1, n, H, theta, params, options):
     """End state (p, w/w_node, q/w_node) of the segment started at node state n, and
     whether it integrated to its end. Differentiable in every argument."""
-    pi = _segment_inputs(n, H, theta, params)
+    pi = segment_inputs(n, H, theta, params)
     zeta0, zeta1 = jnp.asarray(zeta0, dtype=float), jnp.asarray(zeta1, dtype=float)
     end, ok = _segment_map(zeta0, zeta1, pi, params.momentum, options)
     return end, ok > 0.5
@@ -121,7 +121,7 @@ def _ends(N, H, theta, params, options):
     )
 
 
-def _assemble(N, E):
+def assemble(N, E):
     """Continuity of (p, sqrt t, q) at the interior nodes, and q = 0 at the bottom."""
     ratio = jnp.exp(N[:-1, 1] - N[1:, 1])  # sqrt(t_k / t_{k+1})
     c_p = E[:-1, 0] / N[1:, 0] - 1.0
@@ -133,7 +133,7 @@ def _assemble(N, E):
 def ms_residual(u, H, theta, params, options: Options):
     N = nodes(u, theta, params, options.n_segments)
     E, _ = _ends(N, H, theta, params, options)
-    return _assemble(N, E)
+    return assemble(N, E)
 
 
 def linearise(u, H, theta, params, options: Options):
@@ -145,7 +145,7 @@ def linearise(u, H, theta, params, options: Options):
 
     def seg(z0, z1, n):
         U = jnp.eye(N_SEGMENT_INPUTS)[:3]  # the node state's directions
-        pi = _segment_inputs(n, H, theta, params)
+        pi = segment_inputs(n, H, theta, params)
         jet = integrate(SegmentProblem(params.momentum), pi, U, z0, z1, options, order=1)
         return jet.y, jet.first.T, jet.result == dfx.RESULTS.successful
 
@@ -153,14 +153,14 @@ def linearise(u, H, theta, params, options: Options):
 
     def surrogate(uu):
         NN = nodes(uu, theta, params, M)
-        return _assemble(NN, E + jnp.einsum("kij,kj->ki", JE, NN - N))
+        return assemble(NN, E + jnp.einsum("kij,kj->ki", JE, NN - N))
 
-    r = _assemble(N, E)
+    r = assemble(N, E)
     J = jax.jacfwd(surrogate)(u)
     return r, J, jnp.all(ok)
 
 
-def _solve_linear(J, r):
+def solve_linear(J, r):
     return lx.linear_solve(lx.MatrixLinearOperator(J), r, lx.LU(), throw=False).value
 
 
@@ -171,7 +171,7 @@ def ms_newton(u0, H, theta, params, options: Options, tol=1e-10):
     def body(state):
         k, u, _, _ = state
         r, J, ok = linearise(u, H, theta, params, options)
-        step = _solve_linear(J, r)
+        step = solve_linear(J, r)
         finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(r))
         step = jnp.where(finite, step, 0.0)
         s = step[1:].reshape(M - 1, 3)
@@ -315,7 +315,7 @@ def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False
     def run(z0, z1, n):
         jet = integrate(
             problem,
-            _segment_inputs(n, H, theta, params),
+            segment_inputs(n, H, theta, params),
             None,
             z0,
             z1,

@@ -12,7 +12,7 @@ from ._inputs import prepare
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
-from ._states import _flowing_states, _stable_state, may_be_thick
+from ._states import all_states, may_be_thick, stable_state
 
 
 class PhaseDiagram(eqx.Module):
@@ -28,11 +28,11 @@ class PhaseDiagram(eqx.Module):
     result: RESULTS
 
 
-def _classify(H, theta_deg, params, options, max_roots, thick_path):
+def classify(H, theta_deg, params, options, max_roots, thick_path):
     if not thick_path:  # static: every H <= H_switch, only the stable state is needed
-        flowing, tH, n_roots, result = _stable_state(H, theta_deg, params, options, max_roots)
+        flowing, tH, n_roots, result = stable_state(H, theta_deg, params, options, max_roots)
         return PhaseDiagram(flowing=flowing, tH=tH, n_roots=n_roots, result=result)
-    st = _flowing_states(H, theta_deg, params, options, max_roots, thick_path)
+    st = all_states(H, theta_deg, params, options, max_roots, thick_path)
     flowing = jnp.any(st.stable)
     tH = jnp.max(jnp.where(st.stable, st.tH, -jnp.inf))
     return PhaseDiagram(
@@ -42,13 +42,13 @@ def _classify(H, theta_deg, params, options, max_roots, thick_path):
 
 def _chunk_of(H, theta_deg, params, options, max_roots, thick_path, lanes):
     """One chunk: `lax.map` over groups of `lanes` points, each group vmapped (static)."""
-    f = lambda a: _classify(a[0], a[1], params, options, max_roots, thick_path)  # noqa: E731
+    f = lambda a: classify(a[0], a[1], params, options, max_roots, thick_path)  # noqa: E731
     if lanes >= H.shape[0]:
         return jax.vmap(f)((H, theta_deg))
     return jax.lax.map(f, (H, theta_deg), batch_size=lanes if lanes > 1 else None)
 
 
-_chunk = eqx.filter_jit(_chunk_of)
+classify_chunk = eqx.filter_jit(_chunk_of)
 
 
 def _default_lanes(device, chunk):
@@ -124,7 +124,7 @@ def phase_diagram(
         device = devices[i % len(devices)]
         n_lanes = _default_lanes(device, chunk) if lanes is None else int(lanes)
         static = (options, max_roots, thick_path, max(1, n_lanes))
-        outs.append(programs.run("phase_diagram", _chunk_of, _chunk, (h, th, p), static))
+        outs.append(programs.run("phase_diagram", _chunk_of, classify_chunk, (h, th, p), static))
     host = []
     for i, out in enumerate(outs):
         host.append(jax.device_get(out))

@@ -62,7 +62,7 @@ def _top(params, velocity=False):
     return TopProblem(momentum=params.momentum, velocity=velocity)
 
 
-def _finite(a):
+def zero_if_nonfinite(a):
     """Zero where not finite: a masked lane's derivatives must not poison a batch (reverse
     mode multiplies them by zero cotangents)."""
     return jnp.where(jnp.isfinite(a), a, 0.0)
@@ -118,7 +118,7 @@ def residual_of_inputs(pi, momentum: str, options: Options):
 def _residual_jvp(momentum, options, primals, tangents):
     (pi,), (dpi,) = primals, tangents
     jet = integrate(TopProblem(momentum), pi, jnp.eye(N_INPUTS), 0.0, 1.0, options, order=1)
-    return jet.y[2], _finite(jet.first[:, 2]) @ dpi
+    return jet.y[2], zero_if_nonfinite(jet.first[:, 2]) @ dpi
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
@@ -135,7 +135,9 @@ def _fold_residual_jvp(momentum, options, primals, tangents):
     (pi,), (dpi,) = primals, tangents
     jet = integrate(TopProblem(momentum), pi, jnp.eye(N_INPUTS), 0.0, 1.0, options, order=2)
     value = jnp.stack([jet.y[2], jet.first[X, 2]])
-    tangent = jnp.stack([_finite(jet.first[:, 2]) @ dpi, _finite(jet.second[:, 2]) @ dpi])
+    tangent = jnp.stack(
+        [zero_if_nonfinite(jet.first[:, 2]) @ dpi, zero_if_nonfinite(jet.second[:, 2]) @ dpi]
+    )
     return value, tangent
 
 

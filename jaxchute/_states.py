@@ -10,7 +10,7 @@ from jaxtyping import Array, Bool, Float, Int
 from . import _multiple_shooting as ms
 from . import _programs as programs
 from ._config import as_float64, is_concrete
-from ._inputs import _check_scalar_range, inputs_valid, prepare, safe_inputs
+from ._inputs import check_range, inputs_valid, prepare, safe_inputs
 from ._model import density, shear_stress, top_pressure
 from ._multiple_shooting import implicit_nodes
 from ._options import Options
@@ -160,7 +160,7 @@ def _states_and_nodes(
     return states, us, thick
 
 
-def _stable_state(H, theta_deg, params: Params, options: Options, max_roots: int):
+def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int):
     """Only what a phase-diagram point needs (single shooting, H <= H_switch): whether a
     stable state exists, its tH, the number of steady states and the status.
 
@@ -215,7 +215,7 @@ def _stable_state(H, theta_deg, params: Params, options: Options, max_roots: int
     return flowing, jnp.where(flowing, jnp.exp(x), jnp.nan), jnp.where(valid, n_change, 0), result
 
 
-def _flowing_states(H, theta_deg, params, options, max_roots, thick_path=True):
+def all_states(H, theta_deg, params, options, max_roots, thick_path=True):
     return _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)[0]
 
 
@@ -229,7 +229,7 @@ def may_be_thick(H, options: Options) -> bool:
     return True
 
 
-_flowing_states_jit = eqx.filter_jit(_flowing_states)
+_flowing_states_jit = eqx.filter_jit(all_states)
 
 
 _FAILED = (
@@ -281,7 +281,7 @@ def flowing_states(
     H, theta_deg, params = prepare(H, theta_deg, params)
     static = (options, max_roots, may_be_thick(H, options))
     states = programs.run(
-        "flowing_states", _flowing_states, _flowing_states_jit, (H, theta_deg, params), static
+        "flowing_states", all_states, _flowing_states_jit, (H, theta_deg, params), static
     )
     return eqx.tree_at(
         lambda s: s.result, states, _throw_if_failed(states.result, throw, "flowing_states")
@@ -388,7 +388,7 @@ def profiles(
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
     tH = as_float64(tH)
-    _check_scalar_range("tH", tH, lambda v: v > 0, "tH > 0")
+    check_range("tH", tH, lambda v: v > 0, "tH > 0")
     args, static = (tH, H, theta_deg, params), (options, n_points, velocity)
     return programs.run("profiles", _profiles_of, _profiles_jit, args, static)
 

@@ -43,7 +43,7 @@ def _extended(w, H, params, options, quad):
             + jnp.einsum("kij,kj->ki", quad["J"], d)
             + 0.5 * jnp.einsum("kijl,kj,kl->ki", quad["H"], d, d)
         )
-        return ms._assemble(N, E)
+        return ms.assemble(N, E)
 
     r, Jv = jax.jvp(lambda uu: r_of(uu, theta), (u,), (v,))
     return jnp.concatenate([r, Jv, v[:1] - 1.0])
@@ -67,7 +67,7 @@ def _expansion(w, H, params, options):
     pair[i, j] = pair[j, i] = np.arange(i.size)
 
     def seg(z0, z1, a):
-        pi = ms._segment_inputs(a[:3], H, a[3], params)
+        pi = ms.segment_inputs(a[:3], H, a[3], params)
         jet = integrate(problem, pi, D, z0, z1, options, order="hessian")
         Hs = jnp.transpose(jet.second[pair], (2, 0, 1))  # (3, 4, 4): [out, i, j]
         return jet.y, jet.first.T, Hs, jet.reached
@@ -105,7 +105,7 @@ def _newton(w0, H, params, options, tol=1e-8):
         quad, ok = _expansion(w, H, params, options)
         G = _extended(w, H, params, options, quad)
         JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w)
-        step = ms._solve_linear(JG, G)
+        step = ms.solve_linear(JG, G)
         finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(G))
         step = jnp.where(finite, step, 0.0)
         s = step[1:m].reshape(M - 1, 3)
@@ -146,7 +146,7 @@ def fold_start(x, theta, H, params, options: Options):
     _, J, _ = ms.linearise(u, H, theta, params, options)
     v = jnp.ones(u.shape[0])
     for _ in range(2):  # inverse iteration: J is nearly singular at the fold
-        v = ms._solve_linear(J, v)
+        v = ms.solve_linear(J, v)
         v = v / v[0]
     return jnp.concatenate([u, v, jnp.reshape(theta, (1,))])
 

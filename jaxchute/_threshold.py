@@ -9,7 +9,7 @@ from jaxtyping import Array, Float
 from . import _programs as programs
 from ._bulk import theta_inf_rad
 from ._config import as_float64
-from ._folds import _solve_fold, fold_curve, implicit_fold
+from ._folds import fold_curve, implicit_fold, solve_fold
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params, safe_inputs
 from ._multiple_shooting import n_unknowns
 from ._options import Options
@@ -54,7 +54,7 @@ def _h_stop(theta_deg, params, options):
     _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     below_inf = theta <= theta_inf_rad(params)
-    u, ok, found, result = _solve_fold(theta, params, options, "H")
+    u, ok, found, result = solve_fold(theta, params, options, "H")
     return _finish(u, ok, found, result, jnp.exp(u[1]), theta, below_inf, valid)
 
 
@@ -74,7 +74,7 @@ def _theta_stop(H, params, options, thick_path=True):
     H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
     # single shooting up to Options.H_switch, multiple shooting beyond
     H_a = jnp.minimum(H, options.H_switch)
-    u, ok, found, result = _solve_fold(H_a, params, options, "theta")
+    u, ok, found, result = solve_fold(H_a, params, options, "theta")
     if thick_path:  # static: False when H <= H_switch is known (no MS compiled)
         thick = H > options.H_switch
         u_ms, ok_ms = jax.lax.cond(
@@ -232,7 +232,7 @@ def _theta_c(H, params, options):
     valid = params_valid(params)
     H_a = jnp.asarray(options.H_switch, dtype=H.dtype)
     _, _, params = safe_inputs(valid, H_a, jnp.asarray(45.0), params)
-    u, ok, _, _ = _solve_fold(H_a, params, options, "theta")
+    u, ok, _, _ = solve_fold(H_a, params, options, "theta")
     u = jax.lax.stop_gradient(u)
     w_a = fold_start(u[0], u[1], H_a, params, options)
 

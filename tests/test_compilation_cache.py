@@ -47,7 +47,7 @@ SCRIPT = textwrap.dedent(
     run("h_stop", lambda: jc.h_stop(22.0))
     run("grad h_stop", lambda: jax.grad(jc.h_stop)(22.0))
     run("theta_stop", lambda: jc.theta_stop(20.0))
-    run("hstop_curve", lambda: jc.hstop_curve([22.0, 24.0]))
+    run("hstop_curve", lambda: jc.hstop_curve([30.0, 22.0, 21.0, 19.0]))
     run("phase_diagram", lambda: jc.phase_diagram([20.0, 30.0], [22.0, 23.0]).flowing)
     print(json.dumps(out))
     """

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import jaxchute as jc
-from jaxchute._states import _flowing_states
+from jaxchute._states import all_states
 
 DEFAULT = dict(a=1.3, b=0.111, beta=1.5, alpha0=0.05, z0=0.5)
 
@@ -58,7 +58,7 @@ def _stack(params_list):
 def _batched_states(H, theta, params):
     # every H of the matrix is single-shooting (thick_path=False: under vmap, lax.cond would
     # run the multiple-shooting branch on every lane only to discard it)
-    f = lambda h, th, p: _flowing_states(h, th, p, jc.Options(), 8, thick_path=False)  # noqa: E731
+    f = lambda h, th, p: all_states(h, th, p, jc.Options(), 8, thick_path=False)  # noqa: E731
     return jax.vmap(f)(H, theta, params)
 
 
