@@ -2,6 +2,9 @@
 
     python benchmarks/latency.py [--out benchmarks/results/latency] [--only NAME,...]
 
+With `--only`, the named rows of an existing `latency.json` in `--out` are replaced and
+the others kept.
+
 For each entry point two fresh Python processes run, one after the other, with one new,
 empty compilation cache (`jaxchute.enable_compilation_cache`): the first compiles (cold),
 the second finds everything in the cache (warm). Each process reports the time to import
@@ -108,6 +111,9 @@ def main(argv=None):
         )
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.only and (out / "latency.json").exists():
+        kept = json.loads((out / "latency.json").read_text())
+        rows = {n: rows.get(n, kept.get(n)) for n in ENTRY_POINTS if n in rows or n in kept}
     (out / "latency.json").write_text(json.dumps(rows, indent=1))
     lines = [
         "| entry point | cold: first answer (compiles) | warm: first answer (compiles) "

@@ -200,12 +200,15 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
 
 
 def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
+    # The search and Newton carry no derivatives (under `jax.jvp` they would carry tangents
+    # through every loop); only `implicit_fold` at the answer is differentiated.
+    fixed_, params_ = jax.lax.stop_gradient((fixed, params))
     if u0 is None:
-        br = _bracket(fixed, params, options, mode)
+        br = _bracket(fixed_, params_, options, mode)
         u0, y_lo, y_hi, found = br.u0, br.y_lo, br.y_hi, br.found
     else:
         found = jnp.asarray(True)
-    u, converged, J = _fold_newton(jax.lax.stop_gradient(u0), fixed, params, options, mode)
+    u, converged, J = _fold_newton(jax.lax.stop_gradient(u0), fixed_, params_, options, mode)
     # The bracket's upper end is certain (a stable state was found there); its lower end is
     # not (just above a fold the pair is too narrow for the coarse scan), so allow a margin.
     width = y_hi - y_lo
@@ -233,6 +236,7 @@ def fold_curve(fixed, params, options, mode):
     (u, ok, found, result) per point, in the input order, without derivatives (apply
     `implicit_fold`).
     """
+    fixed, params = jax.lax.stop_gradient((fixed, params))  # derivatives: `implicit_fold`
     order = jnp.argsort(-fixed if mode == "H" else fixed)
     sorted_fixed = fixed[order]
     jump = jnp.array([1.0, 1.0 if mode == "H" else jnp.deg2rad(5.0)])

@@ -21,6 +21,7 @@ import pathlib
 import pickle
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 _PACKAGE = pathlib.Path(__file__).parent
@@ -137,3 +138,71 @@ def _stored(name: str, fn, args: tuple, static: tuple):
         _failed.add(key)
         _loaded.pop(key, None)
         return None
+
+
+def _inexact(x):
+    return jnp.issubdtype(jnp.result_type(x), jnp.inexact)
+
+
+def _with_jacobian(fn):
+    """fn's output and the Jacobian of its inexact output leaves w.r.t. every leaf of its
+    array arguments (forward mode: few inputs, as for a threshold and its parameters)."""
+
+    def jac(args, *static):
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+
+        def g(*xs):
+            out = fn(*jax.tree_util.tree_unflatten(treedef, xs), *static)
+            return [y for y in jax.tree_util.tree_leaves(out) if _inexact(y)], out
+
+        J, value = jax.jacfwd(g, argnums=tuple(range(len(leaves))), has_aux=True)(*leaves)
+        return value, J
+
+    return jac
+
+
+_JACOBIANS: dict = {}
+
+
+def run_differentiable(name: str, fn, jitted, args: tuple, static_of):
+    """`run`, with derivatives that come from a stored program too. `static_of(args)` gives
+    the static configuration; it is called with the concrete values where there are some
+    (inside the derivative rule of an eager `jax.grad`, say), so that a flag decided from
+    the values (a thin layer needs no multiple shooting) holds under differentiation too.
+
+    Under a user's own `jax.grad` or `jax.jvp` (eager, not inside their `jit`) the
+    arguments are tracers and `run` would trace the entry point in every process. Here the
+    output is a `jax.custom_jvp` whose rule, called with the concrete primal values, runs the
+    stored program `name + "-jacobian"` (the output and the Jacobian of its inexact leaves,
+    by forward mode) and contracts it with the tangents. Under `jit` or `vmap` the same
+    functions are traced as usual."""
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    if name not in _JACOBIANS:
+        jac = _with_jacobian(fn)
+        _JACOBIANS[name] = (jac, jax.jit(jac, static_argnums=tuple(range(1, 8))))
+    jac, jac_jit = _JACOBIANS[name]
+
+    @jax.custom_jvp
+    def f(*xs):
+        xs = jax.tree_util.tree_unflatten(treedef, xs)
+        return run(name, fn, jitted, xs, static_of(xs))
+
+    @f.defjvp
+    def f_jvp(primals, tangents):
+        xs = jax.tree_util.tree_unflatten(treedef, primals)
+        value, J = run(name + "-jacobian", jac, jac_jit, (xs,), static_of(xs))
+        out_leaves, out_tree = jax.tree_util.tree_flatten(value)
+        t_out, k = [], 0
+        for y in out_leaves:
+            if not _inexact(y):
+                t_out.append(np.zeros(np.shape(y), dtype=jax.dtypes.float0))
+                continue
+            t = sum(
+                jnp.tensordot(J[k][j], t_j, axes=np.ndim(x_j))
+                for j, (x_j, t_j) in enumerate(zip(primals, tangents))
+            )
+            t_out.append(t)
+            k += 1
+        return value, jax.tree_util.tree_unflatten(out_tree, t_out)
+
+    return f(*leaves)

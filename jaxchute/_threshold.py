@@ -61,10 +61,10 @@ def _h_stop(theta_deg, params, options):
 def _thick_fold(u_a, H_a, H, params, options):
     """The single-shooting fold u_a = (x, theta) at H_a continued to H > H_a by multiple
     shooting (`_thick_fold`). Returns ((x, theta), converged, w) with IFT derivatives."""
-    u_a = jax.lax.stop_gradient(u_a)
-    w_a = fold_start(u_a[0], u_a[1], H_a, params, options)
-    w, ok = continue_fold(w_a, H_a, H, params, options)
-    w = implicit_extended(w, H, params, options)
+    u_a, H_a, H_, params_ = jax.lax.stop_gradient((u_a, H_a, H, params))
+    w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
+    w, ok = continue_fold(w_a, H_a, H_, params_, options)
+    w = implicit_extended(w, H, params, options)  # the derivatives
     m = n_unknowns(options)
     return jnp.stack([w[0], w[2 * m]]), ok, w
 
@@ -130,7 +130,8 @@ def h_stop(
     params = prepare_params(params)
     theta_deg = as_float64(theta_deg)
     check_theta(theta_deg)
-    out = programs.run("h_stop", _h_stop, _h_stop_jit, (theta_deg, params), (options,))
+    args = (theta_deg, params)
+    out = programs.run_differentiable("h_stop", _h_stop, _h_stop_jit, args, lambda _: (options,))
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
     return out if full_output else out.H_stop
 
@@ -149,8 +150,12 @@ def theta_stop(
     params = prepare_params(params)
     H = as_float64(H)
     check_H(H)
-    static = (options, may_be_thick(H, options))
-    out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, (H, params), static)
+
+    def static_of(args):  # no multiple shooting compiled for a known thin layer
+        return (options, may_be_thick(args[0], options))
+
+    args = (H, params)
+    out = programs.run_differentiable("theta_stop", _theta_stop, _theta_stop_jit, args, static_of)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))
     return out if full_output else out.theta_stop_deg
 
@@ -233,14 +238,14 @@ def _theta_c(H, params, options):
     H_a = jnp.asarray(options.H_switch, dtype=H.dtype)
     _, _, params = safe_inputs(valid, H_a, jnp.asarray(45.0), params)
     u, ok, _, _ = solve_fold(H_a, params, options, "theta")
-    u = jax.lax.stop_gradient(u)
-    w_a = fold_start(u[0], u[1], H_a, params, options)
+    u, params_ = jax.lax.stop_gradient((u, params))  # derivatives: `implicit_extended`
+    w_a = fold_start(u[0], u[1], H_a, params_, options)
 
     def step(carry, H_next):
         w, H_prev, ok_prev = carry
         # from a thick layer's fold the bulk rescaling predicts well: start with long steps
         growth = jnp.where(H_prev > H_a, options.ms_growth, options.ms_first_growth)
-        w_new, ok_new = continue_fold(w, H_prev, H_next, params, options, growth)
+        w_new, ok_new = continue_fold(w, H_prev, H_next, params_, options, growth)
         ok_new = ok_prev & ok_new
         return (jax.lax.stop_gradient(w_new), H_next, ok_new), (w_new, ok_new)
 
