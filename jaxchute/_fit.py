@@ -29,6 +29,7 @@ from . import _programs as programs
 from ._data import HstopData, load_hstop_csv
 from ._folds import fold_curve, fold_system, implicit_fold
 from ._inputs import prepare_params
+from ._newton import Step, newton
 from ._options import Options
 from ._params import Params
 from ._threshold import theta_c, theta_inf_rad
@@ -148,23 +149,18 @@ def _track_newton(u0, fixed, params, options, mode):
     Returns (u, ok, J), J the Jacobian at the last iterate."""
     scale = jnp.array([1.0, 1.0 if mode == "H" else 0.035])
 
-    def body(state):
-        k, u, _, _, prev, _ = state
+    def linearise(u):
         jet = fold_system(u, fixed, params, options, mode)
-        J = jet.J
-        step = jnp.linalg.solve(J, jet.G)
-        size = jnp.max(jnp.abs(step) / scale)
-        bad = ~jnp.isfinite(size) | (size > 1.0) | ((k > 1) & (size > 0.9 * prev) & (size > 1e-9))
-        done = size < 1e-11
-        return k + 1, jnp.where(bad, u, u - step), done, bad, size, J
+        return jet.G, jet.J, jnp.asarray(True), jet.J
 
-    def cond(state):
-        k, _, done, bad, _, _ = state
-        return (k < _TRACK_ITERS) & ~done & ~bad
+    def fail_fast(u, d, G, state):
+        size = jnp.max(jnp.abs(d) / scale)
+        stalls = (state.k > 1) & (size > 0.9 * state.size) & (size > 1e-9)
+        bad = ~jnp.isfinite(size) | (size > 1.0) | stalls
+        return Step(scale=jnp.asarray(1.0), size=size, converged=size < 1e-11, reject=bad)
 
-    init = (0, u0, jnp.asarray(False), jnp.asarray(False), jnp.asarray(jnp.inf), jnp.eye(2))
-    _, u, done, bad, _, J = jax.lax.while_loop(cond, body, init)
-    return u, done & ~bad, J
+    s = newton(linearise, fail_fast, u0, _TRACK_ITERS, jnp.eye(2))
+    return s.u, s.converged, s.last
 
 
 def _tracked(params, us, fixed, options, mode):

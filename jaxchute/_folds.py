@@ -20,6 +20,7 @@ import jax.numpy as jnp
 
 from ._bulk import theta_inf_rad
 from ._implicit import implicit_solution
+from ._newton import Step, newton
 from ._results import RESULTS
 from ._shooting import (
     H_IN,
@@ -55,38 +56,27 @@ def fold_system(u, fixed, params, options, mode) -> FoldJet:
     return fold_jet(x, H, theta, params, options, _y_direction(u, mode))
 
 
-class _FoldNewtonState(eqx.Module):
-    k: jax.Array
-    u: jax.Array
-    done: jax.Array
-    J: jax.Array  # Jacobian at the last evaluated iterate
-    G: jax.Array  # fold residual there
-
-
 def _fold_newton(u0, fixed, params, options, mode):
     """Newton on the fold system from u0, steps capped at one e-fold in tH and in H (or 2
-    degrees in theta). Returns (u, converged, J), J the Jacobian at the last iterate.
-    (Hand-written rather than `optimistix.Newton`: the step cap, which keeps the iteration
-    on the stable branch's fold instead of jumping to a small-tH one, has no counterpart
-    there.)"""
+    degrees in theta): the cap keeps the iteration on the stable branch's fold instead of
+    jumping to a small-tH one. Returns (u, converged, J), J the Jacobian at the last
+    iterate."""
     cap = jnp.array([1.0, 1.0 if mode == "H" else 0.035])
 
-    def body(s: _FoldNewtonState):
-        jet = fold_system(s.u, fixed, params, options, mode)
-        step = jnp.linalg.solve(jet.J, jet.G)
-        finite = jnp.all(jnp.isfinite(step))
-        step = jnp.where(finite, step, jnp.zeros_like(step))
-        step = step / jnp.maximum(1.0, jnp.max(jnp.abs(step) / cap))
-        done = (jnp.max(jnp.abs(step)) < 1e-11) | ~finite
-        return _FoldNewtonState(s.k + 1, s.u - step, done & finite, jet.J, jet.G)
+    def linearise(u):
+        jet = fold_system(u, fixed, params, options, mode)
+        return jet.G, jet.J, jnp.asarray(True), (jet.J, jet.G)
 
-    def cond(s: _FoldNewtonState):
-        return (s.k < options.fold_iters) & ~s.done
+    def capped(u, d, G, state):
+        scale = 1.0 / jnp.maximum(1.0, jnp.max(jnp.abs(d) / cap))
+        size = jnp.max(jnp.abs(scale * d))
+        return Step(scale=scale, size=size, converged=size < 1e-11, reject=jnp.asarray(False))
 
-    init = _FoldNewtonState(0, u0, jnp.asarray(False), jnp.eye(2), jnp.full(2, jnp.inf))
-    s = jax.lax.while_loop(cond, body, init)
-    converged = s.done & jnp.all(jnp.isfinite(s.u)) & (jnp.linalg.norm(s.G) < 1e-7)
-    return s.u, converged, s.J
+    last0 = (jnp.eye(2), jnp.full(2, jnp.inf))
+    s = newton(linearise, capped, u0, options.fold_iters, last0)
+    J, G = s.last
+    converged = s.converged & jnp.all(jnp.isfinite(s.u)) & (jnp.linalg.norm(G) < 1e-7)
+    return s.u, converged, J
 
 
 class FoldResidual(eqx.Module):

@@ -42,6 +42,7 @@ import numpy as np
 from ._implicit import implicit_solution
 from ._kernel import integrate
 from ._model import top_pressure
+from ._newton import Step, newton
 from ._options import Options
 from ._shooting import PARAMETER_INPUTS, params_of, trajectory, zero_if_nonfinite
 
@@ -164,45 +165,40 @@ def solve_linear(J, r):
     return lx.linear_solve(lx.MatrixLinearOperator(J), r, lx.LU(), throw=False).value
 
 
+def node_step_scale(u, d, M):
+    """The largest fraction (at most 1) of the Newton step d at nodes u that changes log tH
+    and every node's log sqrt t by at most 1 and its pressure by at most half."""
+    s = d[1:].reshape(M - 1, 3)
+    p = u[1:].reshape(M - 1, 3)[:, 0]
+    worst = jnp.maximum(
+        jnp.maximum(jnp.abs(d[0]), jnp.max(jnp.abs(s[:, 1]))),
+        jnp.max(jnp.abs(s[:, 0]) / (0.5 * p)),
+    )
+    return 1.0 / jnp.maximum(1.0, worst)
+
+
 def ms_newton(u0, H, theta, params, options: Options, tol=1e-10):
-    """Damped Newton on the multiple-shooting system. Returns (u, converged)."""
+    """Damped Newton on the multiple-shooting system (steps scaled by `node_step_scale`).
+    Converged when the residual is below `tol` and the step below 1e-9 relative to each
+    node's scale. A trial that cannot be integrated (a segment reached t = 0) ends the
+    iteration. Returns (u, converged)."""
     M = options.n_segments
 
-    def body(state):
-        k, u, _, _ = state
+    def system(u):
         r, J, ok = linearise(u, H, theta, params, options)
-        step = solve_linear(J, r)
-        finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(r))
-        step = jnp.where(finite, step, 0.0)
-        s = step[1:].reshape(M - 1, 3)
-        p = u[1:].reshape(M - 1, 3)[:, 0]
-        worst = jnp.maximum(
-            jnp.maximum(jnp.abs(step[0]), jnp.max(jnp.abs(s[:, 1]))),
-            jnp.max(jnp.abs(s[:, 0]) / (0.5 * p)),
-        )
-        scale = 1.0 / jnp.maximum(1.0, worst)
-        rel = jnp.concatenate(
-            [
-                step[:1],
-                (
-                    s
-                    / jnp.stack(
-                        [p, jnp.ones_like(p), 1.0 + jnp.abs(u[1:].reshape(M - 1, 3)[:, 2])], axis=1
-                    )
-                ).ravel(),
-            ]
-        )
-        done = ok & finite & (jnp.max(jnp.abs(r)) < tol) & (jnp.max(jnp.abs(rel)) < 1e-9)
-        # a failed trial (a segment that hit t = 0, non-finite step) ends the iteration
-        stop = done | ~ok | ~finite
-        return k + 1, u - scale * step, done, stop
+        return r, J, ok, None
 
-    def cond(state):
-        return (state[0] < options.ms_iters) & ~state[3]
+    def scaled(u, d, r, state):
+        s = d[1:].reshape(M - 1, 3)
+        n = u[1:].reshape(M - 1, 3)
+        node_scale = jnp.stack([n[:, 0], jnp.ones(M - 1), 1.0 + jnp.abs(n[:, 2])], axis=1)
+        rel = jnp.concatenate([d[:1], (s / node_scale).ravel()])
+        size = jnp.max(jnp.abs(rel))
+        converged = (jnp.max(jnp.abs(r)) < tol) & (size < 1e-9)
+        return Step(node_step_scale(u, d, M), size, converged, jnp.asarray(False))
 
-    init = (0, u0, jnp.asarray(False), ~jnp.all(jnp.isfinite(u0)))
-    _, u, done, _ = jax.lax.while_loop(cond, body, init)
-    return u, done
+    out = newton(system, scaled, u0, options.ms_iters, None, solve=solve_linear)
+    return out.u, out.converged
 
 
 def nodes_from_top(x, H, theta, params, options: Options):

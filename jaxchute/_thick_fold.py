@@ -19,13 +19,13 @@ extended system.
 
 import functools as ft
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import _multiple_shooting as ms
 from ._kernel import integrate
+from ._newton import Step, newton
 from ._options import Options
 
 
@@ -84,58 +84,30 @@ def _exact_extended(w, H, params, options):
     return jnp.concatenate([r, Jv, v[:1] - 1.0])
 
 
-class _ExtendedNewtonState(eqx.Module):
-    k: jax.Array
-    w: jax.Array
-    done: jax.Array  # converged
-    stop: jax.Array  # converged, or an iterate that cannot be integrated
-
-
 def _newton(w0, H, params, options, tol=1e-8):
-    """Newton on the extended system from w0, each step scaled so that no node's pressure
-    changes by more than half, log tH and log sqrt t by more than 1, theta by more than
-    0.02 rad. Converged when the residual and the step in (x, theta) are below `tol`: the
-    step then taken is a full Newton step at an exact Jacobian, whose error is of the order
-    of the square of the last step."""
+    """Newton on the extended system from w0, steps scaled as multiple shooting's
+    (`_multiple_shooting.node_step_scale`) and so that theta changes by at most 0.02 rad.
+    Converged when the residual and the step in (x, theta) are below `tol`: the step then
+    taken is a full Newton step at an exact Jacobian, whose error is of the order of the
+    square of the last step."""
     m = ms.n_unknowns(options)
     M = options.n_segments
+    x_theta = jnp.array([0, 2 * m])
 
-    def body(state: _ExtendedNewtonState):
-        w = state.w
+    def system(w):
         quad, ok = _expansion(w, H, params, options)
         G = _extended(w, H, params, options, quad)
         JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w)
-        step = ms.solve_linear(JG, G)
-        finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(G))
-        step = jnp.where(finite, step, 0.0)
-        s = step[1:m].reshape(M - 1, 3)
-        p = w[1:m].reshape(M - 1, 3)[:, 0]
-        worst = jnp.max(
-            jnp.stack(
-                [
-                    jnp.abs(step[0]),
-                    jnp.max(jnp.abs(s[:, 1])),
-                    jnp.max(jnp.abs(s[:, 0]) / (0.5 * p)),
-                    jnp.abs(step[2 * m]) / 0.02,
-                ]
-            )
-        )
-        scale = 1.0 / jnp.maximum(1.0, worst)
-        done = (
-            ok
-            & finite
-            & (jnp.max(jnp.abs(G[:m])) < tol)
-            & (jnp.max(jnp.abs(step[jnp.array([0, 2 * m])])) < tol)
-        )
-        stop = done | ~ok | ~finite
-        return _ExtendedNewtonState(state.k + 1, w - scale * step, done, stop)
+        return G, JG, ok, None
 
-    def cond(state: _ExtendedNewtonState):
-        return (state.k < options.ms_iters) & ~state.stop
+    def scaled(w, d, G, state):
+        scale = jnp.minimum(ms.node_step_scale(w[:m], d[:m], M), 0.02 / jnp.abs(d[2 * m]))
+        size = jnp.max(jnp.abs(d[x_theta]))
+        converged = (jnp.max(jnp.abs(G[:m])) < tol) & (size < tol)
+        return Step(scale, size, converged, jnp.asarray(False))
 
-    init = _ExtendedNewtonState(0, w0, jnp.asarray(False), ~jnp.all(jnp.isfinite(w0)))
-    out = jax.lax.while_loop(cond, body, init)
-    return out.w, out.done
+    out = newton(system, scaled, w0, options.ms_iters, None, solve=ms.solve_linear)
+    return out.u, out.converged
 
 
 def fold_start(x, theta, H, params, options: Options):
