@@ -82,6 +82,18 @@ def synthetic_exact():
     return jc.HstopData(np.rad2deg(np.asarray(u[:, 1])), H, name="exact")
 
 
+def test_fold_curve_equals_bracketed_theta_stop(synthetic_exact):
+    """The fit's folds (continuation along the data from the thinnest layer, bracketing as
+    the fallback) are the folds the bracketing search finds from scratch at each point."""
+    for i in (0, 4, 9):  # H = 1.5 (the chain's bracketed start), 6.45, 40
+        H = float(synthetic_exact.H_stop[i])
+        out = jc.theta_stop(H, TRUTH, full_output=True)
+        assert out.result == jc.RESULTS.successful
+        np.testing.assert_allclose(
+            synthetic_exact.theta_deg[i], float(out.theta_stop_deg), rtol=1e-10
+        )
+
+
 @pytest.fixture(scope="session")
 def exact_fit(synthetic_exact):
     return jc.fit(synthetic_exact, jc.Params(), FREE)

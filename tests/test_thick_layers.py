@@ -31,6 +31,34 @@ def test_thick_states_match_solve_bvp(H, thick_states):
     assert np.max(np.abs(b.sol(z)[0] / p - 1)) < 1e-6
 
 
+def test_kernel_hessian_matches_differences_of_its_tangents(paper):
+    """The kernel's full-Hessian mode (the thick fold's second derivatives of a segment in
+    its node state and theta) against central differences of its first derivatives."""
+    from jaxchute import _multiple_shooting as ms
+    from jaxchute._kernel import integrate
+
+    D = jnp.eye(ms.N_SEGMENT_INPUTS)[jnp.array([0, 1, 2, 4])]
+    problem = ms.SegmentProblem(paper.momentum)
+    a0 = np.array([5.0, -0.3, 0.1, np.deg2rad(21.0)])
+
+    def jet(a, order):
+        pi = ms.segment_inputs(jnp.asarray(a[:3]), jnp.asarray(200.0), jnp.asarray(a[3]), paper)
+        return integrate(problem, pi, D, 0.3, 0.32, jc.Options(), order=order)
+
+    full = jet(a0, "hessian")
+    i, j = np.triu_indices(4)
+    h = 1e-5
+    for k in range(4):
+        e = h * np.eye(4)[k]
+        fd = (np.asarray(jet(a0 + e, 1).first) - np.asarray(jet(a0 - e, 1).first)) / (2 * h)
+        for m in range(i.size):  # d^2 y/(da_i da_j): row j of the tangents, differenced in i
+            if i[m] == k:
+                np.testing.assert_allclose(
+                    np.asarray(full.second[m]), fd[j[m]], rtol=1e-6, atol=1e-6
+                )
+    np.testing.assert_allclose(np.asarray(full.first), np.asarray(jet(a0, 1).first), rtol=1e-12)
+
+
 def test_thick_state_is_a_root_of_independent_single_shooting(thick_states):
     """At H = 100 scipy's DOP853 single shooting still resolves F: its root agrees."""
     tH = float(thick_states[100.0].tH)
