@@ -11,7 +11,8 @@ bracketing scan), differentiates through the implicit function theorem, and appl
 update, all in one jitted call. The full solve of every point's fold (`fold_curve`: the
 bracketing search, which finds the *stable* branch's fold, at the steep end of the data,
 then continuation from point to point with the bracketing search as the fallback) starts
-the fit, repairs a point whose tracking fails, and checks the final answer.
+the fit and repairs a point whose tracking fails; the bracketing search at every point
+checks the final answer.
 """
 
 import dataclasses
@@ -27,7 +28,7 @@ import optax
 
 from . import _programs as programs
 from ._data import HstopData, load_hstop_csv
-from ._folds import fold_curve, fold_system, implicit_fold
+from ._folds import fold_curve, fold_system, implicit_fold, solve_fold
 from ._inputs import prepare_params
 from ._newton import Step, newton
 from ._options import Options
@@ -350,11 +351,25 @@ def _check_free(free):
     return free
 
 
+def _bracketed_of(fixed, params, options, mode):
+    u, ok, _, _ = jax.vmap(lambda f: solve_fold(f, params, options, mode))(fixed)
+    return jax.lax.stop_gradient(u), ok
+
+
+_bracketed_jit = eqx.filter_jit(_bracketed_of)
+
+
 def _solve_all(fixed, params, options, mode, limit=False):
-    """Bracketed folds at every data point (one vmapped call) and, with `limit`, theta_c
-    by multiple shooting (costly: only for the final report). Returns
+    """The folds at every data point and, with `limit` (the final check), theta_c by
+    multiple shooting. Without `limit` the folds come from `fold_curve` (continuation along
+    the data); with it, from the bracketing search at every point (the definition of the
+    stable branch's fold, which the check must not take from a continuation). Returns
     (u, ok, (theta_c, error)) as numpy (NaN without `limit`)."""
-    u, ok = _full(fixed, params, options, mode)
+    if limit:
+        args = (fixed, params)
+        u, ok = programs.run("fit_check", _bracketed_of, _bracketed_jit, args, (options, mode))
+    else:
+        u, ok = _full(fixed, params, options, mode)
     bounds = (float("nan"), float("nan"))
     if limit:
         lim = theta_c(params, options=options)

@@ -220,7 +220,8 @@ def fold_curve(fixed, params, options, mode):
     steep end (the steepest angle, or the thinnest layer), where the fold is easy to find.
 
     Each point's Newton starts from the previous point's fold; a step whose Newton fails or
-    jumps branch (tH or H by more than a factor e, theta by more than 5 degrees) falls back
+    jumps branch (tH or H by more than a factor e, theta by more than 5 degrees, or H_stop
+    falling as theta falls, theta_stop rising as H grows) falls back
     to the full bracketing search, which also starts the chain. Angles at or below
     theta_inf (mode "H") have no fold and are skipped (`found` False). Returns
     (u, ok, found, result) per point, in the input order, without derivatives (apply
@@ -246,7 +247,10 @@ def fold_curve(fixed, params, options, mode):
             u, conv, J = _fold_newton(u_prev, f, params, options, mode)
             near = jnp.all(jnp.abs(u - u_prev) < jump)
             birth = (J[1, 0] < 0) & (J[0, 1] > 0)
-            return u, conv & near & birth
+            # the stable branch's H_stop grows as theta falls, its theta_stop falls as H
+            # grows: a continued fold that turns back is another fold
+            monotone = u[1] >= u_prev[1] if mode == "H" else u[1] <= u_prev[1]
+            return u, conv & near & birth & monotone
 
         u_c, ok_c = jax.lax.cond(ok_prev, continued, lambda: (u_prev, jnp.asarray(False)))
         jammed = (f <= lim) if mode == "H" else jnp.asarray(False)
