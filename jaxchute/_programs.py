@@ -179,7 +179,8 @@ def run_differentiable(name: str, fn, jitted, args: tuple, static_of):
     leaves, treedef = jax.tree_util.tree_flatten(args)
     if name not in _JACOBIANS:
         jac = _with_jacobian(fn)
-        _JACOBIANS[name] = (jac, jax.jit(jac, static_argnums=tuple(range(1, 8))))
+        n_static = len(static_of(args))  # the same for every call of one entry point
+        _JACOBIANS[name] = (jac, jax.jit(jac, static_argnums=tuple(range(1, 1 + n_static))))
     jac, jac_jit = _JACOBIANS[name]
 
     @jax.custom_jvp
