@@ -403,7 +403,7 @@ def fit(
       `sigma_theta_deg` (1 if absent); or `"H"`, log H_stop(theta_i) - log H_i divided by
       sigma_H/H_i (1 if absent). Points whose model H_stop is infinite at the start (at or
       below its theta_inf) carry no weight until the model reaches them: at convergence the
-      bracketing solve is repeated and such points, once finite, join the fit, which goes on.
+      full fold solve is repeated and such points, once finite, join the fit, which goes on.
     - `optimizer`: an optax transformation of the unconstrained variables. Its `update`
       receives `value`, `grad`, `value_fn`, `residuals` and `jacobian` as extra arguments.
       Default `DEFAULT_OPTIMIZER`: `levenberg_marquardt()`, suited to a least-squares
