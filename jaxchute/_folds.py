@@ -231,11 +231,10 @@ def fold_curve(fixed, params, options, mode):
     order = jnp.argsort(-fixed if mode == "H" else fixed)
     sorted_fixed = fixed[order]
     jump = jnp.array([1.0, 1.0 if mode == "H" else jnp.deg2rad(5.0)])
-    lim = theta_inf_rad(jax.lax.stop_gradient(params))
+    lim = theta_inf_rad(params)
 
     def full(f):
-        u, ok, found, result = solve_fold(f, params, options, mode)
-        return jax.lax.stop_gradient(u), ok, found, result
+        return solve_fold(f, params, options, mode)
 
     def skipped(f):
         return jnp.zeros(2), jnp.asarray(False), jnp.asarray(False), RESULTS.jammed
@@ -264,8 +263,7 @@ def fold_curve(fixed, params, options, mode):
             ],
             f,
         )
-        u = jax.lax.stop_gradient(out[0])
-        return (u, out[1]), (u,) + tuple(out[1:])
+        return (out[0], out[1]), out
 
     init = (jnp.zeros(2), jnp.asarray(False))
     _, (us, oks, founds, results) = jax.lax.scan(step, init, sorted_fixed)
