@@ -30,6 +30,28 @@ _loaded: dict = {}  # key -> (callable of the flat arguments, output tree struct
 _failed: set = set()
 
 
+# On CPU, the XLA of jax 0.10 compiles this solver's loop-heavy programs about 30 % faster
+# without its new fusion emitters, and runs them no slower (measured on h_stop: 9.1 s of
+# compilation -> 6.2 s, 0.33 s -> 0.28 s per call). Later XLA has no such option: it is
+# passed only where a probe compilation accepts it.
+_CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+_options_state: dict = {}
+
+
+def compiler_options() -> dict:
+    """XLA compile options for jaxchute's stored programs on this backend."""
+    if "value" not in _options_state:
+        value = {}
+        if jax.default_backend() == "cpu":
+            try:
+                jax.jit(lambda x: x + 1, compiler_options=_CPU_OPTIONS)(np.float64(0.0))
+                value = dict(_CPU_OPTIONS)
+            except Exception:  # noqa: BLE001 - an XLA without the option: compile as usual
+                pass
+        _options_state["value"] = value
+    return _options_state["value"]
+
+
 def set_program_dir(path):
     """Where programs are kept (`None` switches the store off)."""
     _state["dir"] = None if path is None else pathlib.Path(path)
@@ -130,7 +152,7 @@ def _stored(name: str, fn, args: tuple, static: tuple):
         except Exception:  # noqa: BLE001 - not exportable or unreadable: trace as usual
             _failed.add(key)
             return None
-        _loaded[key] = (jax.jit(exported.call), out_tree)
+        _loaded[key] = (jax.jit(exported.call, compiler_options=compiler_options()), out_tree)
     program, out_tree = _loaded[key]
     try:
         return jax.tree_util.tree_unflatten(out_tree, program(*leaves))

@@ -92,6 +92,8 @@ def test_stored_program_equals_traced_and_is_keyed_by_options(paper):
     traced = _states._profiles_jit(*args, jc.Options(), 11, True)
     keys = [k for k in _programs._loaded]
     assert len(keys) >= 2  # the store was used, once per configuration
-    np.testing.assert_array_equal(np.asarray(stored.t), np.asarray(traced.t))
+    # the stored programs are compiled with other XLA options on CPU
+    # (`_programs.compiler_options`): equal to rounding, not bitwise
+    np.testing.assert_allclose(np.asarray(stored.t), np.asarray(traced.t), rtol=1e-13, atol=0)
     assert not np.array_equal(np.asarray(stored.t), np.asarray(stored_loose.t))
     np.testing.assert_allclose(np.asarray(stored_loose.t), np.asarray(stored.t), rtol=1e-4)

@@ -8,8 +8,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import oracle
 import pytest
-import reference as ref
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -73,13 +73,14 @@ def matrix_states():
 @pytest.mark.parametrize("i", range(len(MATRIX)), ids=[c[0] for c in MATRIX])
 def test_matrix_against_dense_scipy_scan(i, matrix_states):
     label, H, theta, over = MATRIX[i]
-    par = {**DEFAULT, **over, "k": 1.0}
+    par = {**DEFAULT, **over}
     s = jax.tree_util.tree_map(lambda a: a[i], matrix_states)
     assert s.result in (jc.RESULTS.successful, jc.RESULTS.jammed), label
-    expected = ref.roots(H, np.deg2rad(theta), par, n=400)
+    expected = oracle.roots(H, np.deg2rad(theta), par, n=400)
     n = int(s.n_roots)
-    assert n == len(expected), (label, np.asarray(s.tH[:n]), expected)
-    np.testing.assert_allclose(np.asarray(s.tH[:n]), expected, rtol=1e-7, err_msg=label)
+    assert n == len(expected), (label, np.asarray(s.tH[:n]), expected)  # none missed or extra
+    # shooting tolerance rtol 1e-10: every root within 1e-9 of the oracle's
+    np.testing.assert_allclose(np.asarray(s.tH[:n]), expected, rtol=1e-9, err_msg=label)
     assert np.all(np.isnan(np.asarray(s.tH[n:])))
     # never more than one stable state; flowing iff one exists
     assert int(jnp.sum(s.stable)) <= 1, label
@@ -101,10 +102,8 @@ def test_matrix_special_cases(matrix_states):
 
 @pytest.fixture(scope="module")
 def fold_22():
-    """H_stop(22 deg) by the independent scipy fold solve, started from the pair that a
-    dense scipy scan finds just above it."""
-    pair = ref.roots(10.7, np.deg2rad(22.0), n=400)[-2:]
-    return ref.fold(10.6, float(np.sqrt(pair[0] * pair[1])), np.deg2rad(22.0))
+    """H_stop(22 deg) by the oracle, from scratch."""
+    return oracle.h_stop(np.deg2rad(22.0))
 
 
 @pytest.mark.parametrize("side", [-1, 1])
@@ -169,8 +168,8 @@ def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
     th = np.deg2rad(theta)
     par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
     for tH in np.asarray(sol.states.tH[: int(sol.states.n_roots)]):
-        lo = ref.shoot(tH * (1 - 1e-6), H, th, par)
-        hi = ref.shoot(tH * (1 + 1e-6), H, th, par)
+        lo = oracle.shoot(tH * (1 - 1e-6), H, th, par)
+        hi = oracle.shoot(tH * (1 + 1e-6), H, th, par)
         assert np.sign(lo) != np.sign(hi)
 
 

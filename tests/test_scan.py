@@ -2,6 +2,7 @@
 
 import jax.numpy as jnp
 import numpy as np
+import oracle
 
 import jaxchute as jc
 
@@ -21,11 +22,11 @@ def test_phase_diagram_matches_pointwise_and_broadcasts(fig2_solutions, paper):
     assert np.isnan(float(pd.tH[1])) and int(pd.n_roots[1]) == 0
     assert jc.result_messages(pd.result)[1] == jc.RESULTS[jc.RESULTS.jammed]
     # broadcasting: a column of H against a row of angles
-    # the benchmark's scipy baseline (scan + brentq on the last + to - crossing) agrees
-    from jaxchute import _scipy_baseline as sb
-
-    for i in (0, 1, 3):
-        np.testing.assert_allclose(sb.stable_state(H[i], THETA[i]), float(pd.tH[i]), rtol=1e-8)
+    # the oracle's upper root of the top pair (none where jammed)
+    for i in (0, 3):
+        tH = oracle.roots(H[i], np.deg2rad(THETA[i]), n=200)[-1]
+        np.testing.assert_allclose(float(pd.tH[i]), tH, rtol=1e-10)
+    assert len(oracle.roots(H[1], np.deg2rad(THETA[1]), n=200)) == 0
     grid = jc.phase_diagram(
         jnp.array([[5.0], [40.0]]), jnp.array([21.0, 22.5]), paper, chunk_size=4
     )

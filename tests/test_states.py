@@ -1,11 +1,12 @@
-"""Flowing states and the stable state's profiles, against an independent scipy model."""
+"""Flowing states and the stable state's profiles, against the independent oracle
+(`oracle.py`: the model written again with scipy alone)."""
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import oracle
 import pytest
-import reference as ref
 
 import jaxchute as jc
 
@@ -16,16 +17,13 @@ FIG2 = (20.55, 20.90, 21.50, 22.50, 24.50, 26.50)
 def test_roots_match_dense_scipy_scan(H, theta, paper):
     states = jc.flowing_states(H, theta, paper)
     n = int(states.n_roots)
-    expected = ref.roots(H, np.deg2rad(theta))
-    assert n == len(expected)
-    np.testing.assert_allclose(np.asarray(states.tH[:n]), expected, rtol=1e-7)
+    expected = oracle.roots(H, np.deg2rad(theta))
+    assert len(expected) >= 4  # the oracle's scan sees the landscape of Fig. 2
+    assert n == len(expected)  # no root missed, none extra
+    # the shooting tolerance is rtol 1e-10; roots measured within 3e-10 of the oracle's
+    np.testing.assert_allclose(np.asarray(states.tH[:n]), expected, rtol=1e-9)
     assert np.all(np.isnan(np.asarray(states.tH[n:])))
-    # the residual vanishes at every root, and every root is a sign change of F
     assert np.all(np.abs(np.asarray(states.residual[:n])) < 1e-8)
-    for tH in np.asarray(states.tH[:n]):
-        lo = ref.shoot(tH * (1 - 1e-6), H, np.deg2rad(theta))
-        hi = ref.shoot(tH * (1 + 1e-6), H, np.deg2rad(theta))
-        assert np.sign(lo) != np.sign(hi)
 
 
 def test_small_roots_found(paper):
@@ -52,7 +50,7 @@ def test_thin_layer_is_jammed(paper):
     assert not bool(sol.flowing)
     assert sol.result == jc.RESULTS.jammed
     assert int(sol.states.n_roots) == 0
-    assert len(ref.roots(5.0, np.deg2rad(21.0), n=200)) == 0
+    assert len(oracle.roots(5.0, np.deg2rad(21.0), n=200)) == 0
     assert np.isnan(float(sol.tH))
     # jammed profiles: t = 0, phi = 1, hydrostatic pressure, v = 0
     theta = np.deg2rad(21.0)
@@ -72,26 +70,26 @@ def test_printed_momentum_equation_does_not_flow_at_fig2_angle():
 
 
 @pytest.mark.parametrize("theta", [20.90, 22.50, 26.50])
-def test_profiles_match_solve_bvp(theta, fig2_solutions, paper):
+def test_profiles_match_the_oracle(theta, fig2_solutions, paper):
+    """The stable state's profiles against the oracle's own (its root, its shooting
+    trajectory, collocated by solve_bvp to 1e-10)."""
     sol = fig2_solutions[theta]
+    th = np.deg2rad(theta)
+    tH = oracle.roots(40.0, th)[-1]  # the upper root of the top pair
+    np.testing.assert_allclose(float(sol.tH), tH, rtol=1e-10)  # measured 1e-11
+    bvp = oracle.bvp(40.0, th, tH)
     z = np.asarray(sol.z)
-    t = np.asarray(sol.t)
-    p = np.asarray(sol.p)
-    # perturbed initial guess: the collocation solution must find the state by itself
-    bump = 1 + 0.05 * np.sin(np.pi * z / 40.0)
-    bvp = ref.bvp(40.0, np.deg2rad(theta), z, t * bump, p * bump)
     p_ref, t_ref, _ = bvp.sol(z)
-    np.testing.assert_allclose(t, t_ref, rtol=1e-6)
-    np.testing.assert_allclose(p, p_ref, rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(sol.phi), p_ref / (p_ref + t_ref), rtol=1e-6)
-    # velocity: dv/dz = k sigma/(g sqrt t), v(0) = 0, integrated on the dense BVP mesh
+    # dense output of the shooting solution at rtol 1e-10: measured within 1e-9 of the oracle
+    np.testing.assert_allclose(np.asarray(sol.t), t_ref, rtol=1e-8)
+    np.testing.assert_allclose(np.asarray(sol.p), p_ref, rtol=1e-8)
+    np.testing.assert_allclose(np.asarray(sol.phi), p_ref / (p_ref + t_ref), rtol=1e-8)
+    # velocity: dv/dz = k sigma/(g sqrt t), v(0) = 0, by the trapezoid rule on a dense mesh
+    # of the collocated state (measured within 1.1e-9)
     zz = np.linspace(0, 40.0, 20001)
     pp, tt, _ = bvp.sol(zz)
-    alpha = tt / (pp + tt)
-    sigma = np.tan(np.deg2rad(theta)) * (pp - 0.5 * np.cos(np.deg2rad(theta)))
-    dv = sigma / (ref.g_of_alpha(alpha, 1.5, 0.05) * np.sqrt(tt))
-    vmax = np.sum(0.5 * (dv[1:] + dv[:-1]) * np.diff(zz))
-    np.testing.assert_allclose(float(sol.v[-1]), vmax, rtol=1e-6)
+    vmax = oracle.velocity(zz, pp, tt, th)[-1]
+    np.testing.assert_allclose(float(sol.v[-1]), vmax, rtol=1e-8)
     assert float(sol.v[0]) == 0.0
 
 

@@ -1,13 +1,13 @@
-"""Thick layers by multiple shooting: states against collocation and single shooting, the
-thick-layer fold theta_stop against an independent shooting maximum, theta_c, gradients."""
+"""Thick layers by multiple shooting: states and the thick-layer fold theta_stop against the
+independent oracle (`oracle.py`: single shooting at H = 100, collocation continued in H
+beyond), theta_c, gradients."""
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import oracle
 import pytest
-import reference as ref
-from scipy.optimize import brentq, minimize_scalar
 
 import jaxchute as jc
 
@@ -19,16 +19,32 @@ def thick_states(paper):
     return {H: jc.solve(H, 22.0, paper, n_points=401) for H in THICK}
 
 
+@pytest.fixture(scope="module")
+def oracle_thick():
+    """The oracle's states at 22 deg: its own root at H = 100 (single shooting still
+    resolves F there at rtol 1e-13), collocated, then collocation continued to each thicker
+    layer from a guess built out of the thinner one."""
+    th = np.deg2rad(22.0)
+    tH = oracle.roots(100.0, th, n=400, rtol=1e-13)[-1]
+    out = {100.0: oracle.bvp(100.0, th, tH, tol=1e-10)}
+    for H0, H in zip(THICK, THICK[1:]):
+        z, p, t = oracle.thick_guess(H, th, out[H0], H0)
+        out[H] = oracle.collocate(H, th, z, p, t, tol=1e-10)
+    out["tH(100) by shooting"] = tH
+    return out
+
+
 @pytest.mark.parametrize("H", THICK)
-def test_thick_states_match_solve_bvp(H, thick_states):
+def test_thick_states_match_the_oracle(H, thick_states, oracle_thick):
     s = thick_states[H]
     assert s.result == jc.RESULTS.successful and bool(s.flowing)
     z, t, p = np.asarray(s.z), np.asarray(s.t), np.asarray(s.p)
-    # collocation from a guess 10% off in t: it converges on its own
-    b = ref.bvp(H, np.deg2rad(22.0), z, 1.1 * t, p, tol=1e-9)
-    assert abs(b.sol(H)[1] / float(s.tH) - 1) < 1e-6
-    assert np.max(np.abs(b.sol(z)[1] / t - 1)) < 1e-6
-    assert np.max(np.abs(b.sol(z)[0] / p - 1)) < 1e-6
+    b = oracle_thick[H]
+    # multiple shooting at rtol 1e-10 per segment: tH measured within 1e-11 of the oracle's
+    # collocation, the profiles within 1e-9
+    assert abs(b.sol(H)[1] / float(s.tH) - 1) < 1e-10
+    assert np.max(np.abs(b.sol(z)[1] / t - 1)) < 1e-8
+    assert np.max(np.abs(b.sol(z)[0] / p - 1)) < 1e-8
 
 
 def test_kernel_hessian_matches_differences_of_its_tangents(paper):
@@ -59,14 +75,9 @@ def test_kernel_hessian_matches_differences_of_its_tangents(paper):
     np.testing.assert_allclose(np.asarray(full.first), np.asarray(jet(a0, 1).first), rtol=1e-12)
 
 
-def test_thick_state_is_a_root_of_independent_single_shooting(thick_states):
-    """At H = 100 scipy's DOP853 single shooting still resolves F: its root agrees."""
+def test_thick_state_equals_the_oracles_single_shooting_root(thick_states, oracle_thick):
     tH = float(thick_states[100.0].tH)
-    F = lambda x: ref.shoot(x, 100.0, np.deg2rad(22.0), rtol=1e-13)  # noqa: E731
-    lo, hi = tH * (1 - 1e-6), tH * (1 + 1e-6)
-    assert np.sign(F(lo)) != np.sign(F(hi))
-    root = brentq(F, lo, hi, xtol=1e-15, rtol=1e-14)
-    assert abs(root / tH - 1) < 1e-8
+    assert abs(oracle_thick["tH(100) by shooting"] / tH - 1) < 1e-10
 
 
 def test_thick_state_converges_with_H_and_is_stable(thick_states):
@@ -96,22 +107,14 @@ def thick_thresholds(paper):
     return {H: jc.theta_stop(H, paper, full_output=True) for H in (100.0, 200.0, 1000.0)}
 
 
-def test_thick_theta_stop_matches_independent_fold(thick_thresholds):
-    """At the returned theta_stop(100) the maximum over tH of scipy's F crosses zero."""
+def test_thick_theta_stop_matches_the_oracle_from_scratch(thick_thresholds):
     out = thick_thresholds[100.0]
     assert out.result == jc.RESULTS.successful
-    th, tH = float(out.theta_stop_deg), float(out.tH)
-
-    def max_F(theta_deg):
-        res = minimize_scalar(
-            lambda u: -ref.shoot(np.exp(u), 100.0, np.deg2rad(theta_deg), rtol=1e-13),
-            bounds=(np.log(tH) - 0.2, np.log(tH) + 0.2),
-            method="bounded",
-            options={"xatol": 1e-10},
-        )
-        return -res.fun
-
-    assert max_F(th + 2e-6) > 0 > max_F(th - 2e-6)
+    # followed by the oracle from H = 40 (its thin-layer scan) through 60 and 80
+    tH_ref, th_ref = oracle.theta_stop_continued([40.0, 60.0, 80.0, 100.0])[-1]
+    # the fold Newton's tolerance is 1e-10; tH as in test_threshold (quadratic F at a fold)
+    np.testing.assert_allclose(float(out.theta_stop_deg), np.rad2deg(th_ref), rtol=1e-9)
+    np.testing.assert_allclose(float(out.tH), tH_ref, rtol=1e-5)
 
 
 def test_thick_theta_stop_is_a_fold_of_the_stable_branch(thick_thresholds, paper):

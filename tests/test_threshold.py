@@ -1,11 +1,12 @@
-"""The jamming threshold against an independent scipy fold solve and the bulk bound."""
+"""The jamming threshold against the independent oracle's fold (`oracle.py`, from scratch)
+and the bulk bound."""
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import oracle
 import pytest
-import reference as ref
 
 import jaxchute as jc
 from jaxchute._folds import _fold_newton, implicit_fold
@@ -19,13 +20,15 @@ def thresholds(paper):
     return {th: jc.h_stop(th, paper, full_output=True) for th in ANGLES}
 
 
-def test_h_stop_matches_independent_fold_solve(thresholds):
+def test_h_stop_matches_the_oracle_from_scratch(thresholds):
     for th, r in thresholds.items():
         assert r.result == jc.RESULTS.successful
-        # bracket the independent solve +-3% around a point 1% off
-        tH_ref, H_ref = ref.fold(1.01 * float(r.H_stop), 0.97 * float(r.tH), np.deg2rad(th))
-        np.testing.assert_allclose(float(r.H_stop), H_ref, rtol=1e-6, err_msg=str(th))
-        np.testing.assert_allclose(float(r.tH), tH_ref, rtol=1e-4, err_msg=str(th))
+        tH_ref, H_ref = oracle.h_stop(np.deg2rad(th))
+        # the fold solve's tolerance is 1e-10 (a Newton step below it)
+        np.testing.assert_allclose(float(r.H_stop), H_ref, rtol=1e-9, err_msg=str(th))
+        # F is quadratic in tH at a fold: an error e in F moves the maximiser by ~sqrt(e),
+        # so the oracle's tH is good to ~1e-6 only
+        np.testing.assert_allclose(float(r.tH), tH_ref, rtol=1e-5, err_msg=str(th))
 
 
 def test_paper_sanity_value(thresholds):
@@ -36,7 +39,7 @@ def test_paper_sanity_value(thresholds):
 def test_residual_and_slope_vanish_at_the_fold(thresholds):
     for th, r in thresholds.items():
         tH, H = float(r.tH), float(r.H_stop)
-        f = lambda x: ref.shoot(x, H, np.deg2rad(th), rtol=1e-12) / np.sqrt(x)  # noqa: E731
+        f = lambda x: oracle.residual(x, H, np.deg2rad(th), rtol=1e-13)  # noqa: E731
         scale = abs(f(0.5 * tH))
         assert abs(f(tH)) < 1e-6 * scale
         h = 1e-4 * tH
@@ -47,7 +50,7 @@ def test_residual_and_slope_vanish_at_the_fold(thresholds):
 def test_stable_state_born_at_the_fold(th, thresholds):
     """No positive root of any kind just below H_stop; a stable state just above."""
     H = float(thresholds[th].H_stop)
-    assert len(ref.roots(0.995 * H, np.deg2rad(th), n=300)) == 0
+    assert len(oracle.roots(0.995 * H, np.deg2rad(th), n=300)) == 0
     above = jc.flowing_states(1.005 * H, th)
     assert int(jnp.sum(above.stable)) == 1
 
@@ -60,11 +63,14 @@ def test_h_stop_decreases_with_theta_and_is_inf_below_theta_inf(thresholds, pape
     assert below.result == jc.RESULTS.jammed
 
 
-def test_theta_inf_matches_scipy(paper):
-    np.testing.assert_allclose(float(jc.theta_inf(paper)), ref.theta_inf(), rtol=1e-9)
-    par = dict(ref.DEFAULT, beta=1.75, alpha0=0.01)
+def test_theta_inf_matches_the_oracle(paper):
+    deg = np.rad2deg(oracle.theta_inf())
+    np.testing.assert_allclose(float(jc.theta_inf(paper)), deg, rtol=1e-12)
+    par = dict(oracle.PAPER, beta=1.75, alpha0=0.01)
     np.testing.assert_allclose(
-        float(jc.theta_inf(jc.Params(beta=1.75, alpha0=0.01))), ref.theta_inf(par), rtol=1e-9
+        float(jc.theta_inf(jc.Params(beta=1.75, alpha0=0.01))),
+        np.rad2deg(oracle.theta_inf(par)),
+        rtol=1e-12,
     )
     # beta = 1 (Enskog-like): h = 1 - alpha, max 1, tan^2 theta_inf = b/a
     np.testing.assert_allclose(

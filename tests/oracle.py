@@ -1,0 +1,290 @@
+"""An independent oracle for the tests: the model written again from its equations, with
+numpy and scipy alone. It imports nothing from jaxchute and is never started from one of
+jaxchute's answers.
+
+The steady equations, in reduced units (lengths in grain diameters), in the original
+variables (p, t, q) with the heat flux q = (p + t)/sqrt(t) dt/dz:
+
+    dp/dz = -cos(theta) p/(p + t)
+    dt/dz = q sqrt(t)/(p + t)
+    dq/dz = -a sigma^2/(g sqrt(t)) + b p sqrt(t),     sigma = tan(theta) (p - z0 cos(theta))
+    g = (alpha^(beta-1) + alpha0^(beta-1)) alpha^(-beta)/(1 + alpha0^(beta-1)),
+    alpha = t/(p + t),
+
+with p(H) = z0 cos(theta), dt/dz = 0 at z = 0 and z = H. Shooting from the top with
+t(H) = tH, the steady states are the roots of F(tH) = q(0)/sqrt(tH). A trajectory whose
+temperature reaches 0 inside the layer keeps the flux it has there (the right-hand side of q
+vanishes with t for beta > 1/2), so F stays continuous in tH.
+
+The numerics differ from jaxchute's on purpose: other variables (t, not sqrt(t)), another
+integrator (the Fortran DOP853 of `scipy.integrate.ode`, tolerance 1e-12), no event (t is
+clipped at 0), brentq for roots, and a fold found by maximising F over tH and bisecting in H.
+
+How the oracle itself was checked (by hand, when it was written):
+- its dense scans at (H, theta) = (40, 22.5 deg) and (40, 26.5 deg) find 4 and 6 roots, as
+  Fig. 2 of Bocquet, Errami & Lubensky (2002) shows; halving the tolerance moves the roots
+  by < 1e-11 relative;
+- its flowing state at H = 40, 22.5 deg agrees with `scipy.integrate.solve_bvp` (collocation,
+  tolerance 1e-10) started from the oracle's own shooting profile, to 1e-9 in t(H);
+- H_stop(22 deg) = 10.5676174... and theta_inf = 19.76 deg at the paper's parameters, where
+  the bulk bound is computed in closed form from h(alpha) = (1 - alpha)/(alpha g(alpha)).
+"""
+
+import math
+
+import numpy as np
+from scipy.integrate import ode, solve_bvp
+from scipy.optimize import brentq, minimize_scalar
+
+# the paper's parameters (Bocquet, Errami & Lubensky 2002, Fig. 2)
+PAPER = dict(a=1.3, b=0.111, beta=1.5, alpha0=0.05, z0=0.5)
+
+
+def _field(theta, par, printed=False, scale=(1.0, 1.0, 1.0)):
+    """d(p, t, q)/dz, each variable in units of its `scale`, as a plain-float function of
+    (z, y) for the Fortran integrator (which takes one absolute tolerance for all)."""
+    a, b, beta, alpha0 = par["a"], par["b"], par["beta"], par["alpha0"]
+    c, tan = math.cos(theta), math.tan(theta)
+    p0 = par["z0"] * c
+    e = beta - 1.0
+    a0 = alpha0**e
+    norm = 1.0 + a0
+    sp, st, sq = scale
+
+    def f(z, y):
+        p, t, q = y[0] * sp, max(y[1] * st, 0.0), y[2] * sq
+        s = p + t
+        rt = math.sqrt(t)
+        # 1/(g sqrt t) = norm alpha^beta/((alpha^(beta-1) + alpha0^(beta-1)) sqrt t)
+        if rt > 0.0:
+            alpha = t / s
+            ae = alpha**e
+            inv_g_sqrt_t = norm * alpha * ae / ((ae + a0) * rt)
+        else:
+            inv_g_sqrt_t = 0.0
+        sigma = tan * (p - p0)
+        return [
+            -c * (t if printed else p) / s / sp,
+            q * rt / s / st,
+            (-a * sigma * sigma * inv_g_sqrt_t + b * p * rt) / sq,
+        ]
+
+    return f
+
+
+def shoot(tH, H, theta, par=PAPER, printed=False, rtol=1e-12, dense=None):
+    """q(0) of the trajectory from the top with t(H) = tH (theta in radians). With `dense`
+    an array of depths (descending from H), also returns y at those depths."""
+    c = math.cos(theta)
+    # integrated in units of the scale of each variable (the Fortran integrator takes one
+    # absolute tolerance for all components)
+    scale = np.array([par["z0"] * c + c * H, tH, math.sqrt(tH) * (1.0 + H)])
+    solver = ode(_field(theta, par, printed, scale)).set_integrator(
+        "dop853", rtol=rtol, atol=1e-3 * rtol, nsteps=10**6
+    )
+    solver.set_initial_value(np.array([par["z0"] * c, tH, 0.0]) / scale, H)
+    if dense is not None:
+        out = [solver.y * scale]
+        for z in dense[1:]:
+            out.append(solver.integrate(z) * scale)
+        return np.array(out)
+    return float(solver.integrate(0.0)[2] * scale[2])
+
+
+def residual(tH, H, theta, par=PAPER, printed=False, rtol=1e-12):
+    """F(tH) = q(0)/sqrt(tH): its roots are the steady states."""
+    return shoot(tH, H, theta, par, printed, rtol) / math.sqrt(tH)
+
+
+def roots(H, theta, par=PAPER, printed=False, n=400, lo=1e-10, hi=1e3, rtol=1e-12):
+    """Every sign change of F on a log scan of n points in tH, refined by brentq."""
+    ts = np.logspace(np.log10(lo), np.log10(hi), n)
+    F = np.array([residual(x, H, theta, par, printed, rtol) for x in ts])
+    out = []
+    for i in range(n - 1):
+        if np.isfinite(F[i]) and np.isfinite(F[i + 1]) and np.sign(F[i]) != np.sign(F[i + 1]):
+            f = lambda x: residual(x, H, theta, par, printed, rtol)  # noqa: E731
+            out.append(brentq(f, ts[i], ts[i + 1], xtol=1e-16, rtol=1e-15))
+    return np.array(out)
+
+
+def stable_candidate(H, theta, par=PAPER, n=200):
+    """The upper root of the top pair (the last + to - crossing of F), or None."""
+    r = roots(H, theta, par, n=n)
+    return None if len(r) < 2 else r[-1]
+
+
+def _hump_max(H, theta, par, u_lo, u_hi):
+    """max of F over log tH in [u_lo, u_hi], and where (bounded Brent search)."""
+    res = minimize_scalar(
+        lambda u: -residual(math.exp(u), H, theta, par, rtol=1e-13),
+        bounds=(u_lo, u_hi),
+        method="bounded",
+        options={"xatol": 1e-10},
+    )
+    return -res.fun, res.x
+
+
+def _fold(H_theta, par, lo, hi, centre, half):
+    """The fold between lo (no top pair) and hi (a top pair whose hump is centred near
+    log tH = centre) of one variable x (H or theta): the maximum of F over the hump is 0
+    exactly at the fold (F = dF/dtH = 0), so bisect on its sign down to 1e-4 relative,
+    re-centring the search window on each maximum, then brentq in x. `H_theta(x)` gives
+    (H, theta) at x. Returns (tH, x)."""
+
+    def top(x):
+        return _hump_max(*H_theta(x), par, centre - half, centre + half)
+
+    while abs(hi / lo - 1) > 1e-4:
+        mid = 0.5 * (lo + hi)
+        m, u = top(mid)
+        if m > 0:
+            hi, centre = mid, u
+        else:
+            lo = mid
+    x = brentq(lambda x: top(x)[0], lo, hi, xtol=1e-14, rtol=1e-14)
+    return math.exp(top(x)[1]), x
+
+
+def _fold_from_pair(pair_at, H_theta, lo, hi):
+    u_lo, u_hi = (math.log(r) for r in pair_at(hi))
+    return _fold(H_theta, pair_at.par, lo, hi, 0.5 * (u_lo + u_hi), 0.5 * (u_hi - u_lo) + 0.05)
+
+
+class _TopPair:
+    """The top pair of roots of F (the stable state is its upper root) at one variable x."""
+
+    def __init__(self, H_theta, par, n):
+        self.H_theta, self.par, self.n = H_theta, par, n
+
+    def __call__(self, x):
+        r = roots(*self.H_theta(x), self.par, n=self.n)
+        return None if len(r) < 2 else r[-2:]
+
+
+def h_stop(theta, par=PAPER, H_lo=1.0, H_hi=200.0, n_grid=16, n=160):
+    """(tH, H) of the fold where the stable pair is born at angle theta, from scratch: the
+    first H of a log grid where F has a top pair of roots, then `_fold` in H."""
+    H_theta = lambda H: (H, theta)  # noqa: E731
+    pair_at = _TopPair(H_theta, par, n)
+    Hs = np.geomspace(H_lo, H_hi, n_grid)
+    for k, H in enumerate(Hs):
+        if pair_at(H) is not None:
+            break
+    else:
+        return math.nan, math.inf
+    return _fold_from_pair(pair_at, H_theta, Hs[max(k - 1, 0)], H)
+
+
+def theta_stop(H, par=PAPER, lo=None, hi=math.radians(40.0), n_grid=24, n=160):
+    """(tH, theta) of the fold of the stable pair at thickness H, from scratch: the
+    shallowest angle of a grid from theta_inf to `hi` where F has a top pair, then `_fold`
+    in theta. For thin layers only (see `theta_stop_continued`)."""
+    H_theta = lambda th: (H, th)  # noqa: E731
+    pair_at = _TopPair(H_theta, par, n)
+    ths = np.linspace(theta_inf(par) if lo is None else lo, hi, n_grid)
+    for k, th in enumerate(ths):
+        if pair_at(th) is not None:
+            break
+    else:
+        return math.nan, math.nan
+    return _fold_from_pair(pair_at, H_theta, ths[max(k - 1, 0)], th)
+
+
+def theta_stop_continued(Hs, par=PAPER):
+    """theta_stop along increasing thicknesses Hs: from scratch at Hs[0] (a thin layer,
+    where a scan of F is reliable), then, at each next H, the fold of the same hump: the
+    window of the maximum search is centred on the previous fold's tH, and the angle is
+    bracketed below the previous theta_stop (theta_stop decreases with H). A scan of F
+    cannot be trusted in thick layers: F spans many decades there and narrow pairs hide
+    between scan points. Returns a list of (tH, theta)."""
+    out = [theta_stop(Hs[0], par)]
+    for H in Hs[1:]:
+        tH, th = out[-1]
+        half = 0.3
+
+        def m(x, H=H, u=math.log(tH)):
+            return _hump_max(H, x, par, u - half, u + half)[0]
+
+        lo = th - 0.002
+        while m(lo) > 0:
+            lo -= 0.002
+        out.append(_fold(lambda x, H=H: (H, x), par, lo, th, math.log(tH), half))
+    return out
+
+
+def theta_inf(par=PAPER):
+    """The bulk bound (radians): tan^2 = b/(a max h), h(alpha) = (1 - alpha)/(alpha g)."""
+    beta, alpha0 = par["beta"], par["alpha0"]
+
+    def minus_h(u):
+        alpha = math.exp(u)
+        g = (alpha ** (beta - 1) + alpha0 ** (beta - 1)) * alpha**-beta
+        g = g / (1 + alpha0 ** (beta - 1))
+        return -(1 - alpha) / (alpha * g)
+
+    res = minimize_scalar(minus_h, bounds=(-30, -1e-9), method="bounded", options={"xatol": 1e-12})
+    return math.atan(math.sqrt(par["b"] / (par["a"] * -res.fun)))
+
+
+def profile(tH, H, theta, par=PAPER, n=201):
+    """(z, p, t, q) of the shooting trajectory of the steady state tH on n depths."""
+    z = np.linspace(H, 0.0, n)
+    y = shoot(tH, H, theta, par, dense=z)
+    return z[::-1], y[::-1, 0], y[::-1, 1], y[::-1, 2]
+
+
+def velocity(z, p, t, theta, par=PAPER, k=1.0):
+    """v(z) = int_0^z k sigma/(g sqrt t) dz' on the given profile (cumulative trapezoid)."""
+    alpha = t / (p + t)
+    beta, alpha0 = par["beta"], par["alpha0"]
+    g = (alpha ** (beta - 1) + alpha0 ** (beta - 1)) * alpha**-beta / (1 + alpha0 ** (beta - 1))
+    dv = k * math.tan(theta) * (p - par["z0"] * math.cos(theta)) / (g * np.sqrt(t))
+    return np.concatenate([[0.0], np.cumsum(0.5 * (dv[1:] + dv[:-1]) * np.diff(z))])
+
+
+def collocate(H, theta, z, p, t, par=PAPER, tol=1e-10):
+    """The steady state by collocation (`scipy.integrate.solve_bvp`) from the guess (z, p, t)
+    (z ascending). Returns the solution object."""
+    c = math.cos(theta)
+    f = _field(theta, par)
+    q = np.gradient(t, z) * (p + t) / np.sqrt(t)
+
+    def rhs(zz, y):
+        return np.array([f(zi, yi) for zi, yi in zip(zz, y.T)]).T
+
+    def bc(ya, yb):
+        return np.array([ya[2], yb[2], yb[0] - par["z0"] * c])
+
+    sol = solve_bvp(rhs, bc, z, np.vstack([p, t, q]), tol=tol, max_nodes=200000, bc_tol=1e-12)
+    assert sol.success, sol.message
+    return sol
+
+
+def bvp(H, theta, tH, par=PAPER, tol=1e-10):
+    """Collocation started from the oracle's own shooting profile of the root tH."""
+    z, p, t, _ = profile(tH, H, theta, par)
+    return collocate(H, theta, z, p, t, par, tol)
+
+
+def thick_guess(H, theta, sol0, H0, par=PAPER, n=2001):
+    """A guess (z, p, t) for a layer H > H0 from the collocated state `sol0` of thickness H0:
+    alpha = t/(p + t) of its bottom half at the bottom, of its top half at the top, its
+    mid-layer value in between; p from the momentum balance dp/dz = -cos(theta) (1 - alpha)
+    and t = p alpha/(1 - alpha)."""
+    z = np.linspace(0.0, H, n)
+
+    def alpha0(zz):
+        p, t, _ = sol0.sol(zz)
+        return t / (p + t)
+
+    alpha = np.where(
+        z < 0.5 * H0,
+        alpha0(np.minimum(z, 0.5 * H0)),
+        np.where(z > H - 0.5 * H0, alpha0(np.clip(z - (H - H0), 0.5 * H0, H0)), alpha0(0.5 * H0)),
+    )
+    c = math.cos(theta)
+    dp = c * (1 - alpha)
+    down = np.concatenate([[0.0], np.cumsum(0.5 * (dp[1:] + dp[:-1]) * np.diff(z))])
+    p = par["z0"] * c + down[-1] - down
+    return z, p, p * alpha / (1 - alpha)
