@@ -1,8 +1,18 @@
 import os
 import shutil
 import tempfile
+from importlib.metadata import version
 
-import jax
+# The XLA option that jaxchute's stored programs are compiled with on CPU
+# (`_programs.compiler_options`: ~30 % less compilation), for the programs the tests trace
+# themselves (under their own jit, vmap or grad) too. Set before jax starts its backend;
+# the jaxlib 0.11+ XLA has no such flag (and would refuse it).
+if tuple(int(x) for x in version("jaxlib").split(".")[:2]) < (0, 11):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false"
+    ).strip()
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")

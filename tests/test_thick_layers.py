@@ -121,8 +121,9 @@ def test_thick_theta_stop_is_a_fold_of_the_stable_branch(thick_thresholds, paper
     ths = [float(thick_thresholds[H].theta_stop_deg) for H in (100.0, 200.0, 1000.0)]
     assert ths[0] > ths[1] >= ths[2]  # theta_stop decreases with H
     th = ths[1]  # H = 200: a layer of H_switch = 80 does not flow at these angles
-    assert bool(jc.solve(200.0, th + 2e-3, paper, velocity=False).flowing)
-    assert not bool(jc.solve(200.0, th - 2e-3, paper, velocity=False, throw=False).flowing)
+    # the configuration of `thick_states` (n_points=401): its compiled program is reused
+    assert bool(jc.solve(200.0, th + 2e-3, paper, n_points=401).flowing)
+    assert not bool(jc.solve(200.0, th - 2e-3, paper, n_points=401, throw=False).flowing)
 
 
 @pytest.mark.slow
