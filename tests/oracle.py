@@ -22,12 +22,16 @@ clipped at 0), brentq for roots, and a fold found by maximising F over tH and bi
 
 How the oracle itself was checked (by hand, when it was written):
 - its dense scans at (H, theta) = (40, 22.5 deg) and (40, 26.5 deg) find 4 and 6 roots, as
-  Fig. 2 of Bocquet, Errami & Lubensky (2002) shows; halving the tolerance moves the roots
-  by < 1e-11 relative;
-- its flowing state at H = 40, 22.5 deg agrees with `scipy.integrate.solve_bvp` (collocation,
-  tolerance 1e-10) started from the oracle's own shooting profile, to 1e-9 in t(H);
-- H_stop(22 deg) = 10.5676174... and theta_inf = 19.76 deg at the paper's parameters, where
-  the bulk bound is computed in closed form from h(alpha) = (1 - alpha)/(alpha g(alpha)).
+  Fig. 2 of Bocquet, Errami & Lubensky (2002) shows; a tolerance ten times tighter moves
+  the roots by < 4e-12 relative (< 4e-12 at H = 100 too);
+- its stable state at H = 40, 22.5 deg is a fixed point of `scipy.integrate.solve_bvp`
+  (collocation, tolerance 1e-10) started from its own shooting profile: t(H) moves by 4e-14;
+- H_stop(22 deg) = 10.5676174088 (a fold near 36 would be a small-tH branch's),
+  theta_inf = 19.7906 deg, the bulk bound computed from h(alpha) = (1 - alpha)/(alpha g(alpha)) alone.
+- A scan of F is not trusted in thick layers: at H = 100 F spans many decades and the scan
+  misses pairs of roots (its theta_stop(100) from scratch lands on another fold, 0.3 deg
+  off). There the oracle follows the fold from a thin layer (`theta_stop_continued`) and
+  collocates states continued in H (`thick_guess`, `collocate`).
 """
 
 import math

@@ -62,7 +62,8 @@ def test_thin_layer_is_jammed(paper):
 
 
 def test_printed_momentum_equation_does_not_flow_at_fig2_angle():
-    """MODEL.md correction 1: as printed, H = 40 does not flow at 20.55 deg."""
+    """The paper prints t/(p+t) in the momentum balance (`momentum="printed"`); as printed, H = 40
+    does not flow at 20.55 deg, where the paper's Fig. 2 shows a flowing state."""
     sol = jc.solve(40.0, 20.55, jc.Params(momentum="printed"))
     assert not bool(sol.flowing)
     consistent = jc.solve(40.0, 20.55, jc.Params())

@@ -32,7 +32,8 @@ def test_h_stop_matches_the_oracle_from_scratch(thresholds):
 
 
 def test_paper_sanity_value(thresholds):
-    """MODEL.md: H_stop(22 deg) lies between 10 and 11 (36 would be a small-tH fold)."""
+    """A coarse sanity value: H_stop(22 deg) lies between 10 and 11 (a fold solve that lands
+    near 36 has found a small-tH branch)."""
     assert 10.0 < float(thresholds[22.0].H_stop) < 11.0
 
 
