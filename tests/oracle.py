@@ -27,7 +27,8 @@ How the oracle itself was checked (by hand, when it was written):
 - its stable state at H = 40, 22.5 deg is a fixed point of `scipy.integrate.solve_bvp`
   (collocation, tolerance 1e-10) started from its own shooting profile: t(H) moves by 4e-14;
 - H_stop(22 deg) = 10.5676174088 (a fold near 36 would be a small-tH branch's),
-  theta_inf = 19.7906 deg, the bulk bound computed from h(alpha) = (1 - alpha)/(alpha g(alpha)) alone.
+  theta_inf = 19.7906 deg, the bulk bound computed from h(alpha) = (1 - alpha)/(alpha g)
+  alone.
 - A scan of F is not trusted in thick layers: at H = 100 F spans many decades and the scan
   misses pairs of roots (its theta_stop(100) from scratch lands on another fold, 0.3 deg
   off). There the oracle follows the fold from a thin layer (`theta_stop_continued`) and
