@@ -150,6 +150,7 @@ def test_theta_c(thick_thresholds, paper):
     assert th_c > float(lim.theta_inf_deg) + 0.1
     assert float(thick_thresholds[100.0].theta_stop_deg) > th_c
     # and no layer of H = 80 (single shooting) or 1000 flows below it
-    assert not bool(jc.solve(1000.0, th_c - 2e-3, paper, velocity=False, throw=False).flowing)
+    # (n_points=401: the program of `thick_states`, already compiled)
+    assert not bool(jc.solve(1000.0, th_c - 2e-3, paper, n_points=401, throw=False).flowing)
     with pytest.raises(ValueError, match="H_switch"):
         jc.theta_c(paper, H=(50.0, 1000.0))
