@@ -1,13 +1,21 @@
 import os
 import shutil
 import tempfile
-from importlib.metadata import version
+from importlib.metadata import PackageNotFoundError, version
+
 
 # The XLA option that jaxchute's stored programs are compiled with on CPU
 # (`_programs.compiler_options`: ~30 % less compilation), for the programs the tests trace
 # themselves (under their own jit, vmap or grad) too. Set before jax starts its backend;
 # the jaxlib 0.11+ XLA has no such flag (and would refuse it).
-if tuple(int(x) for x in version("jaxlib").split(".")[:2]) < (0, 11):
+def _jaxlib_version():
+    try:
+        return tuple(int(x) for x in version("jaxlib").split(".")[:2])
+    except (PackageNotFoundError, ValueError):  # not installed as a distribution: no flag
+        return (1 << 30,)
+
+
+if _jaxlib_version() < (0, 11):
     os.environ["XLA_FLAGS"] = (
         os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false"
     ).strip()
