@@ -78,8 +78,8 @@ def _field(theta, par, printed=False, scale=(1.0, 1.0, 1.0)):
 
 
 def shoot(tH, H, theta, par=PAPER, printed=False, rtol=1e-12, dense=None):
-    """q(0) of the trajectory from the top with t(H) = tH (theta in radians). With `dense`
-    an array of depths (descending from H), also returns y at those depths."""
+    """q(0) of the trajectory from the top with t(H) = tH (theta in radians); with `dense`
+    (depths descending from H), the state (p, t, q) at those depths instead."""
     c = math.cos(theta)
     # integrated in units of the scale of each variable (the Fortran integrator takes one
     # absolute tolerance for all components)
@@ -111,12 +111,6 @@ def roots(H, theta, par=PAPER, printed=False, n=400, lo=1e-10, hi=1e3, rtol=1e-1
             f = lambda x: residual(x, H, theta, par, printed, rtol)  # noqa: E731
             out.append(brentq(f, ts[i], ts[i + 1], xtol=1e-16, rtol=1e-15))
     return np.array(out)
-
-
-def stable_candidate(H, theta, par=PAPER, n=200):
-    """The upper root of the top pair (the last + to - crossing of F), or None."""
-    r = roots(H, theta, par, n=n)
-    return None if len(r) < 2 else r[-1]
 
 
 def _hump_max(H, theta, par, u_lo, u_hi):
@@ -151,49 +145,38 @@ def _fold(H_theta, par, lo, hi, centre, half):
     return math.exp(top(x)[1]), x
 
 
-def _fold_from_pair(pair_at, H_theta, lo, hi):
-    u_lo, u_hi = (math.log(r) for r in pair_at(hi))
-    return _fold(H_theta, pair_at.par, lo, hi, 0.5 * (u_lo + u_hi), 0.5 * (u_hi - u_lo) + 0.05)
+def _top_pair(H, theta, par, n):
+    """The top pair of roots of F (its upper root is the stable state), or None."""
+    r = roots(H, theta, par, n=n)
+    return None if len(r) < 2 else r[-2:]
 
 
-class _TopPair:
-    """The top pair of roots of F (the stable state is its upper root) at one variable x."""
-
-    def __init__(self, H_theta, par, n):
-        self.H_theta, self.par, self.n = H_theta, par, n
-
-    def __call__(self, x):
-        r = roots(*self.H_theta(x), self.par, n=self.n)
-        return None if len(r) < 2 else r[-2:]
+def _fold_on_grid(H_theta, par, grid, n):
+    """The fold in one variable x (H or theta; `H_theta(x)` gives (H, theta)): the first
+    point of `grid` where F has a top pair (a scan of n points), then `_fold` between it
+    and the point before, centred on that pair's hump. None where no point has a pair."""
+    for k, x in enumerate(grid):
+        pair = _top_pair(*H_theta(x), par, n)
+        if pair is not None:
+            u_lo, u_hi = np.log(pair)
+            centre, half = 0.5 * (u_lo + u_hi), 0.5 * (u_hi - u_lo) + 0.05
+            return _fold(H_theta, par, grid[max(k - 1, 0)], x, centre, half)
+    return None
 
 
 def h_stop(theta, par=PAPER, H_lo=1.0, H_hi=200.0, n_grid=16, n=160):
-    """(tH, H) of the fold where the stable pair is born at angle theta, from scratch: the
-    first H of a log grid where F has a top pair of roots, then `_fold` in H."""
-    H_theta = lambda H: (H, theta)  # noqa: E731
-    pair_at = _TopPair(H_theta, par, n)
-    Hs = np.geomspace(H_lo, H_hi, n_grid)
-    for k, H in enumerate(Hs):
-        if pair_at(H) is not None:
-            break
-    else:
-        return math.nan, math.inf
-    return _fold_from_pair(pair_at, H_theta, Hs[max(k - 1, 0)], H)
+    """(tH, H) of the fold where the stable pair is born at angle theta, from scratch, on a
+    log grid of H; (nan, inf) where no layer of the grid flows."""
+    out = _fold_on_grid(lambda H: (H, theta), par, np.geomspace(H_lo, H_hi, n_grid), n)
+    return (math.nan, math.inf) if out is None else out
 
 
 def theta_stop(H, par=PAPER, lo=None, hi=math.radians(40.0), n_grid=24, n=160):
-    """(tH, theta) of the fold of the stable pair at thickness H, from scratch: the
-    shallowest angle of a grid from theta_inf to `hi` where F has a top pair, then `_fold`
-    in theta. For thin layers only (see `theta_stop_continued`)."""
-    H_theta = lambda th: (H, th)  # noqa: E731
-    pair_at = _TopPair(H_theta, par, n)
-    ths = np.linspace(theta_inf(par) if lo is None else lo, hi, n_grid)
-    for k, th in enumerate(ths):
-        if pair_at(th) is not None:
-            break
-    else:
-        return math.nan, math.nan
-    return _fold_from_pair(pair_at, H_theta, ths[max(k - 1, 0)], th)
+    """(tH, theta) of the fold of the stable pair at thickness H, from scratch, on a grid of
+    angles from theta_inf to `hi`. For thin layers only (see `theta_stop_continued`)."""
+    grid = np.linspace(theta_inf(par) if lo is None else lo, hi, n_grid)
+    out = _fold_on_grid(lambda th: (H, th), par, grid, n)
+    return (math.nan, math.nan) if out is None else out
 
 
 def theta_stop_continued(Hs, par=PAPER):
