@@ -54,11 +54,16 @@ class HstopData:
 def _check_values(name, theta, H, lines):
     where = (lambda i: f"line {lines[i]}") if lines is not None else (lambda i: f"row {i}")
     for i, (t, h) in enumerate(zip(theta, H)):
-        if not (np.isfinite(t) and 0 < t < 90):
+        for col, x in (("theta_deg", t), ("H_stop", h)):
+            if not np.isfinite(x):
+                raise ValueError(
+                    f"{name}, {where(i)}: {col} = {float(x)!r} is not a finite number"
+                )
+        if not 0 < t < 90:
             raise ValueError(
                 f"{name}, {where(i)}: theta_deg = {float(t)!r} is outside (0, 90) degrees"
             )
-        if not (np.isfinite(h) and h > 0):
+        if not h > 0:
             raise ValueError(
                 f"{name}, {where(i)}: H_stop = {float(h)!r} must be > 0 (grain diameters)"
             )
@@ -77,9 +82,9 @@ def load_hstop_csv(path) -> HstopData:
     """Read a CSV with columns `theta_deg,H_stop` and optional `sigma_theta_deg`, `sigma_H`.
 
     Lines starting with `#` are comments. Every problem raises `ValueError` naming the file,
-    the line and what is wrong: a missing column, an unknown column, a non-numeric or empty
-    cell, an angle outside (0, 90) degrees, H_stop <= 0, a sigma <= 0, a duplicate row, no
-    data. Nothing is silently dropped.
+    the line and what is wrong: no header, a missing, unknown or repeated column, a
+    non-numeric, empty or non-finite (nan, inf) cell, an angle outside (0, 90) degrees,
+    H_stop <= 0, a sigma <= 0, a duplicate row, no data. Nothing is silently dropped.
     """
     path = os.fspath(path)
     name = os.path.basename(path)
@@ -133,6 +138,7 @@ def load_hstop_csv(path) -> HstopData:
             bad = ~(np.isfinite(s) & (s > 0))
             if bad.any():
                 i = int(np.argmax(bad))
-                raise ValueError(f"{path}, line {lines[i]}: {col} = {float(s[i])!r} must be > 0")
+                what = "must be > 0" if np.isfinite(s[i]) else "is not a finite number"
+                raise ValueError(f"{path}, line {lines[i]}: {col} = {float(s[i])!r} {what}")
             sig[col] = s
     return HstopData(theta, H, sig.get("sigma_theta_deg"), sig.get("sigma_H"), name=name)

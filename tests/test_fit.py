@@ -30,6 +30,11 @@ FREE = ("a", "b", "beta", "z0")
         ("short_row.csv", r"short_row\.csv, line 3: 1 cells, expected 2"),
         ("zero_sigma.csv", r"line 3: sigma_theta_deg = 0\.0 must be > 0"),
         ("does_not_exist.csv", r"does_not_exist\.csv: cannot read"),
+        ("no_header.csv", r"no_header\.csv: no header line"),
+        ("repeated_column.csv", r"repeated_column\.csv, line 1: repeated column"),
+        ("nan_angle.csv", r"nan_angle\.csv, line 3: theta_deg = nan is not a finite number"),
+        ("inf_H.csv", r"inf_H\.csv, line 3: H_stop = inf is not a finite number"),
+        ("nan_sigma.csv", r"nan_sigma\.csv, line 3: sigma_H = nan is not a finite number"),
     ],
 )
 def test_malformed_files_raise_their_error(name, message):
