@@ -116,10 +116,17 @@ def test_synthetic_recovery_noise_free(exact_fit):
     assert float(r.params.alpha0) == 0.05 and float(r.params.k) == 1.0
     assert r.params.momentum == "consistent"
     assert not r.unreachable.any() and r.theta_c_deg > r.theta_inf_deg
-    # the Gauss-Newton matrix is symmetric positive definite; eigenvectors orthonormal
+    # the Gauss-Newton matrix is positive definite, and its eigen-directions (in relative
+    # parameters) and the errors describe one matrix: cov is proportional to
+    # diag(p) (J_rel^T J_rel)^-1 diag(p); a mismatch of scaling or of parameter order fails
     assert np.all(r.gn_eigenvalues > 0)
-    np.testing.assert_allclose(r.gn_eigenvectors.T @ r.gn_eigenvectors, np.eye(4), atol=1e-10)
-    np.testing.assert_allclose(np.diag(r.correlation), 1.0)
+    p = np.array([float(getattr(r.params, n)) for n in FREE])
+    V, lam = r.gn_eigenvectors, r.gn_eigenvalues
+    M = (p[:, None] * V / lam) @ (V.T * p[None, :])
+    d = np.sqrt(np.diag(M))
+    np.testing.assert_allclose(r.correlation, M / np.outer(d, d), rtol=0, atol=1e-6)
+    sd = np.array([r.stderr[n] for n in FREE])
+    np.testing.assert_allclose(sd / sd[0], d / d[0], rtol=1e-6)
 
 
 @pytest.mark.slow  # a second full fit: ~2 minutes
