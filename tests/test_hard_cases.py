@@ -111,13 +111,17 @@ def test_a_hair_either_side_of_the_fold(side, fold_22):
     tH_fold, H_fold = fold_22
     H = H_fold * (1 + side * 1e-6)
     s = jc.flowing_states(H, 22.0, jc.Params())
-    if side > 0:  # a narrow pair just born: both roots found, the upper one stable
-        assert int(jnp.sum(s.stable)) == 1
-        pair = np.asarray(s.tH)[np.asarray(s.tH) > 0.1 * tH_fold]
-        assert np.all(np.abs(np.log(pair / tH_fold)) < 0.05)
+    tH = np.asarray(s.tH)
+    near = np.abs(np.log(tH / tH_fold)) < 0.05  # NaN padding compares False
+    if side > 0:  # a narrow pair just born: both roots found, either side of the fold's tH
+        assert int(near.sum()) == 2
+        lower, upper = np.sort(tH[near])
+        assert lower < tH_fold < upper
+        stable = np.asarray(s.stable)
+        assert int(stable.sum()) == 1 and tH[stable][0] == upper  # the upper root is stable
     else:
         assert s.result == jc.RESULTS.jammed
-        assert not bool(jnp.any(s.stable))
+        assert not bool(jnp.any(s.stable)) and int(near.sum()) == 0
 
 
 def test_nan_never_escapes_in_a_batch(matrix_states):
@@ -164,10 +168,17 @@ def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
         assert np.all(t == 0) and np.all(phi == 1)
     assert np.all(np.diff(p) < 0)  # pressure decreases upwards
     assert np.all(sigma >= -1e-12)
-    # every reported root is a root: F changes sign across it (independent scipy shooting)
+    # none missed: every root of the oracle's scan is found, to 1e-8 (roots near 1e-10,
+    # a nearly jammed bottom, come out to 4e-9 at these parameters); none false: every
+    # root reported is a sign change of the oracle's F. (Reported roots may outnumber the
+    # scan's: 400 points miss narrow pairs, e.g. 0.2953 and 0.2972 at a = 2.99, b = 0.111,
+    # beta = 1.96, alpha0 = 0.062, z0 = 0.25, H = 46.1, theta_inf + 10.8 deg.)
     th = np.deg2rad(theta)
     par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
-    for tH in np.asarray(sol.states.tH[: int(sol.states.n_roots)]):
+    found = np.asarray(sol.states.tH[: int(sol.states.n_roots)])
+    for r in oracle.roots(H, th, par, n=400):
+        assert np.min(np.abs(found / r - 1)) < 1e-8, (r, found)
+    for tH in found:
         lo = oracle.shoot(tH * (1 - 1e-6), H, th, par)
         hi = oracle.shoot(tH * (1 + 1e-6), H, th, par)
         assert np.sign(lo) != np.sign(hi)
