@@ -152,7 +152,12 @@ def _stored(name: str, fn, args: tuple, static: tuple):
         except Exception:  # noqa: BLE001 - not exportable or unreadable: trace as usual
             _failed.add(key)
             return None
-        _loaded[key] = (jax.jit(exported.call, compiler_options=compiler_options()), out_tree)
+        # Every argument placed on the one device: a jitted call lowers (and compiles) once
+        # per placement of its arguments, and fresh arrays (unplaced) and a previous call's
+        # outputs (placed) would otherwise give two compilations of one program.
+        device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        program = jax.jit(exported.call, in_shardings=device, compiler_options=compiler_options())
+        _loaded[key] = (program, out_tree)
     program, out_tree = _loaded[key]
     try:
         return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
