@@ -28,7 +28,7 @@ import optax
 
 from . import _programs as programs
 from ._data import HstopData, load_hstop_csv
-from ._folds import fold_curve, fold_system, implicit_fold, solve_fold
+from ._folds import fold_curve, fold_system, implicit_fold
 from ._inputs import prepare_params
 from ._newton import Step, newton
 from ._options import Options
@@ -169,8 +169,10 @@ def _tracked(params, us, fixed, options, mode):
     implicit-function-theorem derivatives w.r.t. params."""
 
     def one(u0, f):
-        u0 = jax.lax.stop_gradient(u0)
-        u, conv, J = _track_newton(u0, f, params, options, mode)
+        # the iterations carry no derivatives (under the step's `jacfwd` they would carry
+        # tangents through every loop); only `implicit_fold` at the answer is differentiated
+        u0, f_, params_ = jax.lax.stop_gradient((u0, f, params))
+        u, conv, J = _track_newton(u0, f_, params_, options, mode)
         birth = (J[1, 0] < 0) & (J[0, 1] > 0)  # still the birth of a pair as y grows
         ok = conv & birth
         return implicit_fold(jnp.where(ok, u, u0), f, params, options, mode, ok), ok
@@ -228,18 +230,20 @@ def _step(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer
     return programs.run("fit_step", _step_of, _step_jit, arrays, static)
 
 
-def _full_of(fixed, params, options, mode):
-    u, ok, _, _ = fold_curve(fixed, params, options, mode)
+def _full_of(fixed, params, bracket_every_point, options, mode):
+    u, ok, _, _ = fold_curve(fixed, params, options, mode, bracket_every_point)
     return u, ok
 
 
 _full_jit = eqx.filter_jit(_full_of)
 
 
-def _full(fixed, params, options, mode):
+def _full(fixed, params, options, mode, bracket_every_point=False):
     """The stable branch's fold at every point, by continuation from the steep end with
-    the bracketing search as the fallback (`fold_curve`)."""
-    return programs.run("fit_folds", _full_of, _full_jit, (fixed, params), (options, mode))
+    the bracketing search as the fallback (`fold_curve`), or by the bracketing search at
+    every point: one program for both."""
+    args = (fixed, params, jnp.asarray(bracket_every_point))
+    return programs.run("fit_folds", _full_of, _full_jit, args, (options, mode))
 
 
 class _Named(optax.GradientTransformationExtraArgs):
@@ -351,25 +355,13 @@ def _check_free(free):
     return free
 
 
-def _bracketed_of(fixed, params, options, mode):
-    u, ok, _, _ = jax.vmap(lambda f: solve_fold(f, params, options, mode))(fixed)
-    return jax.lax.stop_gradient(u), ok
-
-
-_bracketed_jit = eqx.filter_jit(_bracketed_of)
-
-
 def _solve_all(fixed, params, options, mode, limit=False):
     """The folds at every data point and, with `limit` (the final check), theta_c by
     multiple shooting. Without `limit` the folds come from `fold_curve` (continuation along
     the data); with it, from the bracketing search at every point (the definition of the
     stable branch's fold, which the check must not take from a continuation). Returns
     (u, ok, (theta_c, error)) as numpy (NaN without `limit`)."""
-    if limit:
-        args = (fixed, params)
-        u, ok = programs.run("fit_check", _bracketed_of, _bracketed_jit, args, (options, mode))
-    else:
-        u, ok = _full(fixed, params, options, mode)
+    u, ok = _full(fixed, params, options, mode, bracket_every_point=limit)
     bounds = (float("nan"), float("nan"))
     if limit:
         lim = theta_c(params, options=options)

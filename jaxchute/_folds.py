@@ -214,10 +214,13 @@ def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
     return u, ok, found, result
 
 
-def fold_curve(fixed, params, options, mode):
+def fold_curve(fixed, params, options, mode, bracket_every_point=False):
     """The stable branch's fold at many values of the fixed variable (angles in radians
     with mode "H", thicknesses with mode "theta"), by continuation (`lax.scan`) from the
     steep end (the steepest angle, or the thinnest layer), where the fold is easy to find.
+    With `bracket_every_point` (a traced bool: one compiled program serves both) no point
+    continues from its neighbour: each is the bracketing search's from scratch, the
+    definition of the stable branch's fold, against which a continuation is checked.
 
     Each point's Newton starts from the previous point's fold; a step whose Newton fails or
     jumps branch (tH or H by more than a factor e, theta by more than 5 degrees, or H_stop
@@ -251,7 +254,9 @@ def fold_curve(fixed, params, options, mode):
             monotone = u[1] >= u_prev[1] if mode == "H" else u[1] <= u_prev[1]
             return u, conv & near & birth & monotone
 
-        u_c, ok_c = jax.lax.cond(ok_prev, continued, lambda: (u_prev, jnp.asarray(False)))
+        u_c, ok_c = jax.lax.cond(
+            ok_prev & ~bracket_every_point, continued, lambda: (u_prev, jnp.asarray(False))
+        )
         jammed = (f <= lim) if mode == "H" else jnp.asarray(False)
         branch = jnp.where(ok_c, 0, jnp.where(jammed, 1, 2))
         out = jax.lax.switch(

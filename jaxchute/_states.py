@@ -69,9 +69,16 @@ def _states_and_nodes(
 
     For H > H_switch only the stable state is continued from single shooting at
     (H_switch, theta + ms_theta_lift): `n_roots` is then 1 (flowing) or 0, and the unstable
-    states of thick layers are not reported."""
+    states of thick layers are not reported.
+
+    The search carries no derivatives (under `jax.jvp` or `jax.grad` it would carry
+    tangents through every loop, and trace them); the tH of every reported state and the
+    multiple-shooting unknowns get theirs from the implicit function theorem at the answer.
+    The diagnostics (`max_eigenvalue`, `residual`, `slope`) carry none."""
     valid = inputs_valid(H, theta_deg, params)
     H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
+    diff = (H, jnp.deg2rad(theta_deg), params)  # the inputs with their derivatives
+    H, theta_deg, params = jax.lax.stop_gradient((H, theta_deg, params))
     theta = jnp.deg2rad(theta_deg)
     # Single shooting at min(H, H_switch). Thicker layers continue its stable root along a path
     # in (H, theta) that starts `Options.ms_theta_lift` degrees steeper: theta_stop falls
@@ -110,8 +117,13 @@ def _states_and_nodes(
         jnp.any(stable & (jnp.abs(roots.slope) > options.max_slope)),
         jnp.any(stable),
     )
+    # the roots' derivatives (a thin layer: H_a = H, theta_a = theta; a thick layer reports
+    # the continued state instead)
+    x_roots = jax.vmap(lambda x, ok: implicit_root(x, *diff, options, ok & ~thick))(
+        roots.x[order], good_sorted
+    )
     thin_states = FlowingStates(
-        tH=jnp.where(good_sorted, jnp.exp(roots.x[order]), nan),
+        tH=jnp.where(good_sorted, jnp.exp(x_roots), nan),
         n_roots=jnp.sum(good),
         stable=stable[order] & good_sorted,
         max_eigenvalue=jnp.where(good_sorted, lam[order], nan),
@@ -140,6 +152,7 @@ def _states_and_nodes(
         return jnp.zeros(m), jnp.asarray(False), jnp.asarray(nan)
 
     u, ok, lam_u = jax.lax.cond(thick & valid & ~fail, continued, skipped)
+    u = implicit_nodes(u, *diff, options, ok & thick)
     first = jnp.arange(max_roots) == 0
     one = first & ok
     thick_states = FlowingStates(
