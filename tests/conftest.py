@@ -57,7 +57,7 @@ def fig2_solutions():
 
 def pytest_collection_modifyitems(items):
     """Run the fresh-process compilation test last: by then the other tests have filled
-    the shared cache with most programs it calls, and its first process loads them."""
+    the shared cache with most programs it calls, and it compiles only the rest."""
     items.sort(key=lambda item: item.fspath.basename == "test_compilation_cache.py")
 
 

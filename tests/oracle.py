@@ -77,6 +77,32 @@ def _field(theta, par, printed=False, scale=(1.0, 1.0, 1.0)):
     return f
 
 
+def _field_of_arrays(theta, par, printed=False):
+    """d(p, t, q)/dz as `_field`, for arrays of states y = (p, t, q) of any trailing shape
+    (numpy, vectorised over a collocation mesh)."""
+    a, b, beta, alpha0 = par["a"], par["b"], par["beta"], par["alpha0"]
+    c, tan = math.cos(theta), math.tan(theta)
+    p0 = par["z0"] * c
+    e = beta - 1.0
+    a0 = alpha0**e
+    norm = 1.0 + a0
+
+    def f(z, y):
+        p, t, q = y[0], np.maximum(y[1], 0.0), y[2]
+        s = p + t
+        rt = np.sqrt(t)
+        alpha = t / s
+        ae = alpha**e
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_g_sqrt_t = np.where(rt > 0.0, norm * alpha * ae / ((ae + a0) * rt), 0.0)
+        sigma = tan * (p - p0)
+        return np.stack(
+            [-c * (t if printed else p) / s, q * rt / s, -a * sigma**2 * inv_g_sqrt_t + b * p * rt]
+        )
+
+    return f
+
+
 def shoot(tH, H, theta, par=PAPER, printed=False, rtol=1e-12, dense=None):
     """q(0) of the trajectory from the top with t(H) = tH (theta in radians); with `dense`
     (depths descending from H), the state (p, t, q) at those depths instead."""
@@ -235,11 +261,8 @@ def collocate(H, theta, z, p, t, par=PAPER, tol=1e-10):
     """The steady state by collocation (`scipy.integrate.solve_bvp`) from the guess (z, p, t)
     (z ascending). Returns the solution object."""
     c = math.cos(theta)
-    f = _field(theta, par)
+    rhs = _field_of_arrays(theta, par)
     q = np.gradient(t, z) * (p + t) / np.sqrt(t)
-
-    def rhs(zz, y):
-        return np.array([f(zi, yi) for zi, yi in zip(zz, y.T)]).T
 
     def bc(ya, yb):
         return np.array([ya[2], yb[2], yb[0] - par["z0"] * c])

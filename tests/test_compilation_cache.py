@@ -1,11 +1,13 @@
-"""Compilation is paid once per machine: a second fresh process compiles nothing.
+"""Compilation is paid once per machine: a fresh process compiles nothing.
 
-Each run is a fresh Python process that switches the persistent cache on with
-`jaxchute.enable_compilation_cache` and calls every public entry point; JAX's own monitoring
-events count the compilations: each `/jax/core/compile/backend_compile_duration` (a request
-to compile) that is not a `/jax/compilation_cache/cache_hits` (the executable was read from
-the persistent cache) is one. The cache directory is the test run's
-shared one, so programs the other tests compiled are reused.
+The test's own process calls every public entry point (`entry_points.CALLS`), which leaves
+each program in the run's shared persistent cache (compiled here, or by the other tests
+before). A fresh Python process then switches the cache on with
+`jaxchute.enable_compilation_cache` and calls them again; JAX's own monitoring events count
+its compilations: each `/jax/core/compile/backend_compile_duration` (a request to compile)
+that is not a `/jax/compilation_cache/cache_hits` (the executable was read from the
+persistent cache) is one. A probe program no process compiled before shows that the count
+sees compilations.
 """
 
 import json
@@ -16,6 +18,7 @@ import sys
 import textwrap
 
 from conftest import CACHE
+from entry_points import CALLS
 
 SCRIPT = textwrap.dedent(
     """
@@ -24,6 +27,8 @@ SCRIPT = textwrap.dedent(
     jax.config.update("jax_enable_x64", True)
     import jaxchute as jc
     jc.enable_compilation_cache(sys.argv[1])
+    sys.path.insert(0, sys.argv[3])
+    from entry_points import CALLS
     compiles = []  # +1 per backend compilation request, -1 per persistent-cache hit
     def listener(event, duration, **kwargs):
         if event == "/jax/core/compile/backend_compile_duration":
@@ -37,18 +42,12 @@ SCRIPT = textwrap.dedent(
     nonce = float(sys.argv[2])
     def run(name, f):
         before = sum(compiles)
-        value = jax.block_until_ready(f())
+        jax.block_until_ready(f())
         out[name] = sum(compiles) - before
-        return value
     # a program no earlier process compiled: shows that the count sees compilations
     run("probe", lambda: jax.jit(lambda x: x * nonce + 1.0)(2.0))
-    run("solve", lambda: jc.solve(40.0, 22.5).tH)
-    run("flowing_states", lambda: jc.flowing_states(40.0, 22.5).tH)
-    run("h_stop", lambda: jc.h_stop(22.0))
-    run("grad h_stop", lambda: jax.grad(jc.h_stop)(22.0))
-    run("theta_stop", lambda: jc.theta_stop(20.0))
-    run("hstop_curve", lambda: jc.hstop_curve([30.0, 22.0, 21.0, 19.0]))
-    run("phase_diagram", lambda: jc.phase_diagram([20.0, 30.0], [22.0, 23.0]).flowing)
+    for name, f in CALLS.items():
+        run(name, f)
     print(json.dumps(out))
     """
 )
@@ -57,7 +56,7 @@ SCRIPT = textwrap.dedent(
 def _run(nonce):
     env = dict(os.environ, JAX_ENABLE_X64="1")
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, CACHE, repr(nonce)],
+        [sys.executable, "-c", SCRIPT, CACHE, repr(nonce), os.path.dirname(__file__)],
         capture_output=True,
         text=True,
         env=env,
@@ -67,13 +66,15 @@ def _run(nonce):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_second_process_compiles_nothing():
-    nonce = 1.0 + random.random()
-    first = _run(nonce)
-    second = _run(nonce)
-    assert first["probe"] >= 1, first
-    assert set(second) == set(first)
-    assert all(n == 0 for n in second.values()), second
+def test_a_fresh_process_compiles_nothing():
+    import jax
+
+    for f in CALLS.values():  # here: every program is then in the shared cache
+        jax.block_until_ready(f())
+    out = _run(1.0 + random.random())
+    assert out["probe"] >= 1, out
+    assert set(out) == {"probe", *CALLS}
+    assert all(out[name] == 0 for name in CALLS), out
 
 
 def test_stored_program_equals_traced_and_is_keyed_by_options(paper):

@@ -165,7 +165,8 @@ def test_loss_gradient_matches_finite_differences(synthetic_exact):
 
 
 def test_sensitivity_matches_finite_differences(paper):
-    th = np.array([22.0, 25.0, 28.0])
+    # four angles: the hstop_curve program of test_threshold (compiled once per run)
+    th = np.array([22.0, 25.0, 28.0, 30.0])
     s = jc.sensitivity(th, paper)
     H = np.asarray(s.H_stop)
     for name in ("b", "z0"):

@@ -105,17 +105,22 @@ def test_gradients_match_finite_differences(paper):
     # test_thick_layers checks) out of this program
     thin = jc.Options(H_switch=float("inf"))
 
-    def obs(H, theta, params):
-        sol = jc.solve(H, theta, params, n_points=21, options=thin)
+    def obs(H, theta, params, **kwargs):
+        sol = jc.solve(H, theta, params, **kwargs)
         return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0]])
 
-    jac = jax.jacrev(obs, argnums=(0, 1, 2))(H, theta, paper)
+    jac = jax.jacrev(lambda *a: obs(*a, n_points=21, options=thin), argnums=(0, 1, 2))(
+        H, theta, paper
+    )
     named = {"H": (jac[0], H), "theta": (jac[1], theta)}
     for name in names:
         named[name] = (getattr(jac[2], name), float(getattr(paper, name)))
     for name, (g, x0) in named.items():
         h = 1e-4 * abs(x0)
 
+        # the differences by the default program (the one of `fig2_solutions`, compiled
+        # already): for a concrete H = 40 it is single shooting too, and the observed
+        # values (tH, the top and bottom of the profiles) do not depend on n_points
         def f(x, name=name):
             if name == "H":
                 return np.asarray(obs(x, theta, paper))
@@ -142,14 +147,16 @@ def test_vmap_equals_single_calls_and_traces_once(paper):
     @eqx.debug.assert_max_traces(max_traces=1)
     def batch(Hs, thetas):
         def one(H, th):
-            return jc.solve(H, th, paper, n_points=11, options=thin, throw=False)
+            return jc.solve(H, th, paper, options=thin, throw=False)
 
         return jax.vmap(one)(Hs, thetas)
 
     out = batch(Hs, thetas)
     batch(Hs + 1.0, thetas + 0.5)  # new values: no retrace (the decorator would raise)
     for i in range(3):
-        single = jc.solve(Hs[i], thetas[i], paper, n_points=11, options=thin)
+        # default options: for a concrete H <= H_switch the same single shooting, by the
+        # program of `fig2_solutions` (compiled already)
+        single = jc.solve(Hs[i], thetas[i], paper)
         assert bool(out.flowing[i]) == bool(single.flowing)
         # batched and single runs agree to the solver's accuracy (not bitwise: XLA fuses
         # the batched arithmetic differently)
