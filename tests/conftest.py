@@ -55,10 +55,32 @@ def fig2_solutions():
     return {th: jc.solve(40.0, th, PAPER) for th in angles}
 
 
+# The order in which xdist hands whole files (`--dist loadfile --no-loadscope-reorder`) to
+# whichever worker is free. The longest first (about 120, 100, 95, 95 and 85 s on the 2-core
+# CI machine, compilation included, by `pytest --durations=0`), so that the two workers
+# finish together; the fit before the thick layers, so that theta_c, which both need, is
+# compiled once and then loaded from the shared cache; the fresh-process compilation test
+# last, when the other tests have filled the cache and it compiles only the rest.
+_ORDER = (
+    "test_fit.py",
+    "test_hard_cases.py",
+    "test_states.py",
+    "test_thick_layers.py",
+    "test_threshold.py",
+)
+
+
 def pytest_collection_modifyitems(items):
-    """Run the fresh-process compilation test last: by then the other tests have filled
-    the shared cache with most programs it calls, and it compiles only the rest."""
-    items.sort(key=lambda item: item.fspath.basename == "test_compilation_cache.py")
+    """Files in `_ORDER`, then the others, then test_compilation_cache.py (a stable sort:
+    tests keep their order within a file)."""
+
+    def rank(item):
+        name = item.fspath.basename
+        if name == "test_compilation_cache.py":
+            return len(_ORDER) + 1
+        return _ORDER.index(name) if name in _ORDER else len(_ORDER)
+
+    items.sort(key=rank)
 
 
 def pytest_sessionfinish(session):

@@ -157,7 +157,7 @@ def test_nan_never_escapes_in_a_batch(matrix_states):
 def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
     params = jc.Params(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
     theta = float(jc.theta_inf(params)) + dtheta
-    sol = jc.solve(H, theta, params, velocity=False, throw=False)
+    sol = jc.solve(H, theta, params, throw=False)  # the default program, shared
     assert sol.result in (jc.RESULTS.successful, jc.RESULTS.jammed, jc.RESULTS.ill_conditioned)
     assert int(jnp.sum(sol.states.stable)) == int(bool(sol.flowing))  # exactly one if flowing
     phi, t, p, sigma = (np.asarray(x) for x in (sol.phi, sol.t, sol.p, sol.sigma))
