@@ -95,9 +95,9 @@ def test_profiles_match_the_oracle(theta, fig2_solutions, paper):
 
 
 def test_gradients_match_finite_differences(paper):
-    """Reverse-mode derivatives of tH (implicit function theorem at the root) and of profile
-    values (vmax, phi(0), t(0)) w.r.t. H, theta and every parameter, against central
-    differences; one compiled jacrev."""
+    """Reverse-mode derivatives of tH (implicit function theorem at the root), of profile
+    values (vmax, phi(0), t(0)) and of another root of F w.r.t. H, theta and every
+    parameter, against central differences; one compiled jacrev."""
     H, theta = 40.0, 21.5
     names = ("a", "b", "beta", "alpha0", "z0")
 
@@ -105,9 +105,11 @@ def test_gradients_match_finite_differences(paper):
     # test_thick_layers checks) out of this program
     thin = jc.Options(H_switch=float("inf"))
 
+    # tH of the stable state, v at the top, phi and t at the bottom, and the smallest root
+    # (an unstable state: its derivative is its own implicit-function-theorem one)
     def obs(H, theta, params, **kwargs):
         sol = jc.solve(H, theta, params, **kwargs)
-        return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0]])
+        return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0], sol.states.tH[0]])
 
     jac = jax.jacrev(lambda *a: obs(*a, n_points=21, options=thin), argnums=(0, 1, 2))(
         H, theta, paper
@@ -131,7 +133,7 @@ def test_gradients_match_finite_differences(paper):
         fd = (f(x0 + h) - f(x0 - h)) / (2 * h)
         np.testing.assert_allclose(np.asarray(g), fd, rtol=2e-5, err_msg=name)
     # k only scales velocities: tH does not depend on it, vmax is proportional to it
-    assert float(jac[2].k[0]) == 0.0
+    assert float(jac[2].k[0]) == 0.0 and float(jac[2].k[4]) == 0.0
     np.testing.assert_allclose(float(jac[2].k[1]), float(obs(H, theta, paper)[1]), rtol=1e-12)
 
 
