@@ -26,6 +26,8 @@ class FlowingStates(eqx.Module):
     Arrays have length `max_roots`, padded with NaN (False for `stable`) beyond `n_roots`.
     For H > `Options.H_switch` (multiple shooting) only the stable state is continued:
     `n_roots` is 1 (its state) or 0, `residual` is 0 and `slope` NaN (no single-shooting F).
+    Under `jax.grad` or `jax.jvp`, each `tH` carries its derivative by the implicit function
+    theorem at its root; the diagnostics (`max_eigenvalue`, `residual`, `slope`) carry none.
     """
 
     tH: Float[Array, " max_roots"]  # top temperatures t(H), ascending
