@@ -45,15 +45,21 @@ from scipy.optimize import brentq, minimize_scalar
 PAPER = dict(a=1.3, b=0.111, beta=1.5, alpha0=0.05, z0=0.5)
 
 
+def _coefficients(theta, par):
+    """The constants of the right-hand side: a, b, cos, tan, p(H) = z0 cos, beta - 1,
+    alpha0^(beta-1) and the normalisation 1 + alpha0^(beta-1) of g."""
+    c = math.cos(theta)
+    e = par["beta"] - 1.0
+    a0 = par["alpha0"] ** e
+    return par["a"], par["b"], c, math.tan(theta), par["z0"] * c, e, a0, 1.0 + a0
+
+
 def _field(theta, par, printed=False, scale=(1.0, 1.0, 1.0)):
     """d(p, t, q)/dz, each variable in units of its `scale`, as a plain-float function of
-    (z, y) for the Fortran integrator (which takes one absolute tolerance for all)."""
-    a, b, beta, alpha0 = par["a"], par["b"], par["beta"], par["alpha0"]
-    c, tan = math.cos(theta), math.tan(theta)
-    p0 = par["z0"] * c
-    e = beta - 1.0
-    a0 = alpha0**e
-    norm = 1.0 + a0
+    (z, y) for the Fortran integrator (which takes one absolute tolerance for all). Written
+    with `math` on floats, not as a wrapper of `_field_of_arrays`: the right-hand side is
+    most of a shot's time, and numpy on three scalars is several times slower."""
+    a, b, c, tan, p0, e, a0, norm = _coefficients(theta, par)
     sp, st, sq = scale
 
     def f(z, y):
@@ -80,12 +86,7 @@ def _field(theta, par, printed=False, scale=(1.0, 1.0, 1.0)):
 def _field_of_arrays(theta, par, printed=False):
     """d(p, t, q)/dz as `_field`, for arrays of states y = (p, t, q) of any trailing shape
     (numpy, vectorised over a collocation mesh)."""
-    a, b, beta, alpha0 = par["a"], par["b"], par["beta"], par["alpha0"]
-    c, tan = math.cos(theta), math.tan(theta)
-    p0 = par["z0"] * c
-    e = beta - 1.0
-    a0 = alpha0**e
-    norm = 1.0 + a0
+    a, b, c, tan, p0, e, a0, norm = _coefficients(theta, par)
 
     def f(z, y):
         p, t, q = y[0], np.maximum(y[1], 0.0), y[2]
