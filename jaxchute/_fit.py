@@ -340,7 +340,7 @@ def _as_data(data):
     )
 
 
-def _check_free(free):
+def check_free(free):
     free = (free,) if isinstance(free, str) else tuple(free)
     if not free:
         raise ValueError("Argument `free` is empty: name at least one parameter to fit")
@@ -413,7 +413,7 @@ def fit(
     **Returns:** a `FitResult`.
     """
     data = _as_data(data)
-    free = _check_free(free)
+    free = check_free(free)
     if residual not in ("theta", "H"):
         raise ValueError(f"Argument `residual` must be 'theta' or 'H', got {residual!r}")
     base = prepare_params(params0)

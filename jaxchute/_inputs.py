@@ -9,22 +9,24 @@ from ._config import as_float64, check_float64, is_concrete
 from ._params import Params, params_valid
 
 
-def check_range(name, value, ok, allowed):
+def check_range(label, value, ok, allowed):
+    """Raise `ValueError` naming `label` (e.g. "Argument `H`", or a CLI flag) and the first
+    bad entry of a concrete `value`; traced values pass (their status reports them)."""
     if is_concrete(value):
         v = np.asarray(value, dtype=float)
         bad = ~(np.isfinite(v) & ok(v))
         if np.any(bad):
             raise ValueError(
-                f"Argument `{name}` = {float(v[bad].ravel()[0])!r} is out of range: need {allowed}"
+                f"{label} = {float(v[bad].ravel()[0])!r} is out of range: need {allowed}"
             )
 
 
-def check_H(H):
-    check_range("H", H, lambda v: v > 0, "H > 0 (grain diameters), finite")
+def check_H(H, label="Argument `H`"):
+    check_range(label, H, lambda v: v > 0, "H > 0 (grain diameters), finite")
 
 
-def check_theta(theta_deg):
-    check_range("theta_deg", theta_deg, lambda v: (v > 0) & (v < 90), "0 < theta_deg < 90, finite")
+def check_theta(theta_deg, label="Argument `theta_deg`"):
+    check_range(label, theta_deg, lambda v: (v > 0) & (v < 90), "0 < theta < 90 deg, finite")
 
 
 def check_params(params):

@@ -403,7 +403,7 @@ def profiles(
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
     tH = as_float64(tH)
-    check_range("tH", tH, lambda v: v > 0, "tH > 0")
+    check_range("Argument `tH`", tH, lambda v: v > 0, "tH > 0")
     args, static = (tH, H, theta_deg, params), (options, n_points, velocity)
     return programs.run("profiles", _profiles_of, _profiles_jit, args, static)
 

@@ -1,4 +1,9 @@
-"""The `jaxchute` command line. Uses only the public API."""
+"""The `jaxchute` command line.
+
+Every argument is checked before anything is compiled or written (`_check_arguments`): a
+bad one gives a one-line error naming its flag and exit code 2, and no output folder.
+Besides the public API it uses the package's own argument checks, so that the CLI and the
+library accept exactly the same values."""
 
 import argparse
 import csv
@@ -46,6 +51,11 @@ def _progress(msg):
 
 
 def _params_from(args, jc):
+    for name in ("a", "b", "beta", "alpha0", "z0", "k"):  # one at a time: name the flag
+        try:
+            jc.Params(**{name: getattr(args, name)})
+        except ValueError as e:
+            raise ValueError(f"argument --{name}: {e}") from None
     return jc.Params(
         a=args.a,
         b=args.b,
@@ -89,13 +99,13 @@ def cmd_state(args):
     jc = _setup()
     from jaxchute import plot
 
-    params = _params_from(args, jc)
+    params = args.params
     t0 = time.perf_counter()
     states = jc.flowing_states(args.H, args.theta, params, throw=False)
     n = int(states.n_roots)
     print(
         f"H = {args.H:g}, theta = {args.theta:g} deg: {n} flowing-state root(s); "
-        f"status: {states.result}"
+        f"status: {jc.result_messages(states.result)[0]}"
     )
     head = ("tH", "t(0)", "phi(0)", "phi(H)", "vmax", "max Re lam")
     print(" ".join(f"{h:>{w}}" for h, w in zip(head, (12, 12, 9, 9, 12, 11))) + " stable")
@@ -222,19 +232,56 @@ def cmd_reproduce(args):
 
 def _parse_range(text, name, count=False):
     """'start:stop:step' (inclusive stop), or 'start:stop:count' with count=True."""
+    from ._inputs import check_H, check_theta  # after _setup: jaxchute needs x64 first
+
+    flag = f"argument --{name}"
     try:
         a, b, c = (float(x) for x in text.split(":"))
     except ValueError:
         raise ValueError(
-            f"--{name} must be start:stop:{'count' if count else 'step'}, got {text!r}"
+            f"{flag} must be start:stop:{'count' if count else 'step'}, got {text!r}"
         ) from None
+    if not np.all(np.isfinite((a, b, c))):
+        raise ValueError(f"{flag} must be finite, got {text!r}")
     if count:
         if c < 1 or c != int(c):
-            raise ValueError(f"--{name}: count must be a positive integer, got {c:g}")
-        return np.linspace(a, b, int(c))
+            raise ValueError(f"{flag}: count must be a positive integer, got {c:g}")
+        values = np.linspace(a, b, int(c))
+        check_H(values, flag)
+        return values
     if c <= 0 or b < a:
-        raise ValueError(f"--{name}: need start <= stop and step > 0, got {text!r}")
-    return np.round(np.arange(a, b + 0.5 * c, c), 10)
+        raise ValueError(f"{flag}: need start <= stop and step > 0, got {text!r}")
+    values = np.round(np.arange(a, b + 0.5 * c, c), 10)
+    check_theta(values, flag)
+    return values
+
+
+def _check_arguments(args, jc):
+    """Every argument of the command, parsed and range-checked (the parsed values are kept
+    on `args`). Raises `ValueError` naming the flag, before any compilation."""
+    from ._fit import check_free
+    from ._inputs import check_H, check_theta
+
+    out = getattr(args, "out", None)
+    if out and os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"argument --out = {out!r} is an existing file, not a folder")
+    if hasattr(args, "a"):
+        args.params = _params_from(args, jc)
+    if args.command == "state":
+        check_H(args.H, "argument --H")
+        check_theta(args.theta, "argument --theta")
+    if args.command in ("phase-diagram", "sensitivity"):
+        args.thetas = _parse_range(args.theta, "theta")
+    if args.command == "phase-diagram" and args.H:
+        args.Hs = _parse_range(args.H, "H", count=True)
+    if args.command == "fit":
+        args.dataset = jc.load_hstop_csv(args.data)  # its errors name the file and line
+        try:
+            args.free = check_free(_free_list(args.free))
+        except ValueError as e:
+            raise ValueError(f"argument --free: {e}") from None
+        if args.max_steps < 1:
+            raise ValueError(f"argument --max-steps = {args.max_steps} must be >= 1")
 
 
 def _threshold_outputs(jc, plot, params, thetas, out_dir, stem):
@@ -322,8 +369,7 @@ def cmd_phase_diagram(args):
     jc = _setup()
     from jaxchute import plot
 
-    params = _params_from(args, jc)
-    thetas = _parse_range(args.theta, "theta")
+    params, thetas = args.params, args.thetas
     os.makedirs(args.out, exist_ok=True)
     curve, lim, t_inf, _ = _threshold_outputs(jc, plot, params, thetas, args.out, "hstop")
     print(
@@ -333,7 +379,7 @@ def cmd_phase_diagram(args):
     for th, h in zip(thetas, np.asarray(curve.H_stop)):
         print(f"  theta = {th:7.3f} deg   H_stop = {h:.8g}")
     if args.H:
-        Hs = _parse_range(args.H, "H", count=True)
+        Hs = args.Hs
         HH, TT = np.meshgrid(Hs, thetas, indexing="ij")
         _progress(f"phase diagram: {HH.size} points")
         pd = jc.phase_diagram(HH, TT, params, progress=True)
@@ -374,9 +420,7 @@ def cmd_fit(args):
     jc = _setup()
     from jaxchute import plot
 
-    data = jc.load_hstop_csv(args.data)
-    params0 = _params_from(args, jc)
-    free = _free_list(args.free)
+    data, params0, free = args.dataset, args.params, args.free
     stem = os.path.splitext(os.path.basename(args.data))[0]
     out_dir = args.out or os.path.join("fit_" + stem)
     os.makedirs(out_dir, exist_ok=True)
@@ -438,8 +482,7 @@ def cmd_sensitivity(args):
     jc = _setup()
     from jaxchute import plot
 
-    params = _params_from(args, jc)
-    thetas = _parse_range(args.theta, "theta")
+    params, thetas = args.params, args.thetas
     os.makedirs(args.out, exist_ok=True)
     _progress(f"H_stop and its derivatives at {len(thetas)} angles...")
     sens = _sensitivity_outputs(jc, plot, params, thetas, args.out, "sensitivity of H_stop")
@@ -520,6 +563,8 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.command != "bench":  # bench checks its own flags before jax is set up
+            _check_arguments(args, _setup())
         return args.func(args)
     except ValueError as e:
         sys.stderr.write(f"jaxchute: error: {e}\n")

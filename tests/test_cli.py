@@ -1,0 +1,165 @@
+"""The command line through `jaxchute.cli.main`: every class of bad argument (exit code 2,
+one line naming the flag, nothing written), and the output of the subcommands whose
+programs the other tests compile (the rest, slow, in `-m slow`)."""
+
+import csv
+import json
+import os
+
+import numpy as np
+import oracle
+import pytest
+from conftest import CACHE
+
+from jaxchute import cli
+
+FITS = os.path.join(os.path.dirname(__file__), "..", "fits")
+SYNTHETIC = os.path.join(FITS, "synthetic_jaxchute.csv")
+
+
+@pytest.fixture(autouse=True)
+def _shared_cache(monkeypatch):
+    """The CLI switches the persistent cache on: keep it on the run's shared cache."""
+    monkeypatch.setenv("JAXCHUTE_CACHE_DIR", CACHE)
+
+
+def _main(argv, capsys):
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _rows(path):
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+BAD = [
+    (["state", "--H", "-1", "--theta", "22"], "--H = -1.0"),
+    (["state", "--H", "40", "--theta", "95"], "--theta = 95.0"),
+    (["state", "--H", "40", "--theta", "nan"], "--theta = nan"),
+    (["state", "--H", "abc", "--theta", "22"], "--H: invalid float value: 'abc'"),
+    (["state", "--H", "40"], "--theta"),
+    (["state", "--H", "40", "--theta", "22", "--a", "-3"], "--a: Params.a = -3.0"),
+    (["state", "--H", "40", "--theta", "22", "--beta", "0.5"], "--beta: Params.beta = 0.5"),
+    (["state", "--H", "40", "--theta", "22", "--alpha0", "1.5"], "--alpha0: Params.alpha0"),
+    (["state", "--H", "40", "--theta", "22", "--momentum", "x"], "--momentum: invalid choice"),
+    (["phase-diagram", "--theta", "10:100:10"], "--theta = 90.0"),
+    (["phase-diagram", "--theta", "21:24"], "--theta must be start:stop:step"),
+    (["phase-diagram", "--theta", "24:21:1"], "--theta: need start <= stop"),
+    (["phase-diagram", "--theta", "21:24:1", "--H", "0:10:3"], "--H = 0.0"),
+    (["phase-diagram", "--theta", "21:24:1", "--H", "1:10:2.5"], "--H: count must be"),
+    (["sensitivity", "--theta", "21:inf:1"], "--theta must be finite"),
+    (["fit", SYNTHETIC, "--free", "a,k"], "--free: Argument `free` names 'k'"),
+    (["fit", SYNTHETIC, "--free", "a,a"], "--free: Argument `free` = ('a', 'a') repeats"),
+    (["fit", SYNTHETIC, "--max-steps", "0"], "--max-steps = 0"),
+    (["fit", SYNTHETIC, "--residual", "h"], "--residual: invalid choice"),
+    (["fit", "no_such_file.csv"], "no_such_file.csv: cannot read"),
+    (["bench", "--tasks", "solve,nope"], "unknown task 'nope' in --tasks"),
+    (["nope"], "invalid choice: 'nope'"),
+]
+
+
+def _exit_code(argv):
+    """`main`'s return value, or the code of argparse's own exit (`SystemExit`)."""
+    try:
+        return cli.main(argv)
+    except SystemExit as e:
+        return e.code
+
+
+@pytest.mark.parametrize("argv,message", BAD, ids=[" ".join(a[:3]) for a, _ in BAD])
+def test_bad_arguments_exit_2_with_one_line_and_write_nothing(argv, message, tmp_path, capsys):
+    out_dir = tmp_path / "out"
+    code = _exit_code(argv + ["--out", str(out_dir)])
+    out, err = capsys.readouterr()
+    assert code == 2
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jaxchute: error: "), err
+    assert message in lines[0], lines[0]
+    assert not out_dir.exists()
+
+
+def test_out_that_is_a_file_is_refused(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    code, out, err = _main(["state", "--H", "40", "--theta", "22.5", "--out", str(afile)], capsys)
+    assert code == 2 and "--out" in err and "is an existing file" in err
+
+
+def test_state_prints_every_root_and_writes_the_stable_profile(tmp_path, capsys):
+    code, out, err = _main(
+        ["state", "--H", "40", "--theta", "22.5", "--out", str(tmp_path)], capsys
+    )
+    assert code == 0
+    lines = out.splitlines()
+    assert lines[0] == "H = 40, theta = 22.5 deg: 4 flowing-state root(s); status: converged"
+    table = [line.split() for line in lines[2:6]]
+    expected = oracle.roots(40.0, np.deg2rad(22.5))
+    # printed to 7 significant digits (%12.6e)
+    np.testing.assert_allclose([float(r[0]) for r in table], expected, rtol=1e-6)
+    assert [r[-1] for r in table] == ["no", "no", "no", "yes"]  # only the largest is stable
+    assert lines[6].startswith("stable flowing state: tH = ")
+    tH = float(lines[6].split("tH = ")[1].split(",")[0])
+    np.testing.assert_allclose(tH, expected[-1], rtol=1e-9)
+    head, rows = _rows(tmp_path / "state_H40_theta22.5.csv")
+    assert head == ["z", "t", "phi", "p", "sigma", "v"]
+    z, t = rows[:, 0], rows[:, 1]
+    np.testing.assert_allclose(z, np.linspace(0.0, 40.0, len(z)), atol=1e-9)
+    ref = oracle.profile(expected[-1], 40.0, np.deg2rad(22.5), n=len(z))
+    np.testing.assert_allclose(t, ref[2], rtol=1e-8)  # 12 significant digits in the CSV
+    assert (tmp_path / "state_H40_theta22.5.png").stat().st_size > 10_000
+
+
+def test_state_of_a_jammed_layer_writes_nothing(tmp_path, capsys):
+    out_dir = tmp_path / "out"
+    code, out, _ = _main(["state", "--H", "5", "--theta", "22", "--out", str(out_dir)], capsys)
+    assert code == 0
+    assert "0 flowing-state root(s)" in out and "jammed (only t = 0 is stable)" in out
+    assert not out_dir.exists()
+
+
+def test_sensitivity_writes_h_stop_and_its_derivatives(tmp_path, capsys):
+    code, out, _ = _main(["sensitivity", "--theta", "21:24:1", "--out", str(tmp_path)], capsys)
+    assert code == 0
+    head, rows = _rows(tmp_path / "sensitivity.csv")
+    assert head[:2] == ["theta_deg", "H_stop"]
+    assert {f"dH_d{n}" for n in ("a", "b", "beta", "alpha0", "z0")} <= set(head)
+    np.testing.assert_allclose(rows[:, 0], [21.0, 22.0, 23.0, 24.0])
+    # the oracle's H_stop(22 deg) (see oracle.py); the CSV holds 12 significant digits
+    np.testing.assert_allclose(rows[1, 1], 10.5676174088, rtol=1e-10)
+    # elasticity = (param / H_stop) dH_stop/dparam, column by column
+    for n, value in (("a", 1.3), ("z0", 0.5)):
+        e = rows[:, head.index(f"elasticity_{n}")]
+        d = rows[:, head.index(f"dH_d{n}")]
+        np.testing.assert_allclose(e, value * d / rows[:, 1], rtol=1e-9)
+    assert (tmp_path / "sensitivity.png").stat().st_size > 10_000
+    assert len(out.splitlines()) == 5
+
+
+def test_phase_diagram_writes_the_curve_and_the_map(tmp_path, capsys):
+    argv = ["phase-diagram", "--theta", "21:24:1", "--H", "5:40:2", "--out", str(tmp_path)]
+    code, out, _ = _main(argv, capsys)
+    assert code == 0
+    head, rows = _rows(tmp_path / "hstop.csv")
+    assert head == ["theta_deg", "H_stop", "tH"]
+    np.testing.assert_allclose(rows[1, 1], 10.5676174088, rtol=1e-10)
+    head, rows = _rows(tmp_path / "phase_diagram.csv")
+    assert head == ["H", "theta_deg", "flowing", "tH", "n_roots"]
+    # H = 5 is below H_stop at every angle here, H = 40 above
+    np.testing.assert_array_equal(rows[:, 2], [0, 0, 0, 0, 1, 1, 1, 1])
+    for name in ("hstop.png", "phase_diagram.png", "hstop_status.txt"):
+        assert (tmp_path / name).exists()
+    assert "theta_c = 20.00103" in out
+
+
+@pytest.mark.slow  # a fit and its curves: new programs (about 2 minutes)
+def test_fit_of_the_synthetic_dataset(tmp_path, capsys):
+    code, out, _ = _main(["fit", SYNTHETIC, "--out", str(tmp_path)], capsys)
+    assert code == 0
+    summary = json.loads((tmp_path / "fit.json").read_text())
+    assert summary["converged"]
+    for name in ("fit.png", "loss.png", "sensitivity.png", "fit_curve.csv"):
+        assert (tmp_path / name).exists()

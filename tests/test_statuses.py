@@ -1,0 +1,68 @@
+"""Every status of `jc.RESULTS` produced by a real input, and the `throw=True` errors.
+
+`invalid_input` inside jit is in test_inputs.py (concrete bad values raise `ValueError`
+before any compilation there too)."""
+
+import numpy as np
+import pytest
+
+import jaxchute as jc
+
+# Found by a random search over parameters (a, b in decades around the paper's, beta in
+# [1, 3], H in [50, 80], theta in [15, 60] deg): the stable root's dF/dlog tH is 1.3e12,
+# far beyond `Options.max_slope` = 1e6. Single shooting cannot resolve this layer.
+STEEP = jc.Params(a=0.68450018, b=0.58247782, beta=1.41495526, alpha0=0.06641081, z0=1.20794504)
+STEEP_H, STEEP_THETA = 77.8882468728196, 54.3066123003619
+
+# Too few integrator steps for a layer of H = 40 (the integrations fail), enough for one of
+# H = 2; one Newton iteration, too few for any root.
+STARVED = jc.Options(max_steps=64, newton_iters=1)
+
+
+def _message(result):
+    return jc.result_messages(result)[0]
+
+
+def test_successful_and_jammed(fig2_solutions, paper):
+    assert fig2_solutions[22.5].result == jc.RESULTS.successful
+    assert bool(fig2_solutions[22.5].flowing)
+    jammed = jc.solve(5.0, 22.0, paper)
+    assert jammed.result == jc.RESULTS.jammed and not bool(jammed.flowing)
+    assert np.isnan(float(jammed.tH))
+
+
+def test_ill_conditioned_single_shooting_is_flagged_and_raises():
+    states = jc.flowing_states(STEEP_H, STEEP_THETA, STEEP, throw=False)
+    assert states.result == jc.RESULTS.ill_conditioned
+    stable = np.asarray(states.stable)
+    assert stable.sum() == 1
+    assert abs(float(states.slope[np.argmax(stable)])) > jc.Options().max_slope
+    with pytest.raises(RuntimeError, match="solve: single shooting is ill-conditioned"):
+        jc.solve(STEEP_H, STEEP_THETA, STEEP)
+    with pytest.raises(RuntimeError, match="pass throw=False to get the status"):
+        jc.flowing_states(STEEP_H, STEEP_THETA, STEEP)
+
+
+@pytest.mark.parametrize(
+    "H,theta,status",
+    [(40.0, 22.5, jc.RESULTS.integration_failed), (2.0, 40.0, jc.RESULTS.not_converged)],
+)
+def test_failed_integration_and_newton_are_flagged_and_raise(H, theta, status):
+    states = jc.flowing_states(H, theta, options=STARVED, throw=False)
+    assert states.result == status
+    assert int(states.n_roots) == 0  # no root reported from a failed search
+    assert np.all(np.isnan(np.asarray(states.tH)))
+    message = jc.RESULTS[status]
+    with pytest.raises(RuntimeError, match="flowing_states: " + message[:20]):
+        jc.flowing_states(H, theta, options=STARVED)
+
+
+def test_beyond_range_between_theta_inf_and_theta_c():
+    """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg): H_stop is infinite, but the
+    layer is not jammed at every H by the bulk bound: the search reports `beyond_range`."""
+    r = jc.h_stop(19.9, full_output=True, throw=False)
+    assert r.result == jc.RESULTS.beyond_range and np.isinf(float(r.H_stop))
+    below = jc.h_stop(19.5, full_output=True, throw=False)
+    assert below.result == jc.RESULTS.jammed and np.isinf(float(below.H_stop))
+    # not a failure: throw=True returns the same infinite H_stop
+    assert np.isinf(float(jc.h_stop(19.9)))
