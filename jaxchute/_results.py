@@ -24,6 +24,10 @@ class RESULTS(eqx.Enumeration):
         "exponentially sensitive to the top temperature); results are not trustworthy: "
         "lower `Options.H_switch` so that multiple shooting solves it"
     )
+    too_many_roots = (
+        "more steady states than `max_roots`: only the largest `max_roots` are reported "
+        "(among them the stable state, if any); pass a larger `max_roots` for all of them"
+    )
     beyond_range = (
         "no linearly stable flowing state for any H <= Options.H_max: H_stop is infinite "
         "(theta at or below the thick-layer limit theta_c) or beyond the range single shooting "

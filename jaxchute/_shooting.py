@@ -242,14 +242,39 @@ class ResidualScan(eqx.Module):
     usable: Bool[Array, " n"]  # the integration succeeded and F is finite
 
 
+def _suspicion(xs, f, ok):
+    """How likely each interval of the scan (both ends of one sign) is to hide a pair of
+    roots: the largest of
+    - the jump of F across it over its smaller end value (a cliff, or a hump close to zero);
+    - how far the trend of the interval to its left, continued across it, would carry F
+      past zero, relative to |F| at its left end (and the same from the right). This finds
+      the pairs that hide between two refined neighbours: a narrow hump (or dip) whose
+      flanks the neighbours see rising towards zero while both ends of the interval lie
+      well away from it.
+    Intervals with a sign change (already bracketed) or an unusable end score -1."""
+    a, b = f[:-1], f[1:]
+    both = ok[:-1] & ok[1:]
+    same = jnp.sign(a) == jnp.sign(b)
+    jump = jnp.abs(b - a) / (jnp.minimum(jnp.abs(a), jnp.abs(b)) + 1e-300)
+    width = jnp.where(both, xs[1:] - xs[:-1], 1.0)
+    slope = jnp.where(both, (b - a) / width, 0.0)
+    zero = jnp.zeros(1)
+    from_left = jnp.concatenate([zero, slope[:-1]])  # the left neighbour's trend at x_i
+    from_right = jnp.concatenate([slope[1:], zero])  # the right neighbour's, at x_{i+1}
+    past_zero_left = -jnp.sign(a) * from_left * width / (jnp.abs(a) + 1e-300)
+    past_zero_right = jnp.sign(b) * from_right * width / (jnp.abs(b) + 1e-300)
+    score = jnp.maximum(jump, jnp.maximum(past_zero_left, past_zero_right))
+    return jnp.where(both & same, score, -1.0)
+
+
 def scan_residual(H, theta, params, options: Options) -> ResidualScan:
     """F on a log-spaced grid of top temperatures, adaptively refined.
 
     The F-humps that hold a pair of roots narrow as the layer thickens (about 0.08 in log tH
     at H = 100), below any affordable uniform spacing. After the uniform scan, the
-    `options.refine_intervals` most suspicious intervals (a jump in F large compared with
-    its smaller end value: a cliff, or a local maximum close to zero) are each refined with
-    `options.refine_points` interior points, `options.refine_levels` times.
+    `options.refine_intervals` most suspicious intervals (`_suspicion`: a cliff, a hump
+    close to zero, or a neighbour's trend that would cross zero inside) are each refined
+    with `options.refine_points` interior points, `options.refine_levels` times.
 
     Every evaluation goes through one vmapped batch of `refine_intervals * refine_points`
     trial points (one compiled integration for the whole scan): the uniform grid is
@@ -263,12 +288,7 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
     frac = jnp.arange(1, options.refine_points + 1) / (options.refine_points + 1)
 
     def refinement(xs, f, ok):
-        a, b = f[:-1], f[1:]
-        both = ok[:-1] & ok[1:]
-        same = jnp.sign(a) == jnp.sign(b)
-        score = jnp.abs(b - a) / (jnp.minimum(jnp.abs(a), jnp.abs(b)) + 1e-300)
-        score = jnp.where(both & same, score, -1.0)  # sign changes are already bracketed
-        _, idx = jax.lax.top_k(score, options.refine_intervals)
+        _, idx = jax.lax.top_k(_suspicion(xs, f, ok), options.refine_intervals)
         return (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
 
     def level(k, carry):

@@ -45,9 +45,10 @@ def _ms_cells(u, H, theta, params, options):
     return t[::-1]
 
 
-def _status(valid, failed, all_usable, ill_conditioned, flowing):
+def _status(valid, failed, all_usable, ill_conditioned, truncated, flowing):
     """The single-shooting status, by precedence: invalid input, a failed integration or
-    Newton, an ill-conditioned stable root, then flowing or jammed."""
+    Newton, an ill-conditioned stable root, more roots than `max_roots`, then flowing or
+    jammed."""
     return RESULTS.where(
         ~valid,
         RESULTS.invalid_input,
@@ -57,10 +58,24 @@ def _status(valid, failed, all_usable, ill_conditioned, flowing):
             RESULTS.where(
                 ill_conditioned,
                 RESULTS.ill_conditioned,
-                RESULTS.where(flowing, RESULTS.successful, RESULTS.jammed),
+                RESULTS.where(
+                    truncated,
+                    RESULTS.too_many_roots,
+                    RESULTS.where(flowing, RESULTS.successful, RESULTS.jammed),
+                ),
             ),
         ),
     )
+
+
+def _largest_sign_changes(change, max_roots):
+    """Indices of the (at most) `max_roots` largest-x sign changes, descending, padded with
+    0, and the number of sign changes. The largest are kept: the stable state is the upper
+    root of the top pair wherever one exists, and dropping the top roots reported a flowing
+    layer with ten steady states as jammed."""
+    n = change.shape[0]
+    (ridx,) = jnp.nonzero(change[::-1], size=max_roots, fill_value=n - 1)
+    return (n - 1) - ridx, jnp.sum(change)
 
 
 def _states_and_nodes(
@@ -93,8 +108,7 @@ def _states_and_nodes(
     scan = scan_residual(H_a, theta_a, params, options)
     xs, f, usable = scan.x, scan.value, scan.usable
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
-    n_change = jnp.sum(change)
-    (idx,) = jnp.nonzero(change, size=max_roots, fill_value=0)
+    idx, n_change = _largest_sign_changes(change, max_roots)
     lane = jnp.arange(max_roots) < n_change
 
     roots = jax.vmap(
@@ -117,6 +131,7 @@ def _states_and_nodes(
         fail,
         jnp.all(usable),
         jnp.any(stable & (jnp.abs(roots.slope) > options.max_slope)),
+        n_change > max_roots,
         jnp.any(stable),
     )
     # the roots' derivatives (a thin layer: H_a = H, theta_a = theta; a thick layer reports
@@ -192,14 +207,13 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int)
     scan = scan_residual(H, theta, params, options)
     xs, f, usable = scan.x, scan.value, scan.usable
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
-    n_change = jnp.minimum(jnp.sum(change), max_roots)
-    (idx,) = jnp.nonzero(change, size=max_roots, fill_value=0)
+    idx, n_change = _largest_sign_changes(change, max_roots)
 
     def cond(carry):
         j, stable, _, _, _ = carry
-        return (j >= 0) & ~stable & valid
+        return (j < jnp.minimum(n_change, max_roots)) & ~stable & valid
 
-    def body(carry):
+    def body(carry):  # idx is descending: the largest root first
         j, _, _, _, failed = carry
         i = idx[j]
         root = bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options)
@@ -211,7 +225,7 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int)
         return j - 1, stable, root.x, root.slope, failed | ~root.converged
 
     init = (
-        n_change - 1,
+        jnp.asarray(0),
         jnp.asarray(False),
         jnp.asarray(0.0),
         jnp.asarray(0.0),
@@ -224,6 +238,7 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int)
         failed | ~all_usable,
         all_usable,
         stable & (jnp.abs(slope) > options.max_slope),
+        (n_change > max_roots) & ~stable,  # a stable state among the largest is the answer
         stable,
     )
     flowing = stable & valid
@@ -251,6 +266,7 @@ _FAILED = (
     RESULTS.not_converged,
     RESULTS.integration_failed,
     RESULTS.ill_conditioned,
+    RESULTS.too_many_roots,
     RESULTS.beyond_range,
     RESULTS.invalid_input,
 )

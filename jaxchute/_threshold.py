@@ -165,7 +165,11 @@ def theta_inf(params: Params = Params()):
 
     No layer of any thickness flows below it. Differentiable w.r.t. every `Params` leaf.
     """
-    return jnp.rad2deg(theta_inf_rad(prepare_params(params)))
+    return _theta_inf_jit(prepare_params(params))
+
+
+# jitted: run op by op, its Newton loop and 4001-point search took 0.1 s per call
+_theta_inf_jit = eqx.filter_jit(lambda params: jnp.rad2deg(theta_inf_rad(params)))
 
 
 def _hstop_curve(theta_deg, params, options):

@@ -11,6 +11,7 @@ CALLS = {
     "h_stop": lambda: jc.h_stop(22.0),
     "grad h_stop": lambda: jax.grad(jc.h_stop)(22.0),
     "theta_stop": lambda: jc.theta_stop(20.0),
+    "theta_inf": lambda: jc.theta_inf(jc.Params(a=2.0)),
     "hstop_curve": lambda: jc.hstop_curve([30.0, 22.0, 21.0, 19.0]),
     # a grid of 4 points: one chunk of 4, the program of test_scan
     "phase_diagram": lambda: jc.phase_diagram([[5.0], [40.0]], [21.0, 22.5]).flowing,

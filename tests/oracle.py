@@ -38,7 +38,7 @@ How the oracle itself was checked (by hand, when it was written):
 import math
 
 import numpy as np
-from scipy.integrate import ode, solve_bvp
+from scipy.integrate import ode, solve_bvp, solve_ivp
 from scipy.optimize import brentq, minimize_scalar
 
 # the paper's parameters (Bocquet, Errami & Lubensky 2002, Fig. 2)
@@ -128,16 +128,51 @@ def residual(tH, H, theta, par=PAPER, printed=False, rtol=1e-12):
     return shoot(tH, H, theta, par, printed, rtol) / math.sqrt(tH)
 
 
+class _Stiff(Exception):
+    pass
+
+
+def _scan(H, theta, par, printed, ts, rtol, max_evaluations=8000):
+    """F at every tH of `ts`. All the trajectories are integrated together, as one system of
+    3 len(ts) equations (`solve_ivp`'s DOP853; numpy evaluates the field of all at once),
+    which is 3-10 times faster than one integration per point. Its step follows the hardest
+    trajectory, though: where that needs more than `max_evaluations` evaluations (stiff
+    cases such as theta = 89 deg or alpha0 = 1e-3), the scan is redone one point at a time.
+    The signs of F from the joint and the pointwise integrations agreed at all 400 points of
+    each of 11 matrix cases tried (values within 5e-7 relative)."""
+    c = math.cos(theta)
+    m = len(ts)
+    scale = np.stack([np.full(m, par["z0"] * c + c * H), ts, np.sqrt(ts) * (1.0 + H)])
+    field = _field_of_arrays(theta, par, printed)
+    count = [0]
+
+    def rhs(z, y):
+        count[0] += 1
+        if count[0] > max_evaluations:
+            raise _Stiff
+        return (field(z, y.reshape(3, m) * scale) / scale).ravel()
+
+    y0 = np.stack([np.full(m, par["z0"] * c), ts, np.zeros(m)]) / scale
+    try:
+        sol = solve_ivp(rhs, (H, 0.0), y0.ravel(), method="DOP853", rtol=rtol, atol=1e-3 * rtol)
+        if not sol.success:
+            raise _Stiff
+    except _Stiff:
+        return np.array([residual(x, H, theta, par, printed, rtol) for x in ts])
+    q0 = sol.y[:, -1].reshape(3, m)[2] * scale[2]
+    return q0 / np.sqrt(ts)
+
+
 def roots(H, theta, par=PAPER, printed=False, n=400, lo=1e-10, hi=1e3, rtol=1e-12, scan_rtol=1e-9):
     """Every sign change of F on a log scan of n points in tH, refined by brentq.
 
-    The scan only brackets: it integrates at `scan_rtol` (half the cost of 1e-12; the signs
-    of F at 400 points agreed with those at 1e-12 at every case tried, F being off by at
-    most 2e-7 relative), and brentq refines each bracket with F at `rtol`. A bracket whose
-    sign the scan got wrong (|F| below the scan's error at an end) makes brentq raise: a
-    loud failure, never a missed or wrong root."""
+    The scan only brackets: it integrates at `scan_rtol` (the signs of F at 400 points
+    agreed with those at 1e-12 at every case tried, F being off by at most 2e-7 relative),
+    and brentq refines each bracket with F at `rtol`, one trajectory at a time. A bracket
+    whose sign the scan got wrong (|F| below the scan's error at an end) makes brentq raise:
+    a loud failure, never a wrong root."""
     ts = np.logspace(np.log10(lo), np.log10(hi), n)
-    F = np.array([residual(x, H, theta, par, printed, max(rtol, scan_rtol)) for x in ts])
+    F = _scan(H, theta, par, printed, ts, max(rtol, scan_rtol))
     out = []
     for i in range(n - 1):
         if np.isfinite(F[i]) and np.isfinite(F[i + 1]) and np.sign(F[i]) != np.sign(F[i + 1]):
@@ -306,3 +341,57 @@ def thick_guess(H, theta, sol0, H0, par=PAPER, n=2001):
     down = np.concatenate([[0.0], np.cumsum(0.5 * (dp[1:] + dp[:-1]) * np.diff(z))])
     p = par["z0"] * c + down[-1] - down
     return z, p, p * alpha / (1 - alpha)
+
+
+def _energy_on_nodes(T, H, theta, par):
+    """The right-hand side E of the time-dependent energy equation,
+    phi dt/dtau = d/dz[(p + t)/sqrt(t) dt/dz] + a sigma^2/(g sqrt t) - b p sqrt t,
+    on the n + 1 nodes z_i = i H/n, for a batch of temperature columns T (shape (n + 1, m)),
+    and the reduced density phi there. Finite differences on the nodes with half-width
+    control volumes at both ends (zero flux through z = 0 and z = H); the pressure is slaved
+    to t by dp/dz = -cos p/(p + t), p(H) = z0 cos, integrated down by the (implicit)
+    trapezoidal rule, solved exactly at each node as a quadratic."""
+    a, b, c, tan, p0, e, a0, norm = _coefficients(theta, par)
+    n = T.shape[0] - 1
+    h = H / n
+    P = np.empty_like(T)
+    P[n] = p0
+    for i in range(n - 1, -1, -1):  # p_i - (h c/2) p_i/(p_i + t_i) = p_{i+1} + (h c/2) f_{i+1}
+        r = P[i + 1] + 0.5 * h * c * P[i + 1] / (P[i + 1] + T[i + 1])
+        t = T[i]
+        B = t - 0.5 * h * c - r
+        P[i] = 0.5 * (-B + np.sqrt(B * B + 4.0 * r * t))
+    rt = np.sqrt(T)
+    alpha = T / (P + T)
+    ae = alpha**e
+    source = -(-a * (tan * (P - p0)) ** 2 * norm * alpha * ae / ((ae + a0) * rt) + b * P * rt)
+    K = (P + T) / rt
+    flux = 0.5 * (K[1:] + K[:-1]) * (T[1:] - T[:-1]) / h  # at the n midpoints
+    div = np.empty_like(T)
+    div[1:-1] = (flux[1:] - flux[:-1]) / h
+    div[0] = flux[0] / (0.5 * h)
+    div[-1] = -flux[-1] / (0.5 * h)
+    return div + source, P / (P + T)
+
+
+def leading_eigenvalue(tH, H, theta, par=PAPER, n=400):
+    """The largest real part of the spectrum of the energy equation linearised about the
+    steady state tH (time in units where the heat capacity c = 1; stable when < 0).
+
+    Written independently of jaxchute's `_stability`: nodes (not cells), the pressure by the
+    trapezoidal rule (not RK4), the Jacobian by central differences (not autodiff), the
+    spectrum by `scipy.linalg.eigvals`. Checked by hand when written: at (H, theta) =
+    (40, 22.5 deg) the four roots give 0.766769, 0.827343, 0.119816, -0.316402 at n = 800;
+    n = 200 is within 3e-4 relative of n = 800 at (40, 22.5) and (40, 26.5 deg) (second
+    order in H/n); the stable root is the largest tH, as Fig. 2 of the paper says."""
+    from scipy.linalg import eigvals
+
+    t = profile(tH, H, theta, par, n + 1)[2]
+    eps = 1e-6 * t
+    # columns t + eps e_j and t - eps e_j for every node j, evaluated in one batch
+    plus = t[:, None] + np.diag(eps)
+    minus = t[:, None] - np.diag(eps)
+    E, _ = _energy_on_nodes(np.concatenate([plus, minus], axis=1), H, theta, par)
+    J = (E[:, : n + 1] - E[:, n + 1 :]) / (2.0 * eps)
+    _, phi = _energy_on_nodes(t[:, None], H, theta, par)
+    return float(np.max(np.real(eigvals(J / phi))))

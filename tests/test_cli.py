@@ -140,16 +140,20 @@ def test_sensitivity_writes_h_stop_and_its_derivatives(tmp_path, capsys):
 
 
 def test_phase_diagram_writes_the_curve_and_the_map(tmp_path, capsys):
-    argv = ["phase-diagram", "--theta", "21:24:1", "--H", "5:40:2", "--out", str(tmp_path)]
+    # 4 angles and one H: the programs of the other tests (hstop_curve of 4 angles, a
+    # phase_diagram chunk of 4 points, theta_c)
+    argv = ["phase-diagram", "--theta", "20.2:23.2:1", "--H", "40:40:1", "--out", str(tmp_path)]
     code, out, _ = _main(argv, capsys)
     assert code == 0
-    head, rows = _rows(tmp_path / "hstop.csv")
+    head, curve = _rows(tmp_path / "hstop.csv")
     assert head == ["theta_deg", "H_stop", "tH"]
-    np.testing.assert_allclose(rows[1, 1], 10.5676174088, rtol=1e-10)
+    np.testing.assert_allclose(curve[:, 0], [20.2, 21.2, 22.2, 23.2])
     head, rows = _rows(tmp_path / "phase_diagram.csv")
     assert head == ["H", "theta_deg", "flowing", "tH", "n_roots"]
-    # H = 5 is below H_stop at every angle here, H = 40 above
-    np.testing.assert_array_equal(rows[:, 2], [0, 0, 0, 0, 1, 1, 1, 1])
+    # the map (each point's states) agrees with the curve (the folds): H = 40 flows where
+    # H_stop < 40, i.e. at every angle but 20.2 deg (H_stop = 47.97)
+    np.testing.assert_array_equal(rows[:, 2], curve[:, 1] < 40.0)
+    np.testing.assert_array_equal(rows[:, 2], [0, 1, 1, 1])
     for name in ("hstop.png", "phase_diagram.png", "hstop_status.txt"):
         assert (tmp_path / name).exists()
     assert "theta_c = 20.00103" in out

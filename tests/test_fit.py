@@ -1,10 +1,13 @@
 """Calibration: the CSV loader, synthetic parameter recovery, gradients, sensitivities."""
 
 import os
+import tempfile
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import jaxchute as jc
 from jaxchute import _fit
@@ -48,6 +51,43 @@ def test_valid_file_loads_every_row():
     np.testing.assert_array_equal(d.H_stop, [10.5, 4.1])
     np.testing.assert_array_equal(d.sigma_H, [0.5, 0.2])
     assert d.sigma_theta_deg is None
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    rows=st.lists(
+        st.tuples(
+            st.floats(1e-6, 90.0, exclude_max=True, exclude_min=True),
+            st.floats(1e-6, 1e6),
+            st.floats(1e-6, 10.0),
+        ),
+        min_size=1,
+        max_size=12,
+        unique_by=lambda r: (r[0], r[1]),
+    ),
+    with_sigma=st.booleans(),
+    comment=st.booleans(),
+)
+def test_any_valid_file_loads_exactly(rows, with_sigma, comment):
+    """Every valid row comes back bit for bit (repr round-trips floats), in file order,
+    whatever the comments, blank lines and column order."""
+    header = ["H_stop", "theta_deg"] + (["sigma_theta_deg"] if with_sigma else [])
+    lines = (["# digitised by hand", ""] if comment else []) + [",".join(header)]
+    for theta, H, s in rows:
+        cells = [repr(H), repr(theta)] + ([repr(s)] if with_sigma else [])
+        lines += [",".join(cells)] + (["# a comment between rows"] if comment else [])
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "data.csv")
+        with open(path, "w") as f:
+            f.write("\n".join(lines) + "\n")
+        data = jc.load_hstop_csv(path)
+    np.testing.assert_array_equal(data.theta_deg, [r[0] for r in rows])
+    np.testing.assert_array_equal(data.H_stop, [r[1] for r in rows])
+    if with_sigma:
+        np.testing.assert_array_equal(data.sigma_theta_deg, [r[2] for r in rows])
+    else:
+        assert data.sigma_theta_deg is None
+    assert data.sigma_H is None
 
 
 def test_shipped_datasets_load():

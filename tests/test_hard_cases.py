@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 import jaxchute as jc
@@ -139,12 +139,24 @@ def test_nan_never_escapes_in_a_batch(matrix_states):
         assert np.all(np.isfinite(tH[i, : k[i]])) and np.all(np.isnan(tH[i, k[i] :]))
 
 
-@settings(
-    max_examples=8,
+# Each example costs about 2 s (the oracle's scan of 400 shots, a solve): 10 examples, new
+# ones every run (hypothesis's database, kept in .hypothesis/ and out of git, replays
+# failures), and no shrinking (at 2 s an example it ran for over 5 minutes; the failing
+# example is reported as drawn). The cheap properties (theta_inf, the CSV loader) run 50.
+# Random examples found two missed pairs of roots that the fixed matrix had not (now
+# `_shooting._suspicion`): (a, b, beta, alpha0, z0, H, theta) = (2, 0.25, 2, 0.046875,
+# 1.25, 25, 34.69 deg) and (1.796875, 0.0785, 2.5, 0.05, 0.953125, 40, 16.17 deg).
+EXPENSIVE = settings(
+    max_examples=10,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-    derandomize=True,
+    phases=[Phase.explicit, Phase.reuse, Phase.generate],
 )
+
+
+@EXPENSIVE
+@example(a=2.0, b=0.25, beta=2.0, alpha0=0.046875, z0=1.25, H=25.0, dtheta=11.5)
+@example(a=1.796875, b=0.0784639619, beta=2.5, alpha0=0.05, z0=0.953125, H=40.0, dtheta=2.37)
 @given(
     a=st.floats(0.6, 3.0),
     b=st.floats(0.05, 0.25),
@@ -184,7 +196,8 @@ def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
         assert np.sign(lo) != np.sign(hi)
 
 
-@settings(max_examples=2, deadline=None, derandomize=True)
+@example(a=1.796875, b=0.07846396190507314, beta=2.5, z0=0.953125)  # see EXPENSIVE
+@settings(EXPENSIVE, max_examples=3)  # two theta_stop solves (about 1 s) per example
 @given(
     a=st.floats(0.8, 2.0),
     b=st.floats(0.06, 0.2),
@@ -196,3 +209,18 @@ def test_theta_stop_decreases_with_H(a, b, beta, z0):
     params = jc.Params(a=a, b=b, beta=beta, z0=z0)
     th = [float(jc.theta_stop(H, params, throw=False)) for H in (10.0, 40.0)]
     assert th[0] > th[1] > float(jc.theta_inf(params)), th
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    a=st.floats(0.05, 50.0),
+    b=st.floats(1e-3, 2.0),
+    beta=st.floats(1.0, 4.0),
+    alpha0=st.floats(1e-3, 0.5),
+)
+def test_theta_inf_matches_the_oracle_at_random_parameters(a, b, beta, alpha0):
+    """The bulk bound over two decades of each parameter (a small program, shared)."""
+    params = jc.Params(a=a, b=b, beta=beta, alpha0=alpha0)
+    expected = np.rad2deg(oracle.theta_inf(dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=0.5)))
+    # the oracle's bounded Brent search stops at xatol 1e-12 in log alpha
+    np.testing.assert_allclose(float(jc.theta_inf(params)), expected, rtol=1e-10)

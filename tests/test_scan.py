@@ -3,6 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 import oracle
+import pytest
 
 import jaxchute as jc
 
@@ -32,3 +33,18 @@ def test_phase_diagram_matches_pointwise_and_broadcasts(fig2_solutions, paper):
     )
     assert grid.flowing.shape == (2, 2)
     np.testing.assert_array_equal(np.asarray(grid.flowing), [[False, False], [True, True]])
+
+
+@pytest.mark.slow  # the thick-layer (multiple-shooting) program of phase_diagram
+def test_phase_diagram_of_thick_layers_matches_pointwise_solves(paper):
+    """Thin and thick layers in one batch, the thick ones on both sides of their threshold
+    (theta_stop(200) = 20.0019 deg), in lanes of 3 evaluated in lock-step."""
+    H = jnp.array([200.0, 200.0, 1000.0, 40.0, 300.0, 5.0])
+    theta = jnp.array([20.01, 20.0, 22.0, 22.5, 25.0, 22.0])
+    pd = jc.phase_diagram(H, theta, paper, chunk_size=6, lanes=3)
+    np.testing.assert_array_equal(np.asarray(pd.flowing), [1, 0, 1, 1, 1, 0])
+    for i in range(6):
+        sol = jc.solve(float(H[i]), float(theta[i]), paper, throw=False)
+        assert bool(sol.flowing) == bool(pd.flowing[i]), i
+        if bool(sol.flowing):
+            np.testing.assert_allclose(float(pd.tH[i]), float(sol.tH), rtol=1e-9)

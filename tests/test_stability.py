@@ -1,8 +1,11 @@
-"""The linear stability classification does not depend on the weight or the resolution."""
+"""Linear stability: the leading eigenvalue of every root against the independent oracle's
+(another discretisation of the same linearised energy equation), and the classification's
+independence of the weight diag(phi)."""
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+import oracle
 import pytest
 
 import jaxchute as jc
@@ -10,20 +13,34 @@ from jaxchute._stability import leading_eigenvalue as _leading_eigenvalue
 
 leading_eigenvalue = eqx.filter_jit(_leading_eigenvalue)
 
+CASES = [(40.0, 22.5), (40.0, 26.5), (40.0, 20.55), (11.0, 22.0)]
 
-@pytest.mark.parametrize("H,theta", [(40.0, 22.5), (40.0, 20.55), (11.0, 22.0)])
-def test_classification_independent_of_weight_and_grid(H, theta, paper):
+
+@pytest.mark.parametrize("H,theta", CASES)
+def test_leading_eigenvalue_of_every_root_matches_the_oracle(H, theta, paper):
     states = jc.flowing_states(H, theta, paper)
     n = int(states.n_roots)
-    assert n >= 2
+    th = np.deg2rad(theta)
+    roots = oracle.roots(H, th)
+    assert n == len(roots) >= 2
+    expected = np.array([oracle.leading_eigenvalue(r, H, th, n=200) for r in roots])
+    lam = np.asarray(states.max_eigenvalue[:n])
+    # both second order in the grid (128 cells here, 200 nodes there); they agree to 2e-4
+    # relative at (40, 26.5 deg), where the oracle's own n = 200 -> 800 moves them by 2.5e-4
+    np.testing.assert_allclose(lam, expected, rtol=1e-3)
+    np.testing.assert_array_equal(np.asarray(states.stable[:n]), expected < 0)
+    assert int(jnp.sum(states.stable)) == 1  # one stable state (the largest tH) at each
+
+
+@pytest.mark.parametrize("H,theta", [(40.0, 22.5), (11.0, 22.0)])
+def test_classification_does_not_depend_on_the_weight(H, theta, paper):
+    """The heat capacity's density factor does not decide stability at these states: with
+    c phi replaced by a constant (the spectrum of J, not of diag(phi)^-1 J) every root keeps
+    the sign of its leading eigenvalue. An empirical check of robustness (J is not
+    symmetric: no theorem makes the signs equal), on values that are far from 0."""
+    states = jc.flowing_states(H, theta, paper)
     th = jnp.deg2rad(theta)
-    for i in range(n):
+    for i in range(int(states.n_roots)):
         x = jnp.log(states.tH[i])
-        lam = float(states.max_eigenvalue[i])
         lam_one = float(leading_eigenvalue(x, H, th, paper, jc.Options(), weight="one"))
-        lam_coarse = float(leading_eigenvalue(x, H, th, paper, jc.Options(n_cells=64)))
-        lam_fine = float(leading_eigenvalue(x, H, th, paper, jc.Options(n_cells=256)))
-        assert np.sign(lam) == np.sign(lam_one) == np.sign(lam_coarse) == np.sign(lam_fine)
-        # second-order finite volumes: the leading eigenvalue converges with the grid
-        assert abs(lam - lam_fine) < 0.02 * max(abs(lam_fine), 0.05)
-    assert int(jnp.sum(states.stable)) == 1
+        assert np.sign(lam_one) == np.sign(float(states.max_eigenvalue[i]))

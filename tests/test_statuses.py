@@ -4,6 +4,7 @@
 before any compilation there too)."""
 
 import numpy as np
+import oracle
 import pytest
 
 import jaxchute as jc
@@ -66,3 +67,43 @@ def test_beyond_range_between_theta_inf_and_theta_c():
     assert below.result == jc.RESULTS.jammed and np.isinf(float(below.H_stop))
     # not a failure: throw=True returns the same infinite H_stop
     assert np.isinf(float(jc.h_stop(19.9)))
+
+
+# Ten steady states (found by the random invariants of test_hard_cases): more than the
+# default max_roots = 8. The stable state is the largest root, tH = 1.44353836.
+CROWDED_PAR = dict(
+    a=2.0523278142660346,
+    b=0.22225333695739885,
+    beta=2.464721674651209,
+    alpha0=0.12434645507412735,
+    z0=0.502661843074394,
+)
+CROWDED = jc.Params(**CROWDED_PAR)
+CROWDED_H, CROWDED_THETA = 48.05182573593927, 27.387017955127572
+
+
+def test_more_roots_than_max_roots_keeps_the_largest_and_says_so():
+    states = jc.flowing_states(CROWDED_H, CROWDED_THETA, CROWDED, throw=False)
+    assert states.result == jc.RESULTS.too_many_roots
+    assert int(states.n_roots) == 8
+    tH = np.asarray(states.tH)
+    th = np.deg2rad(CROWDED_THETA)
+    expected = oracle.roots(CROWDED_H, th, CROWDED_PAR)  # its scan misses a narrow pair
+    assert len(expected) == 8
+    # the two smallest are dropped, the six others reported, and the largest is stable
+    for r in expected[2:]:
+        assert np.min(np.abs(tH / r - 1)) < 1e-8, r
+    assert tH[0] > 2 * expected[1]
+    assert np.asarray(states.stable).tolist() == [False] * 7 + [True]
+    assert oracle.leading_eigenvalue(tH[-1], CROWDED_H, th, CROWDED_PAR, n=200) < 0
+    with pytest.raises(RuntimeError, match="more steady states than `max_roots`"):
+        jc.flowing_states(CROWDED_H, CROWDED_THETA, CROWDED)
+    # a phase-diagram point needs only the stable state: found among the largest, flowing
+    pd = jc.phase_diagram(
+        np.array([CROWDED_H, 40.0, 5.0, 40.0]),
+        np.array([CROWDED_THETA, 22.5, 22.0, 26.5]),
+        CROWDED,
+    )
+    assert bool(pd.flowing[0]) and jc.result_messages(pd.result)[0] == "converged"
+    np.testing.assert_allclose(float(pd.tH[0]), tH[-1], rtol=1e-10)
+    assert int(pd.n_roots[0]) == 10

@@ -144,13 +144,42 @@ def test_theta_c(thick_thresholds, paper):
     lim = jc.theta_c(paper)
     assert lim.result == jc.RESULTS.successful
     th_c = float(lim.theta_c_deg)
+    # (theta_c is theta_stop at the thickest H by definition: what is checked here is that
+    # the sequence converges and that the states of other solvers agree with it)
+    ths = np.asarray(lim.theta_stop_deg)
+    assert len(ths) >= 3
+    # decreasing in H, converging at least geometrically (6e-9 deg from H = 250 to 500,
+    # 2e-13 from 500 to 1000), both up to 1e-11 deg (the last Newton step of a fold is
+    # below 1e-11 rad; quadratic convergence leaves far less)
+    assert np.all(np.diff(ths) < 1e-11)
+    steps = np.abs(np.diff(ths))
+    assert np.all(steps[1:] < 0.5 * steps[:-1] + 1e-11)
+    np.testing.assert_allclose(float(lim.error_deg), steps[-1], rtol=1e-12)
     assert float(lim.error_deg) < 1e-8
-    assert abs(th_c - float(thick_thresholds[1000.0].theta_stop_deg)) < 1e-9
     # computed, not the bulk bound: above theta_inf by a margin
     assert th_c > float(lim.theta_inf_deg) + 0.1
     assert float(thick_thresholds[100.0].theta_stop_deg) > th_c
-    # and no layer of H = 80 (single shooting) or 1000 flows below it
+    # a layer of H = 1000 (multiple shooting from a continued single-shooting state) flows
+    # 2e-3 deg above theta_c and not 2e-3 deg below it
     # (n_points=401: the program of `thick_states`, already compiled)
+    assert bool(jc.solve(1000.0, th_c + 2e-3, paper, n_points=401).flowing)
     assert not bool(jc.solve(1000.0, th_c - 2e-3, paper, n_points=401, throw=False).flowing)
     with pytest.raises(ValueError, match="H_switch"):
         jc.theta_c(paper, H=(50.0, 1000.0))
+
+
+@pytest.mark.slow  # a new program (the gradient of theta_c), about a minute
+def test_theta_c_gradient_matches_central_differences(paper):
+    g = jax.grad(lambda p: jc.theta_c(p).theta_c_deg)(paper)
+    for name in ("a", "b", "beta", "alpha0", "z0"):
+        v0 = float(getattr(paper, name))
+        e = 1e-5 * v0
+
+        def at(v):
+            q = eqx.tree_at(lambda p: getattr(p, name), paper, jnp.asarray(v))
+            return float(jc.theta_c(q).theta_c_deg)
+
+        fd = (at(v0 + e) - at(v0 - e)) / (2 * e)
+        # central differences of step 1e-5 relative: truncation ~1e-10, rounding of the
+        # folds (1e-12 deg) / 1e-5: ~1e-7 relative at worst
+        assert abs(float(getattr(g, name)) - fd) < 1e-5 * abs(fd) + 1e-9, (name, g, fd)
