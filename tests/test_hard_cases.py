@@ -156,6 +156,7 @@ EXPENSIVE = settings(
 
 @EXPENSIVE
 @example(a=2.0, b=0.25, beta=2.0, alpha0=0.046875, z0=1.25, H=25.0, dtheta=11.5)
+@example(a=2.606132, b=0.245523, beta=2.0, alpha0=0.048415, z0=1.177163, H=56.845, dtheta=11.5)
 @example(a=1.796875, b=0.0784639619, beta=2.5, alpha0=0.05, z0=0.953125, H=40.0, dtheta=2.37)
 @given(
     a=st.floats(0.6, 3.0),
@@ -170,7 +171,12 @@ def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
     params = jc.Params(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
     theta = float(jc.theta_inf(params)) + dtheta
     sol = jc.solve(H, theta, params, throw=False)  # the default program, shared
-    assert sol.result in (jc.RESULTS.successful, jc.RESULTS.jammed, jc.RESULTS.ill_conditioned)
+    allowed = (jc.RESULTS.successful, jc.RESULTS.jammed)
+    flagged = (jc.RESULTS.ill_conditioned, jc.RESULTS.too_many_roots)
+    assert sol.result in allowed + flagged
+    n_found = int(sol.states.n_roots)
+    if sol.result == jc.RESULTS.too_many_roots:
+        assert n_found == 8
     assert int(jnp.sum(sol.states.stable)) == int(bool(sol.flowing))  # exactly one if flowing
     phi, t, p, sigma = (np.asarray(x) for x in (sol.phi, sol.t, sol.p, sol.sigma))
     if bool(sol.flowing):
@@ -184,11 +190,16 @@ def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
     # a nearly jammed bottom, come out to 4e-9 at these parameters); none false: every
     # root reported is a sign change of the oracle's F. (Reported roots may outnumber the
     # scan's: 400 points miss narrow pairs, e.g. 0.2953 and 0.2972 at a = 2.99, b = 0.111,
-    # beta = 1.96, alpha0 = 0.062, z0 = 0.25, H = 46.1, theta_inf + 10.8 deg.)
+    # beta = 1.96, alpha0 = 0.062, z0 = 0.25, H = 46.1, theta_inf + 10.8 deg.) With
+    # max_roots = 8 roots reported, more may exist (the status says so unless an
+    # ill-conditioned root takes precedence): the 8 largest are kept, and the oracle's
+    # roots below them are not checked.
     th = np.deg2rad(theta)
     par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
-    found = np.asarray(sol.states.tH[: int(sol.states.n_roots)])
+    found = np.asarray(sol.states.tH[:n_found])
     for r in oracle.roots(H, th, par, n=400):
+        if n_found == 8 and r < found[0] * (1 - 1e-8):
+            continue
         assert np.min(np.abs(found / r - 1)) < 1e-8, (r, found)
     for tH in found:
         lo = oracle.shoot(tH * (1 - 1e-6), H, th, par)
