@@ -251,7 +251,8 @@ def _suspicion(xs, f, ok):
       the pairs that hide between two refined neighbours: a narrow hump (or dip) whose
       flanks the neighbours see rising towards zero while both ends of the interval lie
       well away from it.
-    Intervals with a sign change (already bracketed) or an unusable end score -1."""
+    An interval with a sign change (already bracketed) scores only when a neighbour's trend
+    heads away from zero at its end (by how far); one with an unusable end, -1."""
     a, b = f[:-1], f[1:]
     both = ok[:-1] & ok[1:]
     same = jnp.sign(a) == jnp.sign(b)
@@ -264,7 +265,12 @@ def _suspicion(xs, f, ok):
     past_zero_left = -jnp.sign(a) * from_left * width / (jnp.abs(a) + 1e-300)
     past_zero_right = jnp.sign(b) * from_right * width / (jnp.abs(b) + 1e-300)
     score = jnp.maximum(jump, jnp.maximum(past_zero_left, past_zero_right))
-    return jnp.where(both & same, score, -1.0)
+    # A sign change against a neighbour's trend (F heading away from zero at that end, yet
+    # crossing it inside) hides an extremum, and may hide a pair besides the root that the
+    # bracket already holds.
+    turn = jnp.maximum(-past_zero_left, -past_zero_right)
+    against = turn > 0
+    return jnp.where(both, jnp.where(same, score, jnp.where(against, turn, -1.0)), -1.0)
 
 
 def scan_residual(H, theta, params, options: Options) -> ResidualScan:

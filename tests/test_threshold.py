@@ -158,6 +158,7 @@ def test_vmap_and_curve_equal_pointwise(thresholds, paper):
     assert np.isinf(float(batched[3])) and np.isinf(float(curve[3]))
 
 
+@pytest.mark.slow  # 9 s of scipy: the benchmark's baseline, not the package
 def test_scipy_baseline_h_stop_from_scratch(thresholds):
     """The benchmark's scipy baseline (ascending H sweep, bisection, fold-Newton with
     finite differences; no jaxchute code) finds the same folds: from scratch at 22 deg,
