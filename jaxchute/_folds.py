@@ -103,11 +103,14 @@ class _Bracket(eqx.Module):
     u0: jax.Array  # Newton's start (x, y)
     y_lo: jax.Array  # grid value below the fold (no stable state)
     y_hi: jax.Array  # first grid value with a stable state
+    x_run: jax.Array  # (lowest, highest) x of the stable pair's positive run of F at y_hi
     found: jax.Array
 
 
 def _top_pair(H, theta, params, options):
-    """On a coarse x scan: the largest root, whether it is stable, and the top of its hump."""
+    """On a coarse x scan: whether the largest root is stable, the top of its hump, and the
+    hump's extent (the scan points just outside its positive run of F, around both roots
+    of the pair)."""
     scan = scan_residual(H, theta, params, options)
     xs, f = scan.x, jnp.where(scan.usable, scan.value, -jnp.inf)
     down = (f[:-1] > 0) & (f[1:] <= 0)  # + to -: the upper root of a pair
@@ -123,7 +126,8 @@ def _top_pair(H, theta, params, options):
     last_neg = jnp.max(jnp.where((j <= i) & (f <= 0), j, -1))
     in_run = (j > last_neg) & (j <= i)
     x_top = xs[jnp.argmax(jnp.where(in_run, f, -jnp.inf))]
-    return stable, x_top
+    x_run = jnp.stack([xs[jnp.maximum(last_neg, 0)], xs[i + 1]])
+    return stable, x_top, x_run
 
 
 class _BracketSearch(eqx.Module):
@@ -135,6 +139,7 @@ class _BracketSearch(eqx.Module):
     y_lo: jax.Array
     y_hi: jax.Array
     x_hi: jax.Array  # top of the stable pair's F-hump at y_hi
+    x_run: jax.Array  # that hump's extent (see `_top_pair`)
 
 
 def _bracket(fixed, params, options, mode) -> _Bracket:
@@ -166,7 +171,7 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
         # one stability evaluation per iteration (one compiled copy of the scan, roots and
         # stability): a sweep point until the first stable one, then bisections
         y = jnp.where(s.hit, 0.5 * (s.y_lo + s.y_hi), ys[jnp.minimum(s.k, n - 1)])
-        stable, x_top = top(y)
+        stable, x_top, x_run = top(y)
         first_hit = ~s.hit & stable
         # sweep: the lower end is the previous grid value; bisection keeps the stable half
         y_lo = jnp.where(s.hit, jnp.where(stable, s.y_lo, y), ys[jnp.maximum(s.k - 1, 0)])
@@ -178,15 +183,18 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
             y_lo=jnp.where(s.hit | first_hit, y_lo, s.y_lo),
             y_hi=jnp.where(s.hit | first_hit, y_hi, s.y_hi),
             x_hi=jnp.where(stable, x_top, s.x_hi),
+            x_run=jnp.where(stable, x_run, s.x_run),
         )
 
     # without a stable grid value the bracket is the grid's last interval (not `found`)
-    init = _BracketSearch(0, jnp.asarray(False), 0, ys[n - 2], ys[n - 1], jnp.asarray(0.0))
+    init = _BracketSearch(
+        0, jnp.asarray(False), 0, ys[n - 2], ys[n - 1], jnp.asarray(0.0), jnp.zeros(2)
+    )
     s = jax.lax.while_loop(cond, body, init)
     # a stable state at the lowest grid value is not a bracket
     found = s.hit & (s.k > 0)
     y_lo, y_hi, x_hi = s.y_lo, s.y_hi, s.x_hi
-    return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, found=found)
+    return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, x_run=s.x_run, found=found)
 
 
 def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
@@ -196,8 +204,10 @@ def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
     if u0 is None:
         br = _bracket(fixed_, params_, options, mode)
         u0, y_lo, y_hi, found = br.u0, br.y_lo, br.y_hi, br.found
-    else:
+        x_run = br.x_run
+    else:  # a continuation step: within one e-fold in tH of the previous fold
         found = jnp.asarray(True)
+        x_run = jnp.stack([u0[0], u0[0]])
     u, converged, J = _fold_newton(jax.lax.stop_gradient(u0), fixed_, params_, options, mode)
     # The bracket's upper end is certain (a stable state was found there); its lower end is
     # not (just above a fold the pair is too narrow for the coarse scan), so allow a margin.
@@ -205,7 +215,10 @@ def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
     inside = (u[1] >= y_lo - 4.0 * width - 1e-6) & (u[1] <= y_hi + 1e-6)
     # A birth of the pair as H (or theta) grows: F has a maximum in x and rises with y.
     birth = (J[1, 0] < 0) & (J[0, 1] > 0)
-    near = jnp.abs(u[0] - u0[0]) < 1.0
+    # The fold of the stable pair lies between its two roots at y_hi (within the hump's
+    # extent, and one e-fold more): a fold farther off is another branch's. (Measured from
+    # the hump's top alone, this rejected the right fold of a wide hump, 1.35 e-folds away.)
+    near = (u[0] > x_run[0] - 1.0) & (u[0] < x_run[1] + 1.0)
     ok = found & converged & inside & birth & near
     u = implicit_fold(jnp.where(ok, u, u0), fixed, params, options, mode, ok)
     result = RESULTS.where(

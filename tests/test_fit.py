@@ -235,3 +235,17 @@ def test_synthetic_recovery_with_thickness_residual(synthetic_exact):
             float(getattr(r.params, n)), float(getattr(TRUTH, n)), rtol=1e-3
         )
     np.testing.assert_allclose(r.model, synthetic_exact.H_stop, rtol=1e-6)
+
+
+@pytest.mark.slow  # a fit step program of its own (the optimiser's update is in it)
+def test_fit_with_an_optax_optimiser(synthetic_exact):
+    """optax's L-BFGS through the same jitted step (value, gradient and line search on the
+    tracked folds) recovers two parameters from noise-free data."""
+    import optax
+
+    start = jc.Params(a=1.3, b=0.09, beta=1.8, alpha0=0.05, z0=0.6)
+    res = jc.fit(synthetic_exact, start, ("a", "z0"), optimizer=optax.lbfgs(), max_steps=200)
+    assert res.converged, res.message
+    np.testing.assert_allclose(float(res.params.a), 1.5, rtol=1e-4)
+    np.testing.assert_allclose(float(res.params.z0), 0.8, rtol=1e-4)
+    assert float(res.params.b) == 0.09 and float(res.params.beta) == 1.8  # frozen
