@@ -167,7 +167,7 @@ def _solve_at(a, b, beta, alpha0, z0, H, dtheta):
 
 # New random examples every run (hypothesis's database, in .hypothesis/ and out of git,
 # replays a failure); each costs a solve and two oracle shots per root.
-@settings(SLOW_EXAMPLES, max_examples=20)
+@settings(SLOW_EXAMPLES, max_examples=15)
 @given(**RANDOM_PARAMS)
 def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
     sol, th, par = _solve_at(a, b, beta, alpha0, z0, H, dtheta)

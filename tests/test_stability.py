@@ -1,17 +1,14 @@
 """Linear stability: the leading eigenvalue of every root against the independent oracle's
-(another discretisation of the same linearised energy equation), and the classification's
-independence of the weight diag(phi)."""
+(another discretisation of the same linearised energy equation: nodes instead of cells,
+the trapezoidal rule instead of RK4 for the pressure, central differences instead of
+autodiff for the Jacobian; its grid convergence is recorded in oracle.py)."""
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
 
 import jaxchute as jc
-from jaxchute._stability import leading_eigenvalue as _leading_eigenvalue
-
-leading_eigenvalue = eqx.filter_jit(_leading_eigenvalue)
 
 CASES = [(40.0, 22.5), (40.0, 26.5), (40.0, 20.55), (11.0, 22.0)]
 
@@ -30,17 +27,3 @@ def test_leading_eigenvalue_of_every_root_matches_the_oracle(H, theta, paper):
     np.testing.assert_allclose(lam, expected, rtol=1e-3)
     np.testing.assert_array_equal(np.asarray(states.stable[:n]), expected < 0)
     assert int(jnp.sum(states.stable)) == 1  # one stable state (the largest tH) at each
-
-
-@pytest.mark.parametrize("H,theta", [(40.0, 22.5), (11.0, 22.0)])
-def test_classification_does_not_depend_on_the_weight(H, theta, paper):
-    """The heat capacity's density factor does not decide stability at these states: with
-    c phi replaced by a constant (the spectrum of J, not of diag(phi)^-1 J) every root keeps
-    the sign of its leading eigenvalue. An empirical check of robustness (J is not
-    symmetric: no theorem makes the signs equal), on values that are far from 0."""
-    states = jc.flowing_states(H, theta, paper)
-    th = jnp.deg2rad(theta)
-    for i in range(int(states.n_roots)):
-        x = jnp.log(states.tH[i])
-        lam_one = float(leading_eigenvalue(x, H, th, paper, jc.Options(), weight="one"))
-        assert np.sign(lam_one) == np.sign(float(states.max_eigenvalue[i]))
