@@ -222,7 +222,7 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int)
             steady_temperature_on_cells(root.x, H, theta, params, options), H, theta, params
         )
         stable = good & (lam < 0)
-        return j - 1, stable, root.x, root.slope, failed | ~root.converged
+        return j + 1, stable, root.x, root.slope, failed | ~root.converged
 
     init = (
         jnp.asarray(0),

@@ -107,3 +107,23 @@ def test_more_roots_than_max_roots_keeps_the_largest_and_says_so():
     assert bool(pd.flowing[0]) and jc.result_messages(pd.result)[0] == "converged"
     np.testing.assert_allclose(float(pd.tH[0]), tH[-1], rtol=1e-10)
     assert int(pd.n_roots[0]) == 10
+
+
+def test_a_jammed_point_with_unstable_roots_visits_every_root():
+    """z0 = 1e-5: at (60, 40 deg) five steady states, none stable. A phase-diagram point
+    visits its roots from the largest down until one is stable: here all five, then jammed
+    (a loop that once ran on past the last root)."""
+    p = jc.Params(z0=1e-5)
+    H, theta = np.array([60.0, 40.0, 5.0, 40.0]), np.array([40.0, 22.5, 22.0, 26.5])
+    pd = jc.phase_diagram(H, theta, p)  # 4 points: the program of test_scan
+    for i in range(4):
+        states = jc.flowing_states(H[i], theta[i], p, throw=False)
+        assert bool(pd.flowing[i]) == bool(np.any(np.asarray(states.stable))), i
+        assert int(pd.n_roots[i]) == int(states.n_roots), i
+    states = jc.flowing_states(60.0, 40.0, p, throw=False)
+    assert int(states.n_roots) == 5 and states.result == jc.RESULTS.jammed
+    # the least unstable of the five, by the oracle's own spectrum
+    x = float(states.tH[int(np.argmin(np.asarray(states.max_eigenvalue[:5])))])
+    par = dict(oracle.PAPER, z0=1e-5)
+    assert oracle.leading_eigenvalue(x, 60.0, np.deg2rad(40.0), par, n=200) > 0
+    assert np.asarray(pd.flowing).tolist() == [False, False, True, False]
