@@ -20,10 +20,6 @@ STEEP_H, STEEP_THETA = 77.8882468728196, 54.3066123003619
 STARVED = jc.Options(max_steps=64, newton_iters=1)
 
 
-def _message(result):
-    return jc.result_messages(result)[0]
-
-
 def test_successful_and_jammed(fig2_solutions, paper):
     assert fig2_solutions[22.5].result == jc.RESULTS.successful
     assert bool(fig2_solutions[22.5].flowing)
