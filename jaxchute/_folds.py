@@ -268,7 +268,9 @@ def fold_curve(fixed, params, options, mode, bracket_every_point=False):
             return u, conv & near & birth & monotone
 
         u_c, ok_c = jax.lax.cond(
-            ok_prev & ~bracket_every_point, continued, lambda: (u_prev, jnp.asarray(False))
+            ok_prev & ~jnp.asarray(bracket_every_point),
+            continued,
+            lambda: (u_prev, jnp.asarray(False)),
         )
         jammed = (f <= lim) if mode == "H" else jnp.asarray(False)
         branch = jnp.where(ok_c, 0, jnp.where(jammed, 1, 2))

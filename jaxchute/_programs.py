@@ -155,7 +155,7 @@ def _stored(name: str, fn, args: tuple, static: tuple):
         # Every argument placed on the one device: a jitted call lowers (and compiles) once
         # per placement of its arguments, and fresh arrays (unplaced) and a previous call's
         # outputs (placed) would otherwise give two compilations of one program.
-        device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        device = jax.sharding.make_single_device_sharding(jax.devices()[0])
         program = jax.jit(exported.call, in_shardings=device, compiler_options=compiler_options())
         _loaded[key] = (program, out_tree)
     program, out_tree = _loaded[key]

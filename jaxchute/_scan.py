@@ -79,7 +79,7 @@ def phase_diagram(
     The flattened batch runs in chunks of `chunk_size` points through one compiled program
     (the last chunk is padded, so no chunk recompiles). With several devices the chunks are
     sharded across them round-robin: each chunk is placed on its device
-    (`jax.sharding.SingleDeviceSharding`) and all chunks are dispatched before any is
+    (`jax.sharding.make_single_device_sharding`) and all chunks are dispatched before any is
     awaited, so the devices work concurrently. (Each device runs its own copy of the
     executable: on GPUs JAX's persistent compilation cache shares one compilation between
     them, on forced host CPU devices each compiles.) GSPMD partitioning of one vmapped batch
@@ -116,7 +116,7 @@ def phase_diagram(
     devices = list(jax.local_devices() if devices is None else devices)
     outs = []
     for i in range(n_chunks):  # dispatch every chunk (asynchronous), then collect
-        where = jax.sharding.SingleDeviceSharding(devices[i % len(devices)])
+        where = jax.sharding.make_single_device_sharding(devices[i % len(devices)])
         h, th, p = jax.device_put(
             (flat_H[i * chunk : (i + 1) * chunk], flat_th[i * chunk : (i + 1) * chunk], params),
             where,
