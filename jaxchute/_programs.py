@@ -17,6 +17,7 @@ read back, the entry point is traced as usual.
 """
 
 import hashlib
+import importlib.metadata
 import pathlib
 import pickle
 
@@ -32,23 +33,26 @@ _failed: set = set()
 
 # On CPU, the XLA of jax 0.10 compiles this solver's loop-heavy programs about 30 % faster
 # without its new fusion emitters, and runs them no slower (measured on h_stop: 9.1 s of
-# compilation -> 6.2 s, 0.33 s -> 0.28 s per call). Later XLA has no such option: it is
-# passed only where a probe compilation accepts it.
+# compilation -> 6.2 s, 0.33 s -> 0.28 s per call). The XLA of jaxlib 0.11 and later has no
+# such option. Decided by the jaxlib version, not by a probe compilation: a probe was one
+# more compilation in every process, and on jax 0.12 not one the persistent cache stored.
 _CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 _options_state: dict = {}
+
+
+def _jaxlib_version() -> tuple:
+    try:
+        return tuple(int(x) for x in importlib.metadata.version("jaxlib").split(".")[:2])
+    except (importlib.metadata.PackageNotFoundError, ValueError):  # unknown: the newest
+        return (1 << 30,)
 
 
 def compiler_options() -> dict:
     """XLA compile options for jaxchute's stored programs on this backend."""
     if "value" not in _options_state:
-        value = {}
-        if jax.default_backend() == "cpu":
-            try:
-                jax.jit(lambda x: x + 1, compiler_options=_CPU_OPTIONS)(np.float64(0.0))
-                value = dict(_CPU_OPTIONS)
-            except Exception:  # noqa: BLE001 - an XLA without the option: compile as usual
-                pass
-        _options_state["value"] = value
+        old_xla = _jaxlib_version() < (0, 11)
+        cpu = jax.default_backend() == "cpu"
+        _options_state["value"] = dict(_CPU_OPTIONS) if (cpu and old_xla) else {}
     return _options_state["value"]
 
 
