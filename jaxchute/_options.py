@@ -35,6 +35,13 @@ class Options(eqx.Module):
       by multiple shooting: the roots found by single shooting at `H_switch` are continued in
       H to the requested thickness (see `jaxchute._multiple_shooting`). `inf` turns multiple
       shooting off (and keeps it out of compiled programs even for traced H).
+    - `fold_H_switch`: thickest layer whose jamming threshold (`theta_stop`) is found by
+      single shooting. The threshold of a thicker layer is the fold at `fold_H_switch`
+      continued in H by multiple shooting, step by step along the fold curve: from a thin
+      layer, where the stable branch's fold is unambiguous, rather than searched for at the
+      thick layer itself, whose root landscape can be a staircase of narrow pairs (at the
+      parameters that fits of experimental data reach, single shooting found no fold
+      beyond H = 45). `theta_c` starts there too. `inf` keeps multiple shooting out.
     - `n_segments`: segments of the multiple-shooting grid (uniform in z), integrated in
       parallel; H / n_segments should stay below about 20 grain diameters.
     - `ms_theta_lift`: degrees by which the single-shooting start of a thick layer is
@@ -62,6 +69,7 @@ class Options(eqx.Module):
     fold_iters: int = eqx.field(static=True, default=40)
     max_slope: float = eqx.field(static=True, default=1e6)
     H_switch: float = eqx.field(static=True, default=80.0)
+    fold_H_switch: float = eqx.field(static=True, default=40.0)
     n_segments: int = eqx.field(static=True, default=64)
     ms_theta_lift: float = eqx.field(static=True, default=2.0)
     ms_first_growth: float = eqx.field(static=True, default=1.1)

@@ -249,13 +249,14 @@ def all_states(H, theta_deg, params, options, max_roots, thick_path=True):
     return _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)[0]
 
 
-def may_be_thick(H, options: Options) -> bool:
+def may_be_thick(H, options: Options, switch=None) -> bool:
     """Static: whether the multiple-shooting path must be compiled (H traced, or some
-    concrete H above Options.H_switch; never with `Options(H_switch=inf)`)."""
-    if options.H_switch == float("inf"):
+    concrete H above `switch`, default Options.H_switch; never with a switch of inf)."""
+    switch = options.H_switch if switch is None else switch
+    if switch == float("inf"):
         return False
     if is_concrete(H):
-        return bool(np.any(np.asarray(H) > options.H_switch))
+        return bool(np.any(np.asarray(H) > switch))
     return True
 
 

@@ -98,7 +98,7 @@ def _newton(w0, H, params, options, tol=1e-8):
         quad, ok = _expansion(w, H, params, options)
         G = _extended(w, H, params, options, quad)
         JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w)
-        return G, JG, ok, None
+        return G, JG, ok, JG
 
     def scaled(w, d, G, state):
         scale = jnp.minimum(ms.node_step_scale(w[:m], d[:m], M), 0.02 / jnp.abs(d[2 * m]))
@@ -106,8 +106,47 @@ def _newton(w0, H, params, options, tol=1e-8):
         converged = (jnp.max(jnp.abs(G[:m])) < tol) & (size < tol)
         return Step(scale, size, converged, jnp.asarray(False))
 
-    out = newton(system, scaled, w0, options.ms_iters, None, solve=ms.solve_linear)
-    return out.u, out.converged
+    JG0 = jnp.zeros((w0.shape[0], w0.shape[0]))
+    out = newton(system, scaled, w0, options.ms_iters, JG0, solve=ms.solve_linear)
+    return out.u, out.converged, out.last
+
+
+def bottom_orientation(options: Options):
+    """The orientation of the left null vector at a thin layer's fold (see `is_birth`):
+    the bottom condition's unit vector."""
+    return jnp.zeros(ms.n_unknowns(options)).at[-1].set(1.0)
+
+
+def is_birth(w, JG, l_prev, options: Options):
+    r"""Whether the fold at w is the birth of a pair of states around a maximum of the
+    shooting residual as theta grows: the kind of fold at which the stable state is born,
+    not one where F dips below zero inside a positive run (which births a pair of unstable
+    states; at the parameters of fits to experimental data such dip folds lie within
+    0.003 deg of the stable branch's fold, and a continuation can land on one).
+
+    The signs are those of single shooting's F_xx < 0 and F_theta > 0, read from the
+    multiple-shooting system by Lyapunov-Schmidt reduction: eliminating the nodes by the
+    continuity conditions leaves the bottom condition q = 0 (the last residual, of the sign
+    of F) as a function of x = log tH. Its derivatives at the fold are, up to one positive
+    factor, $l^T r_{uu}[v, v]$ and $l^T r_\theta$, with v the null vector ($v_0 = 1$) and
+    l the left null vector oriented so that the reduction's factor is positive.
+
+    That orientation is the sign of l's last component, but in a thick layer that
+    component is exponentially small (1e-14 of |l| at H = 400 for the paper's parameters,
+    1e-44 at H = 600 for a fitted set: its sign is rounding noise). So l is oriented by
+    continuity instead: like `l_prev`, the previous step's l (`bottom_orientation` at the
+    thin layer that starts a continuation). `JG` is the extended system's Jacobian at w.
+    Returns (birth, l), l of unit norm."""
+    m = ms.n_unknowns(options)
+    J, r_theta = JG[:m, :m], JG[:m, 2 * m]
+    curvature = JG[m : 2 * m, :m] @ w[m : 2 * m]  # d(J v)/du v = r_uu[v, v]
+    l = l_prev
+    for _ in range(2):  # inverse iteration: J is singular at the fold
+        l = ms.solve_linear(J.T, l)
+        l = l / jnp.linalg.norm(l)
+    l = jnp.where(l @ l_prev < 0, -l, l)
+    birth = (l @ curvature < 0) & (l @ r_theta > 0) & jnp.all(jnp.isfinite(l))
+    return birth, l
 
 
 def fold_start(x, theta, H, params, options: Options):
@@ -130,26 +169,51 @@ def _rescale(w, H_old, H_new, params, options):
     return jnp.concatenate([u, w[m:]])
 
 
-def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None):
-    """Continue the fold from thickness H_a to H >= H_a (first step: a thickness ratio
-    `first_growth`, see `_multiple_shooting.continuation`). Returns (w, converged)."""
-    m = ms.n_unknowns(options)
+# Bounds on one continuation step of the fold (radians; log tH): see `continue_fold`.
+_THETA_NOISE = 1e-8  # a rise of theta_stop smaller than this is Newton's noise
+_MAX_D_THETA = 0.003
+_MAX_D_X = 0.1
 
-    def step(w_guess, H_, _):
-        w_new, ok = _newton(w_guess, H_, params, options)
-        # stay on the branch: theta_stop of thicker layers changes little
-        return w_new, ok & (jnp.abs(w_new[2 * m] - w_guess[2 * m]) < 0.05)
+
+def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, l_a=None):
+    """Continue the fold from thickness H_a to H >= H_a (first step: a thickness ratio
+    `first_growth`, see `_multiple_shooting.continuation`). `l_a` orients the left null
+    vector at H_a (see `is_birth`; default `bottom_orientation`, right for a thin layer).
+    Returns (w, converged, l), l the oriented left null vector at H."""
+    m = ms.n_unknowns(options)
+    n = w_a.shape[0]
+    l_a = bottom_orientation(options) if l_a is None else l_a
+
+    def step(state, H_, _):  # state: the fold's unknowns w, then the orientation l
+        w_guess, l_prev = state[:n], state[n:]
+        w_new, ok, JG = _newton(w_guess, H_, params, options)
+        # Stay on the stable branch's fold. Its theta_stop falls as H grows, and by little
+        # per step; its top temperature changes by little; it is a birth around a maximum
+        # of F. A Newton that lands elsewhere fails the step, which is then halved. (Seen
+        # without these: a 40 -> 80 continuation in four steps that converged to another
+        # fold, 0.6 deg above theta_stop(40), at the paper's parameters; at fitted
+        # parameters, dip folds 0.002 deg above the stable branch's.)
+        d_theta = w_new[2 * m] - w_guess[2 * m]
+        d_x = w_new[0] - w_guess[0]
+        on_branch = (d_theta < _THETA_NOISE) & (d_theta > -_MAX_D_THETA)
+        birth, l = is_birth(w_new, JG, l_prev, options)
+        ok = ok & on_branch & birth & (jnp.abs(d_x) < _MAX_D_X)
+        return jnp.concatenate([w_new, l]), ok
+
+    def rescale(state, h0, h1):
+        return jnp.concatenate([_rescale(state[:n], h0, h1, params, options), state[n:]])
 
     zero = jnp.zeros(())
-    return ms.continuation(
+    state, ok = ms.continuation(
         step,
-        lambda w, h0, h1: _rescale(w, h0, h1, params, options),
-        w_a,
+        rescale,
+        jnp.concatenate([w_a, l_a]),
         (H_a, zero),
         (jnp.maximum(H, H_a), zero),
         options,
         first_growth,
     )
+    return state[:n], ok, state[n:]
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(3,))

@@ -16,7 +16,7 @@ from ._options import Options
 from ._params import Params, params_valid
 from ._results import RESULTS, raise_if_failed
 from ._states import may_be_thick
-from ._thick_fold import continue_fold, fold_start, implicit_extended
+from ._thick_fold import bottom_orientation, continue_fold, fold_start, implicit_extended
 
 
 class Threshold(eqx.Module):
@@ -63,7 +63,7 @@ def _thick_fold(u_a, H_a, H, params, options):
     shooting (`_thick_fold`). Returns ((x, theta), converged, w) with IFT derivatives."""
     u_a, H_a, H_, params_ = jax.lax.stop_gradient((u_a, H_a, H, params))
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
-    w, ok = continue_fold(w_a, H_a, H_, params_, options)
+    w, ok, _ = continue_fold(w_a, H_a, H_, params_, options)
     w = implicit_extended(w, H, params, options)  # the derivatives
     m = n_unknowns(options)
     return jnp.stack([w[0], w[2 * m]]), ok, w
@@ -72,11 +72,12 @@ def _thick_fold(u_a, H_a, H, params, options):
 def _theta_stop(H, params, options, thick_path=True):
     valid = inputs_valid(H, jnp.asarray(45.0), params)
     H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
-    # single shooting up to Options.H_switch, multiple shooting beyond
-    H_a = jnp.minimum(H, options.H_switch)
+    # single shooting up to Options.fold_H_switch, then continuation in H along the fold
+    # curve by multiple shooting
+    H_a = jnp.minimum(H, options.fold_H_switch)
     u, ok, found, result = solve_fold(H_a, params, options, "theta")
-    if thick_path:  # static: False when H <= H_switch is known (no MS compiled)
-        thick = H > options.H_switch
+    if thick_path:  # static: False when H <= fold_H_switch is known (no MS compiled)
+        thick = H > options.fold_H_switch
         u_ms, ok_ms = jax.lax.cond(
             thick & ok,
             lambda: _thick_fold(u, H_a, H, params, options)[:2],
@@ -152,7 +153,7 @@ def theta_stop(
     check_H(H)
 
     def static_of(args):  # no multiple shooting compiled for a known thin layer
-        return (options, may_be_thick(args[0], options))
+        return (options, may_be_thick(args[0], options, options.fold_H_switch))
 
     args = (H, params)
     out = programs.run_differentiable("theta_stop", _theta_stop, _theta_stop_jit, args, static_of)
@@ -235,25 +236,27 @@ class ThickLayerLimit(eqx.Module):
 
 
 def _theta_c(H, params, options):
-    """theta_stop (degrees) at each of the ascending thicknesses H > H_switch, and whether
-    it converged: the single-shooting fold at H_switch continued by multiple shooting
-    through every H in turn (one chain, each thickness starting from the previous one)."""
+    """theta_stop (degrees) at each of the ascending thicknesses H > fold_H_switch, and
+    whether it converged: the single-shooting fold at fold_H_switch continued by multiple
+    shooting through every H in turn (one chain, each thickness starting from the previous
+    one)."""
     valid = params_valid(params)
-    H_a = jnp.asarray(options.H_switch, dtype=H.dtype)
+    H_a = jnp.asarray(options.fold_H_switch, dtype=H.dtype)
     _, _, params = safe_inputs(valid, H_a, jnp.asarray(45.0), params)
     u, ok, _, _ = solve_fold(H_a, params, options, "theta")
     u, params_ = jax.lax.stop_gradient((u, params))  # derivatives: `implicit_extended`
     w_a = fold_start(u[0], u[1], H_a, params_, options)
 
     def step(carry, H_next):
-        w, H_prev, ok_prev = carry
+        w, l, H_prev, ok_prev = carry
         # from a thick layer's fold the bulk rescaling predicts well: start with long steps
         growth = jnp.where(H_prev > H_a, options.ms_growth, options.ms_first_growth)
-        w_new, ok_new = continue_fold(w, H_prev, H_next, params_, options, growth)
+        w_new, ok_new, l = continue_fold(w, H_prev, H_next, params_, options, growth, l)
         ok_new = ok_prev & ok_new
-        return (jax.lax.stop_gradient(w_new), H_next, ok_new), (w_new, ok_new)
+        return (jax.lax.stop_gradient(w_new), l, H_next, ok_new), (w_new, ok_new)
 
-    _, (ws, oks) = jax.lax.scan(step, (w_a, H_a, ok & valid), H)
+    init = (w_a, bottom_orientation(options), H_a, ok & valid)
+    _, (ws, oks) = jax.lax.scan(step, init, H)
     ws = jax.vmap(lambda w, h: implicit_extended(w, h, params, options))(ws, H)
     theta = ws[:, 2 * n_unknowns(options)]
     return jnp.where(oks, jnp.rad2deg(theta), jnp.nan), oks
@@ -275,8 +278,9 @@ def theta_c(
     """The thick-layer limit theta_c = lim theta_stop(H) as H -> infinity.
 
     Computed, not assumed equal to `theta_inf`: `theta_stop` at each of the ascending
-    thicknesses `H` (default 250, 500, 1000 grain diameters, all > H_switch), i.e. the fold
-    of the stable branch found by single shooting at `Options.H_switch` and continued by
+    thicknesses `H` (default 250, 500, 1000 grain diameters, all > fold_H_switch), i.e. the
+    fold of the stable branch found by single shooting at `Options.fold_H_switch` and
+    continued by
     multiple shooting through the thicknesses in turn (one chain, each thickness starting
     from the previous one's fold).
     `theta_c_deg` is theta_stop at max(H) and `error_deg` the change from the previous
@@ -289,10 +293,10 @@ def theta_c(
     H = as_float64(H)
     if H.ndim != 1 or H.shape[0] < 2 or not bool(jnp.all(jnp.diff(H) > 0)):
         raise ValueError(f"Argument `H` must hold at least 2 ascending thicknesses, got {H}")
-    if float(H[0]) <= options.H_switch:
+    if not float(H[0]) > options.fold_H_switch:
         raise ValueError(
             f"Argument `H` = {np.asarray(H).tolist()}: every thickness must exceed "
-            f"Options.H_switch = {options.H_switch}"
+            f"Options.fold_H_switch = {options.fold_H_switch}"
         )
     check_H(H)
     th, good = programs.run("theta_c", _theta_c, _theta_c_jit, (H, params), (options,))

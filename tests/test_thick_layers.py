@@ -164,8 +164,8 @@ def test_theta_c(thick_thresholds, paper):
     # (n_points=401: the program of `thick_states`, already compiled)
     assert bool(jc.solve(1000.0, th_c + 2e-3, paper, n_points=401).flowing)
     assert not bool(jc.solve(1000.0, th_c - 2e-3, paper, n_points=401, throw=False).flowing)
-    with pytest.raises(ValueError, match="H_switch"):
-        jc.theta_c(paper, H=(50.0, 1000.0))
+    with pytest.raises(ValueError, match="fold_H_switch"):
+        jc.theta_c(paper, H=(30.0, 1000.0))
 
 
 @pytest.mark.slow  # a new program (the gradient of theta_c), about a minute
