@@ -117,7 +117,7 @@ def bottom_orientation(options: Options):
     return jnp.zeros(ms.n_unknowns(options)).at[-1].set(1.0)
 
 
-def is_birth(w, JG, l_prev, options: Options):
+def is_birth(w, JG, left_prev, options: Options):
     r"""Whether the fold at w is the birth of a pair of states around a maximum of the
     shooting residual as theta grows: the kind of fold at which the stable state is born,
     not one where F dips below zero inside a positive run (which births a pair of unstable
@@ -129,24 +129,24 @@ def is_birth(w, JG, l_prev, options: Options):
     continuity conditions leaves the bottom condition q = 0 (the last residual, of the sign
     of F) as a function of x = log tH. Its derivatives at the fold are, up to one positive
     factor, $l^T r_{uu}[v, v]$ and $l^T r_\theta$, with v the null vector ($v_0 = 1$) and
-    l the left null vector oriented so that the reduction's factor is positive.
+    l (`left`) the left null vector oriented so that the reduction's factor is positive.
 
     That orientation is the sign of l's last component, but in a thick layer that
     component is exponentially small (1e-14 of |l| at H = 400 for the paper's parameters,
     1e-44 at H = 600 for a fitted set: its sign is rounding noise). So l is oriented by
-    continuity instead: like `l_prev`, the previous step's l (`bottom_orientation` at the
+    continuity instead: like `left_prev`, the previous step's l (`bottom_orientation` at the
     thin layer that starts a continuation). `JG` is the extended system's Jacobian at w.
-    Returns (birth, l), l of unit norm."""
+    Returns (birth, left), left of unit norm."""
     m = ms.n_unknowns(options)
     J, r_theta = JG[:m, :m], JG[:m, 2 * m]
     curvature = JG[m : 2 * m, :m] @ w[m : 2 * m]  # d(J v)/du v = r_uu[v, v]
-    l = l_prev
+    left = left_prev
     for _ in range(2):  # inverse iteration: J is singular at the fold
-        l = ms.solve_linear(J.T, l)
-        l = l / jnp.linalg.norm(l)
-    l = jnp.where(l @ l_prev < 0, -l, l)
-    birth = (l @ curvature < 0) & (l @ r_theta > 0) & jnp.all(jnp.isfinite(l))
-    return birth, l
+        left = ms.solve_linear(J.T, left)
+        left = left / jnp.linalg.norm(left)
+    left = jnp.where(left @ left_prev < 0, -left, left)
+    birth = (left @ curvature < 0) & (left @ r_theta > 0) & jnp.all(jnp.isfinite(left))
+    return birth, left
 
 
 def fold_start(x, theta, H, params, options: Options):
@@ -175,17 +175,17 @@ _MAX_D_THETA = 0.003
 _MAX_D_X = 0.1
 
 
-def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, l_a=None):
+def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left_a=None):
     """Continue the fold from thickness H_a to H >= H_a (first step: a thickness ratio
-    `first_growth`, see `_multiple_shooting.continuation`). `l_a` orients the left null
+    `first_growth`, see `_multiple_shooting.continuation`). `left_a` orients the left null
     vector at H_a (see `is_birth`; default `bottom_orientation`, right for a thin layer).
-    Returns (w, converged, l), l the oriented left null vector at H."""
+    Returns (w, converged, left), left the oriented left null vector at H."""
     m = ms.n_unknowns(options)
     n = w_a.shape[0]
-    l_a = bottom_orientation(options) if l_a is None else l_a
+    left_a = bottom_orientation(options) if left_a is None else left_a
 
-    def step(state, H_, _):  # state: the fold's unknowns w, then the orientation l
-        w_guess, l_prev = state[:n], state[n:]
+    def step(state, H_, _):  # state: the fold's unknowns w, then l
+        w_guess, left_prev = state[:n], state[n:]
         w_new, ok, JG = _newton(w_guess, H_, params, options)
         # Stay on the stable branch's fold. Its theta_stop falls as H grows, and by little
         # per step; its top temperature changes by little; it is a birth around a maximum
@@ -196,9 +196,9 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, l_a=
         d_theta = w_new[2 * m] - w_guess[2 * m]
         d_x = w_new[0] - w_guess[0]
         on_branch = (d_theta < _THETA_NOISE) & (d_theta > -_MAX_D_THETA)
-        birth, l = is_birth(w_new, JG, l_prev, options)
+        birth, left = is_birth(w_new, JG, left_prev, options)
         ok = ok & on_branch & birth & (jnp.abs(d_x) < _MAX_D_X)
-        return jnp.concatenate([w_new, l]), ok
+        return jnp.concatenate([w_new, left]), ok
 
     def rescale(state, h0, h1):
         return jnp.concatenate([_rescale(state[:n], h0, h1, params, options), state[n:]])
@@ -207,7 +207,7 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, l_a=
     state, ok = ms.continuation(
         step,
         rescale,
-        jnp.concatenate([w_a, l_a]),
+        jnp.concatenate([w_a, left_a]),
         (H_a, zero),
         (jnp.maximum(H, H_a), zero),
         options,

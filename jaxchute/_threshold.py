@@ -248,12 +248,12 @@ def _theta_c(H, params, options):
     w_a = fold_start(u[0], u[1], H_a, params_, options)
 
     def step(carry, H_next):
-        w, l, H_prev, ok_prev = carry
+        w, left, H_prev, ok_prev = carry
         # from a thick layer's fold the bulk rescaling predicts well: start with long steps
         growth = jnp.where(H_prev > H_a, options.ms_growth, options.ms_first_growth)
-        w_new, ok_new, l = continue_fold(w, H_prev, H_next, params_, options, growth, l)
+        w_new, ok_new, left = continue_fold(w, H_prev, H_next, params_, options, growth, left)
         ok_new = ok_prev & ok_new
-        return (jax.lax.stop_gradient(w_new), l, H_next, ok_new), (w_new, ok_new)
+        return (jax.lax.stop_gradient(w_new), left, H_next, ok_new), (w_new, ok_new)
 
     init = (w_a, bottom_orientation(options), H_a, ok & valid)
     _, (ws, oks) = jax.lax.scan(step, init, H)
