@@ -1,0 +1,68 @@
+"""Thresholds at the parameters that fits of experimental H_stop data reach (fits/README.md):
+harder than the paper's. Above H of about 45 the root landscape there is a staircase of
+narrow pairs, and folds of other kinds (a dip of F below zero, which births two unstable
+states) lie within 0.003 deg of the stable branch's fold. theta_stop of a layer thicker
+than `Options.fold_H_switch` follows the fold curve from a thin layer; these tests check
+it against the independent oracle, which decides stability on its own."""
+
+import math
+
+import numpy as np
+import oracle
+import pytest
+
+import jaxchute as jc
+
+# fits of the two shipped experimental laws (alpha0 = 0.05 fixed)
+FITTED = {
+    "forterre_pouliquen_2003": dict(a=4.704, b=0.5872, beta=2.488, alpha0=0.05, z0=0.1068),
+    "pouliquen_forterre_2002": dict(a=3.075, b=0.3443, beta=2.565, alpha0=0.05, z0=0.116),
+}
+
+
+def _oracle_has_stable_state(H, theta_deg, par):
+    """A dense independent scan of F (3000 points in tH from 0.2 to 1, the range of these
+    models' marginal states: checked by scans from 1e-3 to 10) and the oracle's own
+    stability of every root: whether one is stable. (At H = 80 the pair just above the
+    fold is 0.1 % wide in tH: a scan over decades would step over it.)"""
+    th = math.radians(theta_deg)
+    roots = oracle.roots(H, th, par, n=3000, lo=0.2, hi=1.0)
+    return any(oracle.leading_eigenvalue(x, H, th, par) < 0 for x in roots)
+
+
+# (dataset, H): forterre at 55 and 57.5 is where the single-shooting search of earlier
+# versions failed and a continuation landed on a dip fold 0.002 deg too high. At 80 for
+# pouliquen, 4e-4 deg below the stable branch's fold, another fold of a maximum of F
+# births a pair of unstable states (the oracle: at 21.4496 deg two roots, both unstable;
+# at 21.4500 four, the largest stable).
+CASES = [
+    ("forterre_pouliquen_2003", 55.0),
+    ("forterre_pouliquen_2003", 57.5),
+    ("pouliquen_forterre_2002", 80.0),
+]
+
+
+@pytest.mark.parametrize("name,H", CASES)
+def test_theta_stop_is_the_birth_of_the_stable_state(name, H):
+    par = FITTED[name]
+    out = jc.theta_stop(H, jc.Params(**par), full_output=True)
+    assert out.result == jc.RESULTS.successful
+    th = float(out.theta_stop_deg)
+    # 2e-5 relative (4e-4 deg): the other folds lie 2e-3 deg above or 4e-4 deg below; the
+    # fold's own error is below 1e-9 deg
+    assert _oracle_has_stable_state(H, th * (1 + 2e-5), par)
+    assert not _oracle_has_stable_state(H, th * (1 - 2e-5), par)
+
+
+@pytest.mark.parametrize("name", sorted(FITTED))
+def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
+    params = jc.Params(**FITTED[name])
+    lim = jc.theta_c(params)
+    assert lim.result == jc.RESULTS.successful
+    # converged: the change from H = 500 to 1000 is far below any experiment's resolution
+    assert float(lim.error_deg) < 1e-9
+    th = np.asarray(lim.theta_stop_deg)
+    assert np.all(np.diff(th) < 1e-11)
+    # above the bulk bound, below the threshold of every thinner layer
+    th80 = float(jc.theta_stop(80.0, params))
+    assert float(lim.theta_inf_deg) < float(lim.theta_c_deg) < th80
