@@ -154,7 +154,9 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
     """
     n = options.fold_grid
     if mode == "H":
-        ys = jnp.linspace(jnp.log(0.05), jnp.log(options.H_max), n)
+        # single shooting up to fold_H_switch (`h_stop` follows the fold curve beyond)
+        H_top = min(options.H_max, options.fold_H_switch)
+        ys = jnp.linspace(jnp.log(0.05), jnp.log(H_top), n)
         top = lambda y: _top_pair(jnp.exp(y), fixed, params, options)  # noqa: E731
     else:
         lo = theta_inf_rad(jax.lax.stop_gradient(params))

@@ -28,8 +28,9 @@ class Options(eqx.Module):
     - `fold_bisections`: bisections of that bracket before Newton.
     - `max_slope`: largest |dF/dlog tH| at a stable root that single shooting trusts; beyond
       it the result is flagged `ill_conditioned` (lower `H_switch` to use multiple shooting).
-    - `H_max`: thickest layer searched for a fold (single shooting); angles whose H_stop
-      lies beyond it return `inf`.
+    - `H_max`: thickest layer `h_stop` searches for the fold: by single shooting up to
+      `fold_H_switch`, along the fold curve by multiple shooting beyond. Angles whose H_stop
+      lies beyond it return `inf` (status `beyond_range`).
     - `fold_iters`: maximum damped-Newton iterations on the 2x2 fold system.
     - `H_switch`: thickest layer solved by single shooting alone. Thicker layers are solved
       by multiple shooting: the roots found by single shooting at `H_switch` are continued in
@@ -65,7 +66,7 @@ class Options(eqx.Module):
     n_cells: int = eqx.field(static=True, default=128)
     fold_grid: int = eqx.field(static=True, default=12)
     fold_bisections: int = eqx.field(static=True, default=4)
-    H_max: float = eqx.field(static=True, default=200.0)
+    H_max: float = eqx.field(static=True, default=1000.0)
     fold_iters: int = eqx.field(static=True, default=40)
     max_slope: float = eqx.field(static=True, default=1e6)
     H_switch: float = eqx.field(static=True, default=80.0)

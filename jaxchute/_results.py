@@ -30,8 +30,7 @@ class RESULTS(eqx.Enumeration):
     )
     beyond_range = (
         "no linearly stable flowing state for any H <= Options.H_max: H_stop is infinite "
-        "(theta at or below the thick-layer limit theta_c) or beyond the range single shooting "
-        "resolves"
+        "(theta at or below the thick-layer limit theta_c) or beyond Options.H_max"
     )
     invalid_input = (
         "invalid input: theta outside (0, 90) deg, H <= 0, NaN, or a parameter out of range"

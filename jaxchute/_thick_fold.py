@@ -19,6 +19,7 @@ extended system.
 
 import functools as ft
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -245,3 +246,107 @@ def _implicit_extended_jvp(options, primals, tangents):
         jnp.add, jax.tree_util.tree_map(lambda c, d: c * d, coef, (dH, dparams))
     )
     return w_star, dw
+
+
+class _ThicknessSearch(eqx.Module):
+    """Loop state of `thickness_at`: a bracket [H_lo, H_hi] of the thickness at which the
+    fold curve reaches the angle, g = theta_stop - theta at each end (g_lo > 0 > g_hi once
+    `bracketed`), the fold at H_lo to continue from, and the last evaluation."""
+
+    k: jax.Array
+    w_lo: jax.Array
+    left_lo: jax.Array
+    s_lo: jax.Array  # log H_lo
+    g_lo: jax.Array
+    s_hi: jax.Array
+    g_hi: jax.Array
+    moved: jax.Array  # which end the last step replaced (1 lo, -1 hi): Illinois's memory
+    bracketed: jax.Array
+    w: jax.Array  # the last fold evaluated, at exp(s)
+    s: jax.Array
+    converged: jax.Array
+    lost: jax.Array  # a continuation failed
+    beyond: jax.Array  # theta_stop(H_max) > theta
+
+
+def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
+    """The thickness at which the stable branch's fold curve, followed by multiple
+    shooting from its fold w_a at H_a (where theta_stop(H_a) > theta), reaches the angle
+    theta: `h_stop` of a thick layer, the inverse of `continue_fold`.
+
+    Thicknesses grow by `Options.ms_growth` until theta_stop falls below theta (at most to
+    `Options.H_max`); then regula falsi (Illinois) in log H brackets the crossing, every
+    evaluation continuing the fold from the thinner end of the bracket (a continuation
+    runs towards thicker layers only). theta_stop(H) is smooth and monotone, so the
+    secant converges superlinearly. Returns (w, H, converged, beyond), `beyond` where
+    theta_stop(H_max) > theta."""
+    m = ms.n_unknowns(options)
+    s_max = jnp.log(options.H_max)
+    step_up = jnp.log(options.ms_growth)
+    s_a = jnp.log(H_a)
+
+    def body(c: _ThicknessSearch) -> _ThicknessSearch:
+        secant = c.s_lo - c.g_lo * (c.s_hi - c.s_lo) / (c.g_hi - c.g_lo)
+        s = jnp.where(c.bracketed, secant, jnp.minimum(c.s_lo + step_up, s_max))
+        # from a fold beyond H_a the bulk rescaling predicts well: long first steps
+        growth = jnp.where(c.s_lo > s_a, options.ms_growth, options.ms_first_growth)
+        w, ok, left = continue_fold(
+            c.w_lo, jnp.exp(c.s_lo), jnp.exp(s), params, options, growth, c.left_lo
+        )
+        g = w[2 * m] - theta
+        above = g > 0  # still jammed at exp(s): the new thinner end
+        # Illinois: an end kept twice in a row has its g halved, so the secant moves it
+        g_lo = jnp.where(above, g, jnp.where(c.moved == -1, 0.5 * c.g_lo, c.g_lo))
+        g_hi = jnp.where(above, jnp.where(c.moved == 1, 0.5 * c.g_hi, c.g_hi), g)
+        bracketed = c.bracketed | ~above
+        width = jnp.where(
+            bracketed, jnp.where(above, c.s_hi, s) - jnp.where(above, s, c.s_lo), jnp.inf
+        )
+        converged = ok & ((jnp.abs(g) < _THETA_TOL) | (width < _LOG_H_TOL))
+        return _ThicknessSearch(
+            k=c.k + 1,
+            w_lo=jnp.where(above, w, c.w_lo),
+            left_lo=jnp.where(above, left, c.left_lo),
+            s_lo=jnp.where(above, s, c.s_lo),
+            g_lo=jnp.where(c.bracketed | above, g_lo, c.g_lo),
+            s_hi=jnp.where(above, c.s_hi, s),
+            g_hi=jnp.where(c.bracketed | ~above, g_hi, c.g_hi),
+            moved=jnp.where(above, 1, -1),
+            bracketed=bracketed,
+            w=w,
+            s=s,
+            converged=converged,
+            lost=~ok,
+            beyond=ok & ~bracketed & (s >= s_max),
+        )
+
+    def cond(c: _ThicknessSearch):
+        return ~c.converged & ~c.lost & ~c.beyond & (c.k < _THICKNESS_ITERS)
+
+    g_a = w_a[2 * m] - theta
+    init = _ThicknessSearch(
+        k=jnp.asarray(0),
+        w_lo=w_a,
+        left_lo=bottom_orientation(options),
+        s_lo=s_a,
+        g_lo=g_a,
+        s_hi=s_max,
+        g_hi=jnp.asarray(-1.0),
+        moved=jnp.asarray(0),
+        bracketed=jnp.asarray(False),
+        w=w_a,
+        s=s_a,
+        converged=jnp.asarray(False),
+        lost=~(g_a > 0) | ~jnp.all(jnp.isfinite(w_a)) | ~jnp.asarray(active),
+        beyond=jnp.asarray(False),
+    )
+    c = jax.lax.while_loop(cond, body, init)
+    return c.w, jnp.exp(c.s), c.converged, c.beyond
+
+
+# `thickness_at`: converged when theta_stop matches the angle to 1e-13 rad (the folds' own
+# error) or the bracket is 1e-11 wide in log H (near theta_c, H_stop is ill-conditioned:
+# theta_stop changes by 1e-13 over it); at most 40 evaluations
+_THETA_TOL = 1e-13
+_LOG_H_TOL = 1e-11
+_THICKNESS_ITERS = 40

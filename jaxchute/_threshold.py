@@ -8,15 +8,22 @@ from jaxtyping import Array, Float
 
 from . import _programs as programs
 from ._bulk import theta_inf_rad
-from ._config import as_float64
+from ._config import as_float64, is_concrete
 from ._folds import fold_curve, implicit_fold, solve_fold
+from ._implicit import implicit_solution
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params, safe_inputs
 from ._multiple_shooting import n_unknowns
 from ._options import Options
 from ._params import Params, params_valid
 from ._results import RESULTS, raise_if_failed
 from ._states import may_be_thick
-from ._thick_fold import bottom_orientation, continue_fold, fold_start, implicit_extended
+from ._thick_fold import (
+    bottom_orientation,
+    continue_fold,
+    fold_start,
+    implicit_extended,
+    thickness_at,
+)
 
 
 class Threshold(eqx.Module):
@@ -49,12 +56,59 @@ def _finish(u, ok, found, result, H, theta, below_inf, valid):
     )
 
 
-def _h_stop(theta_deg, params, options):
+class _FoldCurveAngle(eqx.Module):
+    """theta_stop(H) - theta on the thick layers' fold curve as a function of log H, at a
+    fold w found there: the residual whose implicit function theorem differentiates a
+    thick layer's H_stop (only its derivatives at the solution are evaluated)."""
+
+    options: Options = eqx.field(static=True)
+
+    def __call__(self, s, args):
+        theta, params, w = args
+        m = n_unknowns(self.options)
+        return implicit_extended(w, jnp.exp(s), params, self.options)[2 * m] - theta
+
+
+def _thick_h_stop(theta, params, options, active):
+    """H_stop beyond Options.fold_H_switch: the stable branch's fold curve followed by
+    multiple shooting from the single-shooting fold at fold_H_switch to the thickness where
+    theta_stop falls to theta (`thickness_at`). Returns (x, H, converged, beyond)."""
+    theta_, params_ = jax.lax.stop_gradient((theta, params))
+    H_a = jnp.asarray(options.fold_H_switch, dtype=float)
+    u_a, ok_a, _, _ = solve_fold(H_a, params_, options, "theta")
+    w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
+    # (`active`: under vmap both branches of the caller's `cond` run; an inactive lane's
+    # search stops at once)
+    w, H, converged, beyond = thickness_at(theta_, w_a, H_a, params_, options, active)
+    ok = ok_a & converged
+    s = implicit_solution(jnp.log(H), ok, _FoldCurveAngle(options), (theta, params, w))
+    x = implicit_extended(w, jnp.exp(s), params, options)[0]
+    return x, jnp.exp(s), ok, beyond & ok_a
+
+
+def _h_stop(theta_deg, params, options, thick_path=True):
     valid = inputs_valid(jnp.asarray(1.0), theta_deg, params)
     _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     below_inf = theta <= theta_inf_rad(params)
+    # single shooting up to fold_H_switch ...
     u, ok, found, result = solve_fold(theta, params, options, "H")
+    if thick_path and options.fold_H_switch < options.H_max:  # static: the fold curve beyond
+        thick = ~ok & ~below_inf & valid
+        x, H, ok_t, beyond = jax.lax.cond(
+            thick,
+            lambda: _thick_h_stop(theta, params, options, thick),
+            lambda: (u[0], jnp.exp(u[1]), ok, ~found),
+        )
+        thick_result = RESULTS.where(
+            ok_t,
+            RESULTS.successful,
+            RESULTS.where(beyond, RESULTS.beyond_range, RESULTS.not_converged),
+        )
+        result = RESULTS.where(thick, thick_result, result)
+        found = jnp.where(thick, ~beyond, found)
+        ok = jnp.where(thick, ok_t, ok)
+        u = jnp.stack([x, jnp.log(H)])
     return _finish(u, ok, found, result, jnp.exp(u[1]), theta, below_inf, valid)
 
 
@@ -132,9 +186,39 @@ def h_stop(
     theta_deg = as_float64(theta_deg)
     check_theta(theta_deg)
     args = (theta_deg, params)
-    out = programs.run_differentiable("h_stop", _h_stop, _h_stop_jit, args, lambda _: (options,))
+    if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        out = _thin_h_stop(args, options)
+        if _needs_thick(out, options):
+            out = programs.run("h_stop", _h_stop, _h_stop_jit, args, (options, True))
+    else:
+
+        def static_of(args):
+            return (options, _may_need_thick(args, options))
+
+        out = programs.run_differentiable("h_stop", _h_stop, _h_stop_jit, args, static_of)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
     return out if full_output else out.H_stop
+
+
+def _thin_h_stop(args, options):
+    return programs.run("h_stop", _h_stop, _h_stop_jit, args, (options, False))
+
+
+def _needs_thick(out: Threshold, options) -> bool:
+    """Whether single shooting up to fold_H_switch left the fold unresolved at a valid
+    angle above theta_inf, so that the fold curve must be followed (a second program)."""
+    if not options.fold_H_switch < options.H_max:
+        return False
+    unresolved = (out.result == RESULTS.beyond_range) | (out.result == RESULTS.not_converged)
+    return bool(unresolved)
+
+
+def _may_need_thick(args, options) -> bool:
+    """Static, for the derivative programs: as `_needs_thick`, from a single-shooting
+    solve at concrete arguments; True under a trace (one program with both paths)."""
+    if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        return options.fold_H_switch < options.H_max
+    return _needs_thick(_thin_h_stop(args, options), options)
 
 
 def theta_stop(

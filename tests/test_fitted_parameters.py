@@ -66,3 +66,19 @@ def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
     # above the bulk bound, below the threshold of every thinner layer
     th80 = float(jc.theta_stop(80.0, params))
     assert float(lim.theta_inf_deg) < float(lim.theta_c_deg) < th80
+
+
+def test_h_stop_of_a_thick_layer_follows_the_fold_curve():
+    """Above H = fold_H_switch, h_stop follows the fold curve (single shooting found no
+    fold there at these parameters): checked against the oracle, a stable state 1.5 %
+    thicker and none 1.5 % thinner (theta_stop moves by 4e-4 deg over that), and against
+    theta_stop, its inverse."""
+    par = FITTED["forterre_pouliquen_2003"]
+    params = jc.Params(**par)
+    out = jc.h_stop(22.655, params, full_output=True)
+    assert out.result == jc.RESULTS.successful
+    H = float(out.H_stop)
+    assert 40.0 < H < 80.0
+    np.testing.assert_allclose(float(jc.theta_stop(H, params)), 22.655, rtol=0, atol=1e-11)
+    assert _oracle_has_stable_state(H * 1.015, 22.655, par)
+    assert not _oracle_has_stable_state(H / 1.015, 22.655, par)

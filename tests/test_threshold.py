@@ -150,7 +150,10 @@ def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
 
 def test_vmap_and_curve_equal_pointwise(thresholds, paper):
     ths = jnp.array([30.0, 22.0, 21.0, 19.0])
-    batched = jax.vmap(lambda th: jc.h_stop(th, paper, throw=False))(ths)
+    # H_max = fold_H_switch: single shooting alone, as every H_stop here is below 40 (under
+    # vmap the default options compile the thick layers' fold curve too, 2 min)
+    thin = jc.Options(H_max=40.0)
+    batched = jax.vmap(lambda th: jc.h_stop(th, paper, options=thin, throw=False))(ths)
     curve = jc.hstop_curve(ths, paper)
     for i, th in enumerate((30.0, 22.0, 21.0)):
         np.testing.assert_allclose(float(batched[i]), float(thresholds[th].H_stop), rtol=1e-9)
