@@ -21,6 +21,7 @@ import functools as ft
 
 import equinox as eqx
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
@@ -176,45 +177,72 @@ _MAX_D_THETA = 0.003
 _MAX_D_X = 0.1
 
 
+class _FoldPath(eqx.Module):
+    """What `continue_fold` carries besides the fold w: the oriented left null vector,
+    and the last accepted point (x, theta at log H = s) with the slopes d(x, theta)/ds
+    of the last accepted step (zero at the start): the secant predictor."""
+
+    left: jax.Array
+    x: jax.Array
+    theta: jax.Array
+    s: jax.Array
+    slope: jax.Array  # (dx/ds, dtheta/ds)
+
+
 def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left_a=None):
     """Continue the fold from thickness H_a to H >= H_a (first step: a thickness ratio
     `first_growth`, see `_multiple_shooting.continuation`). `left_a` orients the left null
     vector at H_a (see `is_birth`; default `bottom_orientation`, right for a thin layer).
-    Returns (w, converged, left), left the oriented left null vector at H."""
+    Each step starts from the bulk-similarity rescaling of the nodes, with log tH and theta
+    extrapolated along the last accepted step (a secant: between H = 40 and 80 log tH
+    changes by 0.5 at the paper's parameters, and without it the caps below halved every
+    other step). Returns (w, converged, left), left the oriented left null vector at H."""
     m = ms.n_unknowns(options)
     n = w_a.shape[0]
     left_a = bottom_orientation(options) if left_a is None else left_a
+    flat0, unflatten = jax.flatten_util.ravel_pytree(
+        _FoldPath(left_a, w_a[0], w_a[2 * m], jnp.log(H_a), jnp.zeros(2))
+    )
 
-    def step(state, H_, _):  # state: the fold's unknowns w, then l
-        w_guess, left_prev = state[:n], state[n:]
+    def step(state, H_, _):  # state: the fold's unknowns w (a guess), then the _FoldPath
+        w_guess, path = state[:n], unflatten(state[n:])
         w_new, ok, JG = _newton(w_guess, H_, params, options)
-        # Stay on the stable branch's fold. Its theta_stop falls as H grows, and by little
-        # per step; its top temperature changes by little; it is a birth around a maximum
-        # of F. A Newton that lands elsewhere fails the step, which is then halved. (Seen
-        # without these: a 40 -> 80 continuation in four steps that converged to another
-        # fold, 0.6 deg above theta_stop(40), at the paper's parameters; at fitted
-        # parameters, dip folds 0.002 deg above the stable branch's.)
-        d_theta = w_new[2 * m] - w_guess[2 * m]
-        d_x = w_new[0] - w_guess[0]
-        on_branch = (d_theta < _THETA_NOISE) & (d_theta > -_MAX_D_THETA)
-        birth, left = is_birth(w_new, JG, left_prev, options)
-        ok = ok & on_branch & birth & (jnp.abs(d_x) < _MAX_D_X)
-        return jnp.concatenate([w_new, left]), ok
+        # Stay on the stable branch's fold. Its theta_stop falls as H grows; the step
+        # lands near its prediction; it is a birth around a maximum of F. A Newton that
+        # lands elsewhere fails the step, which is then halved. (Seen without these: a
+        # 40 -> 80 continuation in four steps that converged to another fold, 0.6 deg
+        # above theta_stop(40), at the paper's parameters; at fitted parameters, dip
+        # folds 0.002 deg above the stable branch's.)
+        theta_new = w_new[2 * m]
+        falls = theta_new - path.theta < _THETA_NOISE
+        near = (jnp.abs(theta_new - w_guess[2 * m]) < _MAX_D_THETA) & (
+            jnp.abs(w_new[0] - w_guess[0]) < _MAX_D_X
+        )
+        birth, left = is_birth(w_new, JG, path.left, options)
+        ok = ok & falls & near & birth
+        s_new = jnp.log(H_)
+        slope = jnp.stack([w_new[0] - path.x, theta_new - path.theta]) / (s_new - path.s)
+        new_path = _FoldPath(left, w_new[0], theta_new, s_new, slope)
+        return jnp.concatenate([w_new, jax.flatten_util.ravel_pytree(new_path)[0]]), ok
 
-    def rescale(state, h0, h1):
-        return jnp.concatenate([_rescale(state[:n], h0, h1, params, options), state[n:]])
+    def predict(state, h0, h1):
+        path = unflatten(state[n:])
+        w = _rescale(state[:n], h0, h1, params, options)
+        ds = jnp.log(h1) - jnp.log(h0)
+        w = w.at[0].add(path.slope[0] * ds).at[2 * m].add(path.slope[1] * ds)
+        return jnp.concatenate([w, state[n:]])
 
     zero = jnp.zeros(())
     state, ok = ms.continuation(
         step,
-        rescale,
-        jnp.concatenate([w_a, left_a]),
+        predict,
+        jnp.concatenate([w_a, flat0]),
         (H_a, zero),
         (jnp.maximum(H, H_a), zero),
         options,
         first_growth,
     )
-    return state[:n], ok, state[n:]
+    return state[:n], ok, unflatten(state[n:]).left
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(3,))

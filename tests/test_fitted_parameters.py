@@ -54,7 +54,14 @@ def test_theta_stop_is_the_birth_of_the_stable_state(name, H):
     assert not _oracle_has_stable_state(H, th * (1 - 2e-5), par)
 
 
-@pytest.mark.parametrize("name", sorted(FITTED))
+@pytest.mark.parametrize(
+    "name",
+    [
+        "forterre_pouliquen_2003",
+        # the same program at other values: 15 s that the CI budget keeps for other tests
+        pytest.param("pouliquen_forterre_2002", marks=pytest.mark.slow),
+    ],
+)
 def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
     params = jc.Params(**FITTED[name])
     lim = jc.theta_c(params)
