@@ -86,12 +86,14 @@ def _exact_extended(w, H, params, options):
     return jnp.concatenate([r, Jv, v[:1] - 1.0])
 
 
-def _newton(w0, H, params, options, tol=1e-8):
+def _newton(w0, H, params, options, tol=1e-8, leash=(jnp.inf, jnp.inf)):
     """Newton on the extended system from w0, steps scaled as multiple shooting's
     (`_multiple_shooting.node_step_scale`) and so that theta changes by at most 0.02 rad.
     Converged when the residual and the step in (x, theta) are below `tol`: the step then
     taken is a full Newton step at an exact Jacobian, whose error is of the order of the
-    square of the last step."""
+    square of the last step. An iterate farther than `leash` = (in x, in theta) from w0
+    stops the iteration, unconverged: a continuation step that wanders off is rejected
+    after a few iterations instead of all `Options.ms_iters`."""
     m = ms.n_unknowns(options)
     M = options.n_segments
     x_theta = jnp.array([0, 2 * m])
@@ -106,7 +108,9 @@ def _newton(w0, H, params, options, tol=1e-8):
         scale = jnp.minimum(ms.node_step_scale(w[:m], d[:m], M), 0.02 / jnp.abs(d[2 * m]))
         size = jnp.max(jnp.abs(d[x_theta]))
         converged = (jnp.max(jnp.abs(G[:m])) < tol) & (size < tol)
-        return Step(scale, size, converged, jnp.asarray(False))
+        nxt = w - scale * d
+        off = (jnp.abs(nxt[0] - w0[0]) > leash[0]) | (jnp.abs(nxt[2 * m] - w0[2 * m]) > leash[1])
+        return Step(scale, size, converged & ~off, off)
 
     JG0 = jnp.zeros((w0.shape[0], w0.shape[0]))
     out = newton(system, scaled, w0, options.ms_iters, JG0, solve=ms.solve_linear)
@@ -206,7 +210,8 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
 
     def step(state, H_, _):  # state: the fold's unknowns w (a guess), then the _FoldPath
         w_guess, path = state[:n], unflatten(state[n:])
-        w_new, ok, JG = _newton(w_guess, H_, params, options)
+        leash = (2.0 * _MAX_D_X, 2.0 * _MAX_D_THETA)
+        w_new, ok, JG = _newton(w_guess, H_, params, options, leash=leash)
         # Stay on the stable branch's fold. Its theta_stop falls as H grows; the step
         # lands near its prediction; it is a birth around a maximum of F. A Newton that
         # lands elsewhere fails the step, which is then halved. (Seen without these: a

@@ -1,7 +1,8 @@
 """Every status of `jc.RESULTS` produced by a real input, and the `throw=True` errors.
 
 `invalid_input` inside jit is in test_inputs.py (concrete bad values raise `ValueError`
-before any compilation there too)."""
+before any compilation there too); `beyond_range` in test_fold_curve.py, beside the other
+thick-layer h_stop (one program)."""
 
 import numpy as np
 import oracle
@@ -52,17 +53,6 @@ def test_failed_integration_and_newton_are_flagged_and_raise(H, theta, status):
     message = jc.RESULTS[status]
     with pytest.raises(RuntimeError, match="flowing_states: " + message[:20]):
         jc.flowing_states(H, theta, options=STARVED)
-
-
-def test_beyond_range_between_theta_inf_and_theta_c():
-    """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg): H_stop is infinite, but the
-    layer is not jammed at every H by the bulk bound: the search reports `beyond_range`."""
-    r = jc.h_stop(19.9, full_output=True, throw=False)
-    assert r.result == jc.RESULTS.beyond_range and np.isinf(float(r.H_stop))
-    below = jc.h_stop(19.5, full_output=True, throw=False)
-    assert below.result == jc.RESULTS.jammed and np.isinf(float(below.H_stop))
-    # not a failure: throw=True returns the same infinite H_stop
-    assert np.isinf(float(jc.h_stop(19.9)))
 
 
 # Ten steady states (found by the random invariants of test_hard_cases): more than the

@@ -104,7 +104,8 @@ def test_thick_gradients_match_finite_differences(paper):
 
 @pytest.fixture(scope="module")
 def thick_thresholds(paper):
-    return {H: jc.theta_stop(H, paper, full_output=True) for H in (100.0, 200.0, 1000.0)}
+    # (H = 250 to 1000: theta_c's chain, `test_theta_c`)
+    return {H: jc.theta_stop(H, paper, full_output=True) for H in (100.0, 200.0)}
 
 
 def test_thick_theta_stop_matches_the_oracle_from_scratch(thick_thresholds):
@@ -118,8 +119,8 @@ def test_thick_theta_stop_matches_the_oracle_from_scratch(thick_thresholds):
 
 
 def test_thick_theta_stop_is_a_fold_of_the_stable_branch(thick_thresholds, paper):
-    ths = [float(thick_thresholds[H].theta_stop_deg) for H in (100.0, 200.0, 1000.0)]
-    assert ths[0] > ths[1] >= ths[2]  # theta_stop decreases with H
+    ths = [float(thick_thresholds[H].theta_stop_deg) for H in (100.0, 200.0)]
+    assert ths[0] > ths[1]  # theta_stop decreases with H
     th = ths[1]  # H = 200: a layer of H_switch = 80 does not flow at these angles
     # the configuration of `thick_states` (n_points=401): its compiled program is reused
     assert bool(jc.solve(200.0, th + 2e-3, paper, n_points=401).flowing)

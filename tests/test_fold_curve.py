@@ -1,9 +1,9 @@
-"""Thresholds at the parameters that fits of experimental H_stop data reach (fits/README.md):
-harder than the paper's. Above H of about 45 the root landscape there is a staircase of
-narrow pairs, and folds of other kinds (a dip of F below zero, which births two unstable
-states) lie within 0.003 deg of the stable branch's fold. theta_stop of a layer thicker
-than `Options.fold_H_switch` follows the fold curve from a thin layer; these tests check
-it against the independent oracle, which decides stability on its own."""
+"""Thresholds of thick layers: the stable branch's fold curve, followed by multiple shooting
+from H = `Options.fold_H_switch` (40). Mostly at the parameters that fits of experimental
+H_stop data reach (fits/README.md), harder than the paper's: above H of about 45 the root
+landscape is a staircase of narrow pairs, and folds of other kinds (a dip of F below zero,
+which births two unstable states) lie within 0.003 deg of the stable branch's fold. Checked
+against the independent oracle, which decides stability on its own."""
 
 import math
 
@@ -54,14 +54,8 @@ def test_theta_stop_is_the_birth_of_the_stable_state(name, H):
     assert not _oracle_has_stable_state(H, th * (1 - 2e-5), par)
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        "forterre_pouliquen_2003",
-        # the same program at other values: 15 s that the CI budget keeps for other tests
-        pytest.param("pouliquen_forterre_2002", marks=pytest.mark.slow),
-    ],
-)
+@pytest.mark.slow  # 20 s each: theta_c's program is tested at the paper's parameters in CI
+@pytest.mark.parametrize("name", sorted(FITTED))
 def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
     params = jc.Params(**FITTED[name])
     lim = jc.theta_c(params)
@@ -89,3 +83,14 @@ def test_h_stop_of_a_thick_layer_follows_the_fold_curve():
     np.testing.assert_allclose(float(jc.theta_stop(H, params)), 22.655, rtol=0, atol=1e-11)
     assert _oracle_has_stable_state(H * 1.015, 22.655, par)
     assert not _oracle_has_stable_state(H / 1.015, 22.655, par)
+
+
+def test_beyond_range_between_theta_inf_and_theta_c():
+    """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg), paper's parameters: the fold
+    curve never reaches the angle up to H_max = 1000, so H_stop is infinite, with the status
+    `beyond_range` (not a failure: throw=True returns it); below theta_inf, `jammed`.
+    (Here, beside the other thick h_stop, so that one worker compiles its program.)"""
+    r = jc.h_stop(19.9, full_output=True)
+    assert r.result == jc.RESULTS.beyond_range and np.isinf(float(r.H_stop))
+    below = jc.h_stop(19.5, full_output=True, throw=False)
+    assert below.result == jc.RESULTS.jammed and np.isinf(float(below.H_stop))
