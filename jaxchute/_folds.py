@@ -154,8 +154,10 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
     """
     n = options.fold_grid
     if mode == "H":
-        # single shooting up to fold_H_switch (`h_stop` follows the fold curve beyond)
-        H_top = min(options.H_max, options.fold_H_switch)
+        # single shooting up to twice fold_H_switch: `h_stop` follows the fold curve beyond
+        # fold_H_switch (a fold at exactly fold_H_switch must still be bracketed), while
+        # `fold_curve`'s fallback keeps single shooting's answers up to there
+        H_top = min(options.H_max, 2.0 * options.fold_H_switch)
         ys = jnp.linspace(jnp.log(0.05), jnp.log(H_top), n)
         top = lambda y: _top_pair(jnp.exp(y), fixed, params, options)  # noqa: E731
     else:

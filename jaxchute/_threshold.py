@@ -94,7 +94,8 @@ def _h_stop(theta_deg, params, options, thick_path=True):
     # single shooting up to fold_H_switch ...
     u, ok, found, result = solve_fold(theta, params, options, "H")
     if thick_path and options.fold_H_switch < options.H_max:  # static: the fold curve beyond
-        thick = ~ok & ~below_inf & valid
+        # the fold curve where single shooting failed or answered beyond fold_H_switch
+        thick = (~ok | (u[1] > jnp.log(options.fold_H_switch))) & ~below_inf & valid
         x, H, ok_t, beyond = jax.lax.cond(
             thick,
             lambda: _thick_h_stop(theta, params, options, thick),
@@ -166,6 +167,10 @@ def h_stop(
 
     Solved as the fold (F = 0, dF/dlog tH = 0) of the stable branch by damped Newton, from a
     bracket found by a coarse scan in H with a stability check (never a small-tH fold).
+    Where that fold lies beyond `Options.fold_H_switch` (or single shooting finds none),
+    the stable branch's fold curve is followed by multiple shooting from theta_stop at
+    fold_H_switch to the thickness where theta_stop equals theta (a second compiled
+    program, run only for such angles), up to `Options.H_max`.
 
     **Arguments:**
 
@@ -205,12 +210,14 @@ def _thin_h_stop(args, options):
 
 
 def _needs_thick(out: Threshold, options) -> bool:
-    """Whether single shooting up to fold_H_switch left the fold unresolved at a valid
-    angle above theta_inf, so that the fold curve must be followed (a second program)."""
+    """Whether single shooting left the fold unresolved at a valid angle above theta_inf,
+    or found it beyond fold_H_switch, so that the fold curve must be followed (a second
+    program)."""
     if not options.fold_H_switch < options.H_max:
         return False
     unresolved = (out.result == RESULTS.beyond_range) | (out.result == RESULTS.not_converged)
-    return bool(unresolved)
+    thick = (out.result == RESULTS.successful) & (out.H_stop > options.fold_H_switch)
+    return bool(unresolved | thick)
 
 
 def _may_need_thick(args, options) -> bool:
@@ -230,8 +237,11 @@ def theta_stop(
     throw: bool = True,
 ):
     """theta_stop(H) in degrees: the smallest inclination at which a layer of thickness `H`
-    has a linearly stable flowing state (the inverse of `h_stop`; finite for every H > 0
-    that single shooting resolves). Arguments and gradients as in `h_stop`."""
+    has a linearly stable flowing state (the inverse of `h_stop`). Single shooting up to
+    `Options.fold_H_switch`; for a thicker layer, the fold at fold_H_switch followed along
+    the fold curve in H by multiple shooting, each step checked to stay on the stable
+    branch's fold (see `jaxchute._thick_fold.continue_fold`). Arguments and gradients as in
+    `h_stop`."""
     params = prepare_params(params)
     H = as_float64(H)
     check_H(H)
