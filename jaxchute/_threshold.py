@@ -69,13 +69,56 @@ class _FoldCurveAngle(eqx.Module):
         return implicit_extended(w, jnp.exp(s), params, self.options)[2 * m] - theta
 
 
+class _Anchor(eqx.Module):
+    """Loop state of `_anchor_fold`: the single-shooting fold u = (x, theta) at H."""
+
+    k: jax.Array  # tries made
+    H: jax.Array
+    u: jax.Array
+    ok: jax.Array
+    found: jax.Array
+    result: RESULTS
+
+
+# `_anchor_fold`: where single shooting's fold fails, try layers 4 and 16 times thinner
+_ANCHOR_TRIES = 3
+_ANCHOR_THINNING = 4.0
+
+
+def _anchor_fold(H0, params, options) -> _Anchor:
+    """The single-shooting fold at thickness H0 from which the fold curve is followed or,
+    where its search fails there, at a layer 4 or 16 times thinner (a thinner layer's
+    landscape is simpler: at a random draw, (a, b, beta, z0) = (1.0163, 0.16456, 2.1779,
+    0.65358), the fold Newton at H = 40 diverged, while the fold at H = 10, followed to 40,
+    is the oracle's threshold to 2e-5). No derivatives (apply `implicit_fold`)."""
+    H0, params = jax.lax.stop_gradient((H0, params))
+
+    def cond(a: _Anchor):
+        return ~a.ok & (a.k < _ANCHOR_TRIES)
+
+    def body(a: _Anchor):
+        H = H0 / _ANCHOR_THINNING**a.k
+        u, ok, found, result = solve_fold(H, params, options, "theta")
+        return _Anchor(k=a.k + 1, H=H, u=u, ok=ok, found=found, result=result)
+
+    init = _Anchor(
+        k=jnp.asarray(0),
+        H=H0,
+        u=jnp.zeros(2),
+        ok=jnp.asarray(False),
+        found=jnp.asarray(False),
+        result=RESULTS.not_converged,
+    )
+    return jax.lax.while_loop(cond, body, init)
+
+
 def _thick_h_stop(theta, params, options, active):
     """H_stop beyond Options.fold_H_switch: the stable branch's fold curve followed by
     multiple shooting from the single-shooting fold at fold_H_switch to the thickness where
     theta_stop falls to theta (`thickness_at`). Returns (x, H, converged, beyond)."""
     theta_, params_ = jax.lax.stop_gradient((theta, params))
-    H_a = jnp.asarray(options.fold_H_switch, dtype=float)
-    u_a, ok_a, _, _ = solve_fold(H_a, params_, options, "theta")
+    a = _anchor_fold(jnp.asarray(options.fold_H_switch, dtype=float), params_, options)
+    H_a, u_a, ok_a = a.H, a.u, a.ok
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
     # (`active`: under vmap both branches of the caller's `cond` run; an inactive lane's
     # search stops at once)
@@ -128,11 +171,18 @@ def _theta_stop(H, params, options, thick_path=True):
     valid = inputs_valid(H, jnp.asarray(45.0), params)
     H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
     # single shooting up to Options.fold_H_switch, then continuation in H along the fold
-    # curve by multiple shooting
-    H_a = jnp.minimum(H, options.fold_H_switch)
-    u, ok, found, result = solve_fold(H_a, params, options, "theta")
-    if thick_path:  # static: False when H <= fold_H_switch is known (no MS compiled)
-        thick = H > options.fold_H_switch
+    # curve by multiple shooting (also from a thinner layer where single shooting fails)
+    if not thick_path:  # static: H <= fold_H_switch is known (no MS compiled)
+        H_a = H
+        u, ok, found, result = solve_fold(H_a, params, options, "theta")
+    else:
+        H0 = jnp.minimum(H, options.fold_H_switch)
+        a = _anchor_fold(H0, params, options)
+        # H0 itself where the first try held (the loop carries no derivative w.r.t. H)
+        H_a = jnp.where(a.k == 1, H0, a.H)
+        ok, found, result = a.ok, a.found, a.result
+        u = implicit_fold(a.u, H_a, params, options, "theta", ok)  # the derivatives
+        thick = H > H_a
         u_ms, ok_ms = jax.lax.cond(
             thick & ok,
             lambda: _thick_fold(u, H_a, H, params, options)[:2],
@@ -250,7 +300,16 @@ def theta_stop(
         return (options, may_be_thick(args[0], options, options.fold_H_switch))
 
     args = (H, params)
-    out = programs.run_differentiable("theta_stop", _theta_stop, _theta_stop_jit, args, static_of)
+    if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static_of(args))
+        rescue = options.fold_H_switch != float("inf") and not static_of(args)[1]
+        if rescue and out.result == RESULTS.not_converged:
+            # single shooting failed at a thin layer: the fold followed from a thinner one
+            out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, (options, True))
+    else:
+        out = programs.run_differentiable(
+            "theta_stop", _theta_stop, _theta_stop_jit, args, static_of
+        )
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))
     return out if full_output else out.theta_stop_deg
 
@@ -335,10 +394,11 @@ def _theta_c(H, params, options):
     shooting through every H in turn (one chain, each thickness starting from the previous
     one)."""
     valid = params_valid(params)
-    H_a = jnp.asarray(options.fold_H_switch, dtype=H.dtype)
-    _, _, params = safe_inputs(valid, H_a, jnp.asarray(45.0), params)
-    u, ok, _, _ = solve_fold(H_a, params, options, "theta")
-    u, params_ = jax.lax.stop_gradient((u, params))  # derivatives: `implicit_extended`
+    H0 = jnp.asarray(options.fold_H_switch, dtype=H.dtype)
+    _, _, params = safe_inputs(valid, H0, jnp.asarray(45.0), params)
+    a = _anchor_fold(H0, params, options)
+    H_a, u, ok = a.H, a.u, a.ok
+    params_ = jax.lax.stop_gradient(params)  # derivatives: `implicit_extended`
     w_a = fold_start(u[0], u[1], H_a, params_, options)
 
     def step(carry, H_next):

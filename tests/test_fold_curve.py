@@ -94,3 +94,15 @@ def test_beyond_range_between_theta_inf_and_theta_c():
     assert r.result == jc.RESULTS.beyond_range and np.isinf(float(r.H_stop))
     below = jc.h_stop(19.5, full_output=True, throw=False)
     assert below.result == jc.RESULTS.jammed and np.isinf(float(below.H_stop))
+
+
+def test_theta_stop_of_a_thin_layer_where_single_shooting_fails():
+    """A random draw where single shooting's fold Newton at H = 40 diverged (`not_converged`
+    before): theta_stop then follows the fold curve from a layer 4 times thinner, and it is
+    the birth of the stable state by the oracle's dense scan and stability."""
+    par = dict(a=1.0163, b=0.16456, beta=2.1779, alpha0=0.05, z0=0.65358)
+    out = jc.theta_stop(40.0, jc.Params(**par), full_output=True)
+    assert out.result == jc.RESULTS.successful
+    th = float(out.theta_stop_deg)
+    assert _oracle_has_stable_state(40.0, th * (1 + 2e-5), par)
+    assert not _oracle_has_stable_state(40.0, th * (1 - 2e-5), par)
