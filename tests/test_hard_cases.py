@@ -238,14 +238,14 @@ def test_every_root_found_at_random_parameter_sets(a, b, beta, alpha0, z0, H, dt
 # hump's top, rejected as too far (now: anywhere within the hump)
 @example(a=1.796875, b=0.07846396190507314, beta=2.5, z0=0.953125)
 @example(a=1.3732786466567926, b=0.19682895630244335, beta=1.633954857105805, z0=0.599038)
-# Random draws only with JAXCHUTE_FUZZ=1. About 1 in 40 failed (NaN, `not_converged`)
-# before theta_stop learnt to follow the fold curve from a thinner layer where single
-# shooting's fold Newton diverges, e.g. a = 1.0163, b = 0.16456, beta = 2.1779,
-# z0 = 0.65358 at H = 40 (now a test in test_fold_curve.py).
+# About 1 in 40 random draws failed (NaN, `not_converged`) before theta_stop learnt to
+# follow the fold curve from a thinner layer where single shooting's fold Newton diverges,
+# e.g. a = 1.0163, b = 0.16456, beta = 2.1779, z0 = 0.65358 at H = 40 (now a test in
+# test_fold_curve.py); since then 426 draws of these ranges (2026-12-15) all passed, so the
+# random draws run in CI again (more with JAXCHUTE_FUZZ=1).
 @settings(
     SLOW_EXAMPLES,
-    max_examples=3,  # two theta_stop solves (about 1 s) per example
-    phases=[Phase.explicit] + ([Phase.reuse, Phase.generate] if FUZZ else []),
+    max_examples=100 if FUZZ else 10,  # two theta_stop solves (about 0.5 s) per example
 )
 @given(
     a=st.floats(0.8, 2.0),
