@@ -99,7 +99,17 @@ def _anchor_fold(H0, params, options) -> _Anchor:
     def body(a: _Anchor):
         H = H0 / _ANCHOR_THINNING**a.k
         u, ok, found, result = solve_fold(H, params, options, "theta")
-        return _Anchor(k=a.k + 1, H=H, u=u, ok=ok, found=found, result=result)
+        # where every try fails, the first one's status is H0's (a thinner layer's
+        # `beyond_range`, say, would not be)
+        keep = ok | (a.k == 0)
+        return _Anchor(
+            k=a.k + 1,
+            H=H,
+            u=u,
+            ok=ok,
+            found=jnp.where(keep, found, a.found),
+            result=RESULTS.where(keep, result, a.result),
+        )
 
     init = _Anchor(
         k=jnp.asarray(0),
