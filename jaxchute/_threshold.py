@@ -443,8 +443,8 @@ def theta_c(
 
     Computed, not assumed equal to `theta_inf`: `theta_stop` at each of the ascending
     thicknesses `H` (default 250, 500, 1000 grain diameters, all > fold_H_switch), i.e. the
-    fold of the stable branch found by single shooting at `Options.fold_H_switch` and
-    continued by
+    fold of the stable branch found by single shooting at `Options.fold_H_switch` (or at a
+    layer 4 or 16 times thinner where that search fails) and continued by
     multiple shooting through the thicknesses in turn (one chain, each thickness starting
     from the previous one's fold).
     `theta_c_deg` is theta_stop at max(H) and `error_deg` the change from the previous
