@@ -5,8 +5,10 @@ import sys
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from . import _missed_states
 from . import _programs as programs
 from ._inputs import prepare
 from ._options import Options
@@ -69,6 +71,7 @@ def phase_diagram(
     progress: bool = False,
     devices=None,
     lanes: int | None = None,
+    second_look: bool = True,
 ) -> PhaseDiagram:
     """Jammed or flowing at every point of broadcast arrays `H` and `theta_deg`.
 
@@ -96,6 +99,13 @@ def phase_diagram(
     - `lanes`: points of a chunk evaluated in lock-step by `vmap` (the rest of the chunk is a
       sequential `lax.map` over such groups). Default: 1 on CPUs (vmapped while loops wait
       for their slowest lane), `chunk_size` on accelerators.
+    - `second_look`: check every jammed verdict above theta_inf against the threshold
+      theta_stop(H), and seek the stable state along its branch where the threshold says
+      one exists (see `jaxchute._missed_states`; found: flowing, `n_roots` one more; sought
+      in vain: `not_converged`). Each threshold is one `theta_stop` call (0.4 s for a thin
+      layer, about 1 s beyond `Options.fold_H_switch`, after compilation), made from the
+      thickest jammed point down and only where no thicker layer's threshold decides.
+      False keeps the scan's verdicts, which can miss a narrow pair of roots.
 
     **Returns:** a `PhaseDiagram` of the broadcast shape. Never raises on a failed point: its
     `result` says what happened.
@@ -133,4 +143,28 @@ def phase_diagram(
             sys.stderr.flush()
     outs = jax.device_put(host, devices[0])
     joined = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:n].reshape(shape), *outs)
+    if second_look:
+        joined = _second_look(joined, flat_H[:n], flat_th[:n], params, options, progress)
     return joined
+
+
+def _second_look(pd: PhaseDiagram, H, theta_deg, params, options, progress) -> PhaseDiagram:
+    """The phase diagram after the second look at its jammed points (`_missed_states`)."""
+    codes = np.asarray(pd.result._value).ravel()
+    # no stable state among the roots found (too_many_roots: among the largest)
+    jammed = (codes == RESULTS.jammed._value) | (
+        (codes == RESULTS.too_many_roots._value) & ~np.asarray(pd.flowing).ravel()
+    )
+    look = _missed_states.second_look(
+        np.asarray(H), np.asarray(theta_deg), params, options, jammed, progress
+    )
+    shape = pd.flowing.shape
+    codes = np.where(look.found, RESULTS.successful._value, codes)
+    codes = np.where(look.failed, RESULTS.not_converged._value, codes)
+    found = jnp.asarray(look.found.reshape(shape))
+    return PhaseDiagram(
+        flowing=pd.flowing | found,
+        tH=jnp.where(found, jnp.asarray(look.tH.reshape(shape)), pd.tH),
+        n_roots=pd.n_roots + found.astype(pd.n_roots.dtype),
+        result=eqx.tree_at(lambda r: r._value, pd.result, jnp.asarray(codes.reshape(shape))),
+    )

@@ -1,5 +1,7 @@
 """Every flowing state at one (H, theta), their stability, and the stable state's profiles."""
 
+import dataclasses
+
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -7,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from . import _missed_states
 from . import _multiple_shooting as ms
 from . import _programs as programs
 from ._config import as_float64, is_concrete
@@ -315,8 +318,60 @@ def flowing_states(
     states = programs.run(
         "flowing_states", all_states, _flowing_states_jit, (H, theta_deg, params), static
     )
+    states = _second_look(states, H, theta_deg, params, options)[0]
     return eqx.tree_at(
         lambda s: s.result, states, _throw_if_failed(states.result, throw, "flowing_states")
+    )
+
+
+def _second_look(states: FlowingStates, H, theta_deg, params, options):
+    """`states` after the second look at a jammed verdict (`_missed_states`), and the
+    look (None where it did not run: traced inputs, or not jammed). A stable state found
+    along its branch joins the roots in order (the smallest root is dropped where all
+    `max_roots` slots are taken); its `residual` is 0 and its `slope` NaN."""
+    args = (H, theta_deg, params)
+    if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        return states, None
+    truncated = states.result == RESULTS.too_many_roots
+    if not (states.result == RESULTS.jammed or (truncated and not bool(jnp.any(states.stable)))):
+        return states, None
+    look = _missed_states.second_look(
+        np.reshape(np.asarray(H), 1),
+        np.reshape(np.asarray(theta_deg), 1),
+        params,
+        options,
+        np.ones(1, bool),
+    )
+    if look.failed[0]:
+        return eqx.tree_at(lambda s: s.result, states, RESULTS.not_converged), look
+    if not look.found[0]:
+        return states, look
+    n, size = int(states.n_roots), states.tH.shape[0]
+    rows = [
+        (
+            float(states.tH[j]),
+            bool(states.stable[j]),
+            float(states.max_eigenvalue[j]),
+            float(states.residual[j]),
+            float(states.slope[j]),
+        )
+        for j in range(n)
+    ]
+    rows.append((float(look.tH[0]), True, float(look.max_eigenvalue[0]), 0.0, np.nan))
+    rows = sorted(rows)[-size:]
+    pad = [(np.nan, False, np.nan, np.nan, np.nan)] * (size - len(rows))
+    cols = [np.array(c) for c in zip(*(rows + pad))]
+    return (
+        FlowingStates(
+            tH=jnp.asarray(cols[0]),
+            n_roots=jnp.asarray(len(rows)),
+            stable=jnp.asarray(cols[1]),
+            max_eigenvalue=jnp.asarray(cols[2]),
+            residual=jnp.asarray(cols[3]),
+            slope=jnp.asarray(cols[4]),
+            result=RESULTS.too_many_roots if truncated else RESULTS.successful,
+        ),
+        look,
     )
 
 
@@ -512,4 +567,47 @@ def solve(
     H, theta_deg, params = prepare(H, theta_deg, params)
     static = (options, max_roots, n_points, velocity, may_be_thick(H, options))
     sol = programs.run("solve", _solve, _solve_jit, (H, theta_deg, params), static)
+    states, look = _second_look(sol.states, H, theta_deg, params, options)
+    if look is not None and look.found[0]:  # the stable state missed by the scan
+        sol = _solution_of(
+            states, float(look.tH[0]), H, theta_deg, params, options, n_points, velocity, max_roots
+        )
+    elif look is not None:
+        sol = eqx.tree_at(lambda s: (s.states, s.result), sol, (states, states.result))
     return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw, "solve"))
+
+
+def _solution_of(states, tH, H, theta_deg, params, options, n_points, velocity, max_roots):
+    """The `Solution` of a stable state found by the second look: profiles by single
+    shooting from its tH up to Options.fold_H_switch, else `solve` by multiple shooting
+    from fold_H_switch (the path that found it)."""
+    i = int(np.argmax(np.asarray(states.stable)))
+    if float(H) <= options.fold_H_switch:
+        prof = profiles(
+            tH, H, theta_deg, params, n_points=n_points, velocity=velocity, options=options
+        )
+    else:
+        thick = dataclasses.replace(options, H_switch=options.fold_H_switch)
+        prof = solve(
+            H,
+            theta_deg,
+            params,
+            n_points=n_points,
+            velocity=velocity,
+            max_roots=max_roots,
+            options=thick,
+            throw=False,
+        )
+    return Solution(
+        flowing=jnp.asarray(True),
+        tH=jnp.asarray(tH),
+        z=prof.z,
+        t=prof.t,
+        phi=prof.phi,
+        p=prof.p,
+        sigma=prof.sigma,
+        v=prof.v,
+        max_eigenvalue=states.max_eigenvalue[i],
+        states=states,
+        result=RESULTS.successful,
+    )

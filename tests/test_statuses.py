@@ -9,6 +9,7 @@ import oracle
 import pytest
 
 import jaxchute as jc
+from jaxchute import _missed_states
 
 # Found by a random search over parameters (a, b in decades around the paper's, beta in
 # [1, 3], H in [50, 80], theta in [15, 60] deg): the stable root's dF/dlog tH is 1.3e12,
@@ -98,7 +99,9 @@ def test_more_roots_than_max_roots_keeps_the_largest_and_says_so():
 def test_a_jammed_point_with_unstable_roots_visits_every_root():
     """z0 = 1e-5: at (60, 40 deg) five steady states, none stable. A phase-diagram point
     visits its roots from the largest down until one is stable: here all five, then jammed
-    (a loop that once ran on past the last root)."""
+    (a loop that once ran on past the last root). The verdict survives the second look:
+    theta_stop(60) is 19.88 deg, but the stable branch born there, followed to 40 deg, is
+    unstable (its state is one of the five)."""
     p = jc.Params(z0=1e-5)
     H, theta = np.array([60.0, 40.0, 5.0, 40.0]), np.array([40.0, 22.5, 22.0, 26.5])
     pd = jc.phase_diagram(H, theta, p)  # 4 points: the program of test_scan
@@ -112,4 +115,8 @@ def test_a_jammed_point_with_unstable_roots_visits_every_root():
     x = float(states.tH[int(np.argmin(np.asarray(states.max_eigenvalue[:5])))])
     par = dict(oracle.PAPER, z0=1e-5)
     assert oracle.leading_eigenvalue(x, 60.0, np.deg2rad(40.0), par, n=200) > 0
+    thr = jc.theta_stop(60.0, p, full_output=True)
+    tH, lam, followed = _missed_states._along_branch(thr, 60.0, 40.0, p, jc.Options())
+    assert followed and lam > 0
+    assert np.min(np.abs(np.asarray(states.tH[:5]) / tH - 1)) < 1e-9
     assert np.asarray(pd.flowing).tolist() == [False, False, True, False]

@@ -1,0 +1,128 @@
+"""Jammed verdicts checked against the threshold, and stable states that the root scan
+misses, found along their branch (`jaxchute._missed_states`). At the parameters of the fit
+of Pouliquen & Forterre's law, where the scan's verdicts were wrong at a third of random
+points with H = 20-80; every state found is checked against the independent oracle (a
+fine scan of its F around the state, brentq, and its own stability computation)."""
+
+import math
+
+import numpy as np
+import oracle
+import pytest
+
+import jaxchute as jc
+from jaxchute import _missed_states
+
+POULIQUEN = dict(a=3.075, b=0.3443, beta=2.565, alpha0=0.05, z0=0.116)
+PARAMS = jc.Params(**POULIQUEN)
+
+
+def _oracle_state_near(tH, H, theta_deg, par=POULIQUEN, width=3e-4):
+    """The oracle's root of F nearest tH (a 301-point scan of +-width relative, then
+    brentq) and its leading eigenvalue. None if its F has no root there."""
+    th = math.radians(theta_deg)
+    ts = np.linspace(tH * (1 - width), tH * (1 + width), 301)
+    F = np.array([oracle.residual(t, H, th, par) for t in ts])
+    cross = np.nonzero(np.sign(F[1:]) != np.sign(F[:-1]))[0]
+    if cross.size == 0:
+        return None
+    from scipy.optimize import brentq
+
+    roots = [brentq(lambda t: oracle.residual(t, H, th, par), ts[k], ts[k + 1]) for k in cross]
+    r = min(roots, key=lambda r: abs(r / tH - 1))
+    return r, oracle.leading_eigenvalue(r, H, th, par)
+
+
+# (H, theta): points where single shooting's scan found no stable state, though one exists
+# (found by a random 64-point phase diagram; 22 of its 64 verdicts were wrong). 33.84 is
+# a thin layer, solved by following the branch from its fold; the others are continued by
+# multiple shooting from H = 40.
+MISSED = [(33.84, 22.459), (56.4, 22.055), (73.37, 21.579), (68.8, 21.738)]
+
+
+def test_phase_diagram_finds_the_states_the_scan_misses():
+    H, theta = (np.array(c) for c in zip(*MISSED))
+    scan_only = jc.phase_diagram(H, theta, PARAMS, second_look=False)
+    assert not np.any(np.asarray(scan_only.flowing))  # the scan's wrong verdicts
+    pd = jc.phase_diagram(H, theta, PARAMS)
+    assert np.all(np.asarray(pd.flowing))
+    assert np.all(np.asarray(pd.result._value) == jc.RESULTS.successful._value)
+    np.testing.assert_array_equal(np.asarray(pd.n_roots), np.asarray(scan_only.n_roots) + 1)
+    for h, th, tH in zip(H, theta, np.asarray(pd.tH)):
+        r, lam = _oracle_state_near(tH, h, th)
+        # rtol 1e-10 of the shooting; measured 1.5e-11 to 1.7e-11 off the oracle's root
+        assert abs(tH / r - 1) < 1e-9, (h, th)
+        assert lam < 0, (h, th)
+
+
+def test_flowing_states_and_solve_report_the_state_found():
+    H, theta = MISSED[0]
+    states = jc.flowing_states(H, theta, PARAMS)
+    assert states.result == jc.RESULTS.successful
+    n = int(states.n_roots)
+    tH = np.asarray(states.tH[:n])
+    assert np.all(np.diff(tH) > 0)  # the state joins the roots in order
+    assert int(np.sum(np.asarray(states.stable))) == 1
+    # every root reported is a sign change of the oracle's F; among them the oracle's
+    # roots above 0.3 (a 2000-point scan), except the partner of the state found, 1 %
+    # below it and still missed by the scan
+    th = math.radians(theta)
+    for r in tH:
+        lo, hi = (oracle.shoot(r * (1 + e), H, th, POULIQUEN) for e in (-1e-6, 1e-6))
+        assert np.sign(lo) != np.sign(hi), r
+    expected = oracle.roots(H, th, POULIQUEN, n=2000, lo=0.3, hi=1.2)
+    assert len(expected) == 4
+    for r in np.delete(expected, 2):
+        assert np.min(np.abs(tH / r - 1)) < 1e-9, r
+    assert n == 5 and abs(tH[-1] / expected[3] - 1) < 1e-9 and bool(states.stable[n - 1])
+    sol = jc.solve(H, theta, PARAMS, n_points=51)
+    assert bool(sol.flowing) and sol.result == jc.RESULTS.successful
+    np.testing.assert_allclose(float(sol.tH), tH[-1], rtol=1e-14)
+    # profiles of the state found: t(H) is its top temperature, and the bottom is hotter
+    # than nothing (a flowing layer)
+    np.testing.assert_allclose(float(sol.t[-1]), tH[-1], rtol=1e-12)
+    assert float(sol.t[0]) > 0 and np.all(np.asarray(sol.phi) < 1)
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_a_hair_either_side_of_a_fitted_threshold(side):
+    """1e-6 relative from theta_stop(30) at the fitted parameters: flowing above (the pair
+    is then 1e-3 wide in log tH, far below the scan's spacing), certified jammed below."""
+    H = 30.0
+    ts = float(jc.theta_stop(H, PARAMS))
+    theta = ts * (1 + side * 1e-6)
+    states = jc.flowing_states(H, theta, PARAMS)
+    if side > 0:
+        assert states.result == jc.RESULTS.successful
+        i = int(np.argmax(np.asarray(states.stable)))
+        r, lam = _oracle_state_near(float(states.tH[i]), H, theta, width=3e-3)
+        assert abs(float(states.tH[i]) / r - 1) < 1e-9 and lam < 0
+    else:
+        assert states.result == jc.RESULTS.jammed
+        # the oracle: no root of F in the marginal state's neighbourhood
+        th = math.radians(theta)
+        tH = np.linspace(0.5, 0.7, 400)
+        F = np.array([oracle.residual(t, H, th, POULIQUEN) for t in tH])
+        assert np.all(F < 0)
+
+
+def test_a_state_sought_in_vain_is_not_converged_never_jammed(monkeypatch):
+    """Above the threshold, where neither the continuation nor the branch from the fold
+    finds a stable state (both made to fail here), the status says so: not `jammed`, which
+    would be a wrong answer with a good status. (A branch followed to an unstable state is
+    jammed: test_statuses' point at z0 = 1e-5.)"""
+    H, theta = MISSED[3]
+    monkeypatch.setattr(_missed_states, "_continued", lambda *a: (np.nan, np.nan, False))
+    monkeypatch.setattr(_missed_states, "_along_branch", lambda *a: (np.nan, np.nan, False))
+    states = jc.flowing_states(H, theta, PARAMS, throw=False)
+    assert states.result == jc.RESULTS.not_converged
+    with pytest.raises(RuntimeError, match="did not converge"):
+        jc.flowing_states(H, theta, PARAMS)
+    # the other points lie below theta_stop(30) = 21.61 deg: jammed, certified (two of
+    # them by the threshold at H = 68.8, which is lower, as theta_stop falls with H)
+    H4, theta4 = np.array([H, 30.0, 30.0, 30.0]), np.array([theta, 21.0, 21.2, 21.5])
+    pd = jc.phase_diagram(H4, theta4, PARAMS)  # 4 points: the program of test_scan
+    np.testing.assert_array_equal(
+        np.asarray(pd.result._value),
+        [jc.RESULTS.not_converged._value] + [jc.RESULTS.jammed._value] * 3,
+    )
