@@ -42,8 +42,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _programs as programs
+from ._config import as_float64
 from ._options import Options
 from ._stable_branch import follow
+
+_MAX_ROOTS = 8  # flowing_states' default: its program is shared
 
 
 @dataclasses.dataclass
@@ -77,14 +80,13 @@ def _along_branch(threshold, H, theta_deg, params, options):
 
 def _continued(H, theta_deg, params, options):
     """(tH, max_eigenvalue, found) of the stable state continued by multiple shooting from
-    (fold_H_switch, theta + ms_theta_lift)."""
-    from ._states import _flowing_states_jit, all_states  # noqa: PLC0415 - _states calls this
+    (fold_H_switch, theta + ms_theta_lift): the program that solves layers thicker than
+    H_switch, with fold_H_switch in its place."""
+    from ._states import _flowing_states_jit, states_from  # noqa: PLC0415 - _states calls this
 
-    thick = dataclasses.replace(options, H_switch=options.fold_H_switch)
-    args = (jnp.asarray(H), jnp.asarray(theta_deg), params)
-    states = programs.run(
-        "flowing_states", all_states, _flowing_states_jit, args, (thick, 8, True)
-    )
+    args = (as_float64(H), as_float64(theta_deg), params, as_float64(options.fold_H_switch))
+    static = (options, _MAX_ROOTS, True)
+    states = programs.run("flowing_states", states_from, _flowing_states_jit, args, static)
     stable = np.asarray(states.stable)
     if not stable.any():
         return np.nan, np.nan, False

@@ -1,7 +1,5 @@
 """Every flowing state at one (H, theta), their stability, and the stable state's profiles."""
 
-import dataclasses
-
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -82,14 +80,22 @@ def _largest_sign_changes(change, max_roots):
 
 
 def _states_and_nodes(
-    H, theta_deg, params: Params, options: Options, max_roots: int, thick_path: bool = True
+    H,
+    theta_deg,
+    params: Params,
+    options: Options,
+    max_roots: int,
+    thick_path: bool = True,
+    switch=None,
 ):
     """`FlowingStates`, the multiple-shooting unknowns of the continued stable state (row 0;
     used when H > H_switch) and whether multiple shooting was used.
 
     For H > H_switch only the stable state is continued from single shooting at
     (H_switch, theta + ms_theta_lift): `n_roots` is then 1 (flowing) or 0, and the unstable
-    states of thick layers are not reported.
+    states of thick layers are not reported. `switch` (traced; default `Options.H_switch`)
+    takes the place of H_switch: the second look (`_missed_states`) continues from
+    fold_H_switch with the program that solves thick layers.
 
     The search carries no derivatives (under `jax.jvp` or `jax.grad` it would carry
     tangents through every loop, and trace them); the tH of every reported state and the
@@ -103,8 +109,9 @@ def _states_and_nodes(
     # Single shooting at min(H, H_switch). Thicker layers continue its stable root along a path
     # in (H, theta) that starts `Options.ms_theta_lift` degrees steeper: theta_stop falls
     # with H, so a thick layer can flow at angles where the layer of H_switch cannot.
-    thick = H > options.H_switch
-    H_a = jnp.minimum(H, options.H_switch)
+    switch = options.H_switch if switch is None else switch
+    thick = H > switch
+    H_a = jnp.minimum(H, switch)
     theta_a = jnp.where(
         thick, jnp.minimum(theta + jnp.deg2rad(options.ms_theta_lift), jnp.deg2rad(89.0)), theta
     )
@@ -252,6 +259,12 @@ def all_states(H, theta_deg, params, options, max_roots, thick_path=True):
     return _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)[0]
 
 
+def states_from(H, theta_deg, params, switch, options, max_roots, thick_path):
+    """`all_states` with a traced `switch` (see `_states_and_nodes`): the program of
+    `flowing_states`."""
+    return _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path, switch)[0]
+
+
 def may_be_thick(H, options: Options, switch=None) -> bool:
     """Static: whether the multiple-shooting path must be compiled (H traced, or some
     concrete H above `switch`, default Options.H_switch; never with a switch of inf)."""
@@ -263,7 +276,7 @@ def may_be_thick(H, options: Options, switch=None) -> bool:
     return True
 
 
-_flowing_states_jit = eqx.filter_jit(all_states)
+_flowing_states_jit = eqx.filter_jit(states_from)
 
 
 _FAILED = (
@@ -315,9 +328,8 @@ def flowing_states(
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
     static = (options, max_roots, may_be_thick(H, options))
-    states = programs.run(
-        "flowing_states", all_states, _flowing_states_jit, (H, theta_deg, params), static
-    )
+    args = (H, theta_deg, params, as_float64(options.H_switch))
+    states = programs.run("flowing_states", states_from, _flowing_states_jit, args, static)
     states = _second_look(states, H, theta_deg, params, options)[0]
     return eqx.tree_at(
         lambda s: s.result, states, _throw_if_failed(states.result, throw, "flowing_states")
@@ -493,12 +505,14 @@ def _ms_profiles(u, H, theta, params, options, n_points, velocity):
     )
 
 
-def _solve(H, theta_deg, params, options, max_roots, n_points, velocity, thick_path=True):
+def _solve(H, theta_deg, params, switch, options, max_roots, n_points, velocity, thick_path=True):
     valid = inputs_valid(H, theta_deg, params)
     # an invalid lane integrates harmless inputs (its loops would otherwise run to their
     # limits and hold a vmapped batch back); its profiles are NaN below
     H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
-    states, us, thick = _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)
+    states, us, thick = _states_and_nodes(
+        H, theta_deg, params, options, max_roots, thick_path, switch
+    )
     theta = jnp.deg2rad(theta_deg)
     flowing = jnp.any(states.stable)
     i = jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf))
@@ -534,6 +548,11 @@ def _solve(H, theta_deg, params, options, max_roots, n_points, velocity, thick_p
 _solve_jit = eqx.filter_jit(_solve)
 
 
+def _solve_program(H, theta_deg, params, switch, static):
+    args = (H, theta_deg, params, as_float64(switch))
+    return programs.run("solve", _solve, _solve_jit, args, static)
+
+
 def solve(
     H,
     theta_deg,
@@ -566,7 +585,7 @@ def solve(
     """
     H, theta_deg, params = prepare(H, theta_deg, params)
     static = (options, max_roots, n_points, velocity, may_be_thick(H, options))
-    sol = programs.run("solve", _solve, _solve_jit, (H, theta_deg, params), static)
+    sol = _solve_program(H, theta_deg, params, options.H_switch, static)
     states, look = _second_look(sol.states, H, theta_deg, params, options)
     if look is not None and look.found[0]:  # the stable state missed by the scan
         sol = _solution_of(
@@ -586,18 +605,9 @@ def _solution_of(states, tH, H, theta_deg, params, options, n_points, velocity, 
         prof = profiles(
             tH, H, theta_deg, params, n_points=n_points, velocity=velocity, options=options
         )
-    else:
-        thick = dataclasses.replace(options, H_switch=options.fold_H_switch)
-        prof = solve(
-            H,
-            theta_deg,
-            params,
-            n_points=n_points,
-            velocity=velocity,
-            max_roots=max_roots,
-            options=thick,
-            throw=False,
-        )
+    else:  # the program of thick layers, from fold_H_switch
+        static = (options, max_roots, n_points, velocity, True)
+        prof = _solve_program(H, theta_deg, params, options.fold_H_switch, static)
     return Solution(
         flowing=jnp.asarray(True),
         tH=jnp.asarray(tH),

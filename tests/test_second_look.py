@@ -2,13 +2,14 @@
 misses, found along their branch (`jaxchute._missed_states`). At the parameters of the fit
 of Pouliquen & Forterre's law, where the scan's verdicts were wrong at a third of random
 points with H = 20-80; every state found is checked against the independent oracle (a
-fine scan of its F around the state, brentq, and its own stability computation)."""
+sign change of its F within 1e-9 of the state, and its own stability computation)."""
 
 import math
 
 import numpy as np
 import oracle
 import pytest
+from scipy.optimize import brentq
 
 import jaxchute as jc
 from jaxchute import _missed_states
@@ -17,19 +18,16 @@ POULIQUEN = dict(a=3.075, b=0.3443, beta=2.565, alpha0=0.05, z0=0.116)
 PARAMS = jc.Params(**POULIQUEN)
 
 
-def _oracle_state_near(tH, H, theta_deg, par=POULIQUEN, width=3e-4):
-    """The oracle's root of F nearest tH (a 301-point scan of +-width relative, then
-    brentq) and its leading eigenvalue. None if its F has no root there."""
+def _oracle_state_at(tH, H, theta_deg, par=POULIQUEN, rel=1e-9):
+    """The oracle's root of F within `rel` of tH (its F changes sign there: the pairs at
+    stake are 2e-4 wide or more, so the root is this one) and its leading eigenvalue;
+    None where its F does not change sign."""
     th = math.radians(theta_deg)
-    ts = np.linspace(tH * (1 - width), tH * (1 + width), 301)
-    F = np.array([oracle.residual(t, H, th, par) for t in ts])
-    cross = np.nonzero(np.sign(F[1:]) != np.sign(F[:-1]))[0]
-    if cross.size == 0:
+    lo, hi = tH * (1 - rel), tH * (1 + rel)
+    F = lambda t: oracle.residual(t, H, th, par)  # noqa: E731
+    if np.sign(F(lo)) == np.sign(F(hi)):
         return None
-    from scipy.optimize import brentq
-
-    roots = [brentq(lambda t: oracle.residual(t, H, th, par), ts[k], ts[k + 1]) for k in cross]
-    r = min(roots, key=lambda r: abs(r / tH - 1))
+    r = brentq(F, lo, hi, xtol=1e-15)
     return r, oracle.leading_eigenvalue(r, H, th, par)
 
 
@@ -49,10 +47,10 @@ def test_phase_diagram_finds_the_states_the_scan_misses():
     assert np.all(np.asarray(pd.result._value) == jc.RESULTS.successful._value)
     np.testing.assert_array_equal(np.asarray(pd.n_roots), np.asarray(scan_only.n_roots) + 1)
     for h, th, tH in zip(H, theta, np.asarray(pd.tH)):
-        r, lam = _oracle_state_near(tH, h, th)
-        # rtol 1e-10 of the shooting; measured 1.5e-11 to 1.7e-11 off the oracle's root
-        assert abs(tH / r - 1) < 1e-9, (h, th)
-        assert lam < 0, (h, th)
+        # a root of the oracle's F within 1e-9 (rtol 1e-10 of the shooting; measured
+        # 1.5e-11 to 1.7e-11 off the oracle's root), stable by its own spectrum
+        found = _oracle_state_at(tH, h, th)
+        assert found is not None and found[1] < 0, (h, th)
 
 
 def test_flowing_states_and_solve_report_the_state_found():
@@ -64,13 +62,13 @@ def test_flowing_states_and_solve_report_the_state_found():
     assert np.all(np.diff(tH) > 0)  # the state joins the roots in order
     assert int(np.sum(np.asarray(states.stable))) == 1
     # every root reported is a sign change of the oracle's F; among them the oracle's
-    # roots above 0.3 (a 2000-point scan), except the partner of the state found, 1 %
-    # below it and still missed by the scan
+    # roots above 0.3 (a 600-point scan, 4 times finer than their spacing), except the
+    # partner of the state found, 1 % below it and still missed by the scan
     th = math.radians(theta)
     for r in tH:
         lo, hi = (oracle.shoot(r * (1 + e), H, th, POULIQUEN) for e in (-1e-6, 1e-6))
         assert np.sign(lo) != np.sign(hi), r
-    expected = oracle.roots(H, th, POULIQUEN, n=2000, lo=0.3, hi=1.2)
+    expected = oracle.roots(H, th, POULIQUEN, n=600, lo=0.3, hi=1.2)
     assert len(expected) == 4
     for r in np.delete(expected, 2):
         assert np.min(np.abs(tH / r - 1)) < 1e-9, r
@@ -95,8 +93,8 @@ def test_a_hair_either_side_of_a_fitted_threshold(side):
     if side > 0:
         assert states.result == jc.RESULTS.successful
         i = int(np.argmax(np.asarray(states.stable)))
-        r, lam = _oracle_state_near(float(states.tH[i]), H, theta, width=3e-3)
-        assert abs(float(states.tH[i]) / r - 1) < 1e-9 and lam < 0
+        found = _oracle_state_at(float(states.tH[i]), H, theta)
+        assert found is not None and found[1] < 0
     else:
         assert states.result == jc.RESULTS.jammed
         # the oracle: no root of F in the marginal state's neighbourhood

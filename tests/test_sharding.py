@@ -1,4 +1,5 @@
-"""phase_diagram sharded over two (forced host) devices equals the single-device run."""
+"""phase_diagram sharded over two (forced host) devices equals the single-device run (the
+sharded, compiled part: the second look at jammed points runs on the host after it)."""
 
 import os
 import subprocess
@@ -18,9 +19,9 @@ SCRIPT = textwrap.dedent(
     assert len(devices) == 2, devices
     H = jnp.array([40.0, 5.0, 30.0, 11.0])
     th = jnp.array([22.5, 21.0, 24.0, 22.0])
-    sharded = jc.phase_diagram(H, th, chunk_size=2)
+    sharded = jc.phase_diagram(H, th, chunk_size=2, second_look=False)
     assert _scan.classify_chunk._cached._cache_size() == 2  # one executable per device: both used
-    single = jc.phase_diagram(H, th, chunk_size=2, devices=devices[:1])
+    single = jc.phase_diagram(H, th, chunk_size=2, devices=devices[:1], second_look=False)
     assert _scan.classify_chunk._cached._cache_size() == 2  # device 0's executable reused
     np.testing.assert_array_equal(np.asarray(sharded.flowing), np.asarray(single.flowing))
     np.testing.assert_array_equal(np.asarray(sharded.n_roots), np.asarray(single.n_roots))
