@@ -103,7 +103,9 @@ def _task_fns(jc, task, quick):
         H, th = _batch_points(16 if quick else 64)
 
         def run(opts):
-            pd = jc.phase_diagram(H, th, P, chunk_size=len(H), options=opts)
+            # the batched solve alone, as scipy's loop is: the second look (host-side, at
+            # jammed points only, with thresholds at these options) is timed elsewhere
+            pd = jc.phase_diagram(H, th, P, chunk_size=len(H), options=opts, second_look=False)
             return np.asarray(pd.tH)
 
     else:
@@ -375,7 +377,7 @@ def _worker_batch(spec):
             f = lambda: g(H, th)  # noqa: E731
         else:  # chunked (and, with two forced host devices, sharded)
             chunk = min(spec["chunk"], max(1, n // len(jax.local_devices())))
-            f = lambda: jc.phase_diagram(H, th, P, chunk_size=chunk)  # noqa: E731
+            f = lambda: jc.phase_diagram(H, th, P, chunk_size=chunk, second_look=False)  # noqa: E731
         t0 = time.perf_counter()
         jax.block_until_ready(f())
         first = time.perf_counter() - t0
