@@ -73,7 +73,7 @@ def test_flowing_states_and_solve_report_the_state_found():
     for r in np.delete(expected, 2):
         assert np.min(np.abs(tH / r - 1)) < 1e-9, r
     assert n == 5 and abs(tH[-1] / expected[3] - 1) < 1e-9 and bool(states.stable[n - 1])
-    sol = jc.solve(H, theta, PARAMS, n_points=51)
+    sol = jc.solve(H, theta, PARAMS)  # default n_points: the programs of other tests
     assert bool(sol.flowing) and sol.result == jc.RESULTS.successful
     np.testing.assert_allclose(float(sol.tH), tH[-1], rtol=1e-14)
     # profiles of the state found: t(H) is its top temperature, and the bottom is hotter
