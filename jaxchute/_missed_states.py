@@ -10,18 +10,19 @@ that finds none is checked against the threshold, theta_stop(H), the smallest an
 which a layer of thickness H has a stable state:
 
 - theta <= theta_inf, or theta <= theta_stop(H): jammed by definition (certified);
-- theta > theta_stop(H): the stable state is sought along its branch, followed by single
-  shooting from the fold where it is born (`_stable_branch.follow`). Between
-  `Options.fold_H_switch` and `Options.H_switch` the state is first continued by multiple
-  shooting from a thinner, steeper layer (the thick-layer path of `flowing_states`, started
-  at fold_H_switch), before any threshold: at the fitted parameters (a, b, beta, z0) =
-  (3.075, 0.3443, 2.565, 0.116), 22 of 64 random points (H 20-80, theta 21.3-22.5 deg)
-  that single shooting's scan called jammed flow, all but one of them thicker than 55, and
-  there the branch followed by single shooting jumps to a neighbouring pair's root (the
-  pairs crowd within 1e-3 in log tH). A state found and stable: flowing. A branch followed
-  to theta whose state is unstable: jammed (the stable window has closed: at z0 = 1e-5,
-  H = 60, the stable branch born at 19.88 deg is unstable from 25 deg on). No state
-  found: `not_converged`, never "jammed".
+- theta > theta_stop(H): the stable state is sought along its branch. Between
+  `Options.fold_H_switch` and `Options.H_switch` it is first continued by multiple shooting
+  from a thinner, steeper layer (the thick-layer path of `flowing_states`, started at
+  fold_H_switch): at the fitted parameters (a, b, beta, z0) = (3.075, 0.3443, 2.565,
+  0.116), 22 of 64 random points (H 20-80, theta 21.3-22.5 deg) that single shooting's
+  scan called jammed flow, all but one of them thicker than 55, and there the branch
+  followed by single shooting can jump to a neighbouring pair's root (the pairs crowd
+  within 1e-3 in log tH). Up to fold_H_switch, or where that continuation finds nothing,
+  the branch is followed by single shooting from the fold where it is born
+  (`_stable_branch.follow`). A state found and stable: flowing. A branch followed to theta
+  whose state is unstable: jammed (the stable window has closed: at z0 = 1e-5, H = 60,
+  the stable branch born at 19.88 deg is unstable from 25 deg on). No state found:
+  `not_converged`, never "jammed".
 - Thicker layers are already solved by that multiple-shooting path; a jammed verdict there
   above theta_stop(H) is reported `not_converged`.
 
@@ -114,15 +115,6 @@ def second_look(H, theta_deg, params, options: Options, candidate, progress=Fals
         theta_stop_deg=np.full(n, np.nan),
     )
     open_ = np.asarray(candidate, bool) & (theta_deg > float(theta_inf(params)))
-    # between fold_H_switch and H_switch multiple shooting is tried first (a missed state is
-    # common there at fitted parameters, and one continuation costs less than a threshold)
-    middle = open_ & (H > options.fold_H_switch) & (H <= options.H_switch)
-    for i in np.nonzero(middle)[0]:
-        _say(progress, "continued by multiple shooting", H[i], theta_deg[i])
-        tH, lam, found = _continued(H[i], theta_deg[i], params, options)
-        if found and lam < 0:
-            look.found[i], look.tH[i], look.max_eigenvalue[i] = True, tH, lam
-            open_[i] = False
     for i in np.argsort(-H, kind="stable"):
         if not open_[i]:
             continue
@@ -137,12 +129,18 @@ def second_look(H, theta_deg, params, options: Options, candidate, progress=Fals
         if not open_[i]:
             continue
         open_[i] = False
-        if H[i] <= options.H_switch:
+        found = False
+        if options.fold_H_switch < H[i] <= options.H_switch:
+            _say(progress, "continued by multiple shooting", H[i], theta_deg[i])
+            tH, lam, found = _continued(H[i], theta_deg[i], params, options)
+            found = found and lam < 0
+        if not found and H[i] <= options.H_switch:
             _say(progress, "followed from its fold", H[i], theta_deg[i])
             tH, lam, followed = _along_branch(thr, H[i], theta_deg[i], params, options)
-            if followed and lam < 0:
-                look.found[i], look.tH[i], look.max_eigenvalue[i] = True, tH, lam
+            found = followed and lam < 0
             look.failed[i] = not followed  # followed to an unstable state: the window closed
-        else:  # thicker than single shooting goes: multiple shooting found no stable state
+        elif not found:  # thicker than single shooting goes: multiple shooting found none
             look.failed[i] = True
+        if found:
+            look.found[i], look.tH[i], look.max_eigenvalue[i] = True, tH, lam
     return look

@@ -21,7 +21,9 @@ class PhaseDiagram(eqx.Module):
     """Classification of each (H, theta) point (arrays of the broadcast shape).
 
     `flowing`: a linearly stable flowing state exists. `tH`: its top temperature (NaN when
-    jammed). `n_roots`: number of steady flowing states (stable or not). `result`: status.
+    jammed). `n_roots`: number of steady flowing states found (stable or not; one more where
+    the second look found the stable state; for H > `Options.H_switch` 1 or 0, the stable
+    state alone). `result`: status.
     """
 
     flowing: Bool[Array, "..."]

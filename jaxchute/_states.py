@@ -25,6 +25,10 @@ class FlowingStates(eqx.Module):
     """All positive roots of the shooting residual at one (H, theta).
 
     Arrays have length `max_roots`, padded with NaN (False for `stable`) beyond `n_roots`.
+    The roots are those the scan of F found, plus a stable state found by the second look
+    at a jammed verdict (`_missed_states`; its `residual` is 0 and its `slope` NaN): a
+    narrow pair of unstable roots can still be missed, so `n_roots` is a count of the
+    states found.
     For H > `Options.H_switch` (multiple shooting) only the stable state is continued:
     `n_roots` is 1 (its state) or 0, `residual` is 0 and `slope` NaN (no single-shooting F).
     Under `jax.grad` or `jax.jvp`, each `tH` carries its derivative by the implicit function
@@ -308,7 +312,11 @@ def flowing_states(
 
     The top temperature t(H) is scanned over `options.n_scan` log-spaced values from
     `options.tH_min` to `options.tH_max`; each sign change of the shooting residual is refined
-    by bracketed Newton, and each root's linear stability is computed.
+    by bracketed Newton, and each root's linear stability is computed. Where no stable
+    state is found (concrete inputs), the verdict gets a second look: checked against
+    theta_stop(H), and above it the stable state is sought along its branch (see
+    `jaxchute._missed_states`; not found there: `not_converged`). Under `jax.jit`,
+    `jax.vmap` or `jax.grad` the scan's verdict stands.
 
     **Arguments:**
 
