@@ -4,7 +4,7 @@
 
 For each dataset with a fit in fits/results/<dataset>/fit.json, on a grid of (H, theta):
 jammed or flowing and the number of steady states (`jc.phase_diagram`), compared with
-- the model's own threshold curve theta_stop(H) (the fold of the stable branch, 5 <= H <= 200),
+- the model's own threshold curve theta_stop(H) (the fold of the stable branch, up to H = 200),
 - the digitised data the model was fitted to,
 - the verdicts of the root scan alone (`second_look=False`): the points where the scan missed
   the stable state are marked.
@@ -26,8 +26,7 @@ import jaxchute as jc  # noqa: E402
 from jaxchute.plot import _plt  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-H_GRID = np.geomspace(5.0, 120.0, 26)
-N_THETA = 26
+N_H, N_THETA = 24, 24
 
 
 def threshold_curve(params, H):
@@ -39,12 +38,25 @@ def figure(name, H, theta, pd, scan, curve_H, curve_theta, data, path):
     plt = _plt()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5), sharey=True)
     flowing = np.asarray(pd.flowing)
-    ax1.pcolormesh(theta, H, flowing.astype(float), shading="nearest", cmap="coolwarm",
-                   vmin=0, vmax=1, alpha=0.6)
+    ax1.pcolormesh(
+        theta,
+        H,
+        flowing.astype(float),
+        shading="nearest",
+        cmap="coolwarm",
+        vmin=0,
+        vmax=1,
+        alpha=0.6,
+    )
     missed = flowing & ~np.asarray(scan.flowing)
     TH, HH = np.meshgrid(theta, H)
-    ax1.plot(TH[missed], HH[missed], "kx", ms=5,
-             label=f"flowing, missed by the root scan alone ({int(missed.sum())})")
+    ax1.plot(
+        TH[missed],
+        HH[missed],
+        "kx",
+        ms=5,
+        label=f"flowing, missed by the root scan alone ({int(missed.sum())})",
+    )
     bad = np.asarray(pd.result._value) == jc.RESULTS.not_converged._value
     if bad.any():
         ax1.plot(TH[bad], HH[bad], "ms", ms=5, label=f"not_converged ({int(bad.sum())})")
@@ -56,12 +68,16 @@ def figure(name, H, theta, pd, scan, curve_H, curve_theta, data, path):
     ax1.set_ylabel("H (grain diameters)")
     ax1.set_title(f"{name}: flowing (red) / jammed (blue)")
     ax1.legend(fontsize=7, loc="upper right")
-    nr = np.where(np.asarray(pd.result._value) == jc.RESULTS.not_converged._value, np.nan,
-                  np.asarray(pd.n_roots, dtype=float))
+    nr = np.where(
+        np.asarray(pd.result._value) == jc.RESULTS.not_converged._value,
+        np.nan,
+        np.asarray(pd.n_roots, dtype=float),
+    )
     m = ax2.pcolormesh(theta, H, nr, shading="nearest", cmap="viridis")
     fig.colorbar(m, ax=ax2).set_label("steady states found (H > 80: the stable one only)")
     ax2.set_title("number of steady states")
-    ax1.set_xlim(theta[0], theta[-1])
+    for ax in (ax1, ax2):
+        ax.set_xlim(theta[0], theta[-1])
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -75,29 +91,51 @@ def run(fit_json):
     params = jc.Params(**fitted["params"])
     data = jc.load_hstop_csv(os.path.join(HERE, fitted["data"]))
     t0 = time.time()
-    curve_H = np.geomspace(5.0, 200.0, 24)
+    H_lo = float(np.min(data.H_stop)) / 1.5  # the grid spans the data
+    curve_H = np.geomspace(H_lo, 200.0, 28)
+    H_grid = np.geomspace(H_lo, 120.0, N_H)
     curve_theta = threshold_curve(params, curve_H)
     t_curve = time.time() - t0
     lo = float(np.nanmin(curve_theta)) - 0.3
     hi = max(float(np.max(data.theta_deg)), float(np.nanmax(curve_theta))) + 0.5
     theta = np.linspace(lo, hi, N_THETA)
-    HH, TH = np.meshgrid(H_GRID, theta, indexing="ij")
+    HH, TH = np.meshgrid(H_grid, theta, indexing="ij")
     t0 = time.time()
     scan = jc.phase_diagram(HH, TH, params, second_look=False, progress=True)
     t_scan = time.time() - t0
     t0 = time.time()
     pd = jc.phase_diagram(HH, TH, params, progress=True)
     t_pd = time.time() - t0
-    figure(name, H_GRID, theta, pd, scan, curve_H, curve_theta, data,
-           os.path.join(out_dir, "phase_diagram.png"))
-    rows = np.column_stack([
-        HH.ravel(), TH.ravel(), np.asarray(pd.flowing).ravel(), np.asarray(pd.tH).ravel(),
-        np.asarray(pd.n_roots).ravel(), np.asarray(scan.flowing).ravel(),
-        np.asarray(pd.result._value).ravel(),
-    ])
-    np.savetxt(os.path.join(out_dir, "phase_diagram.csv"), rows, delimiter=",",
-               header="H,theta_deg,flowing,tH,n_roots,flowing_by_scan_alone,result_code",
-               comments="", fmt=["%.6g", "%.6g", "%d", "%.12g", "%d", "%d", "%d"])
+    figure(
+        name,
+        H_grid,
+        theta,
+        pd,
+        scan,
+        curve_H,
+        curve_theta,
+        data,
+        os.path.join(out_dir, "phase_diagram.png"),
+    )
+    rows = np.column_stack(
+        [
+            HH.ravel(),
+            TH.ravel(),
+            np.asarray(pd.flowing).ravel(),
+            np.asarray(pd.tH).ravel(),
+            np.asarray(pd.n_roots).ravel(),
+            np.asarray(scan.flowing).ravel(),
+            np.asarray(pd.result._value).ravel(),
+        ]
+    )
+    np.savetxt(
+        os.path.join(out_dir, "phase_diagram.csv"),
+        rows,
+        delimiter=",",
+        header="H,theta_deg,flowing,tH,n_roots,flowing_by_scan_alone,result_code",
+        comments="",
+        fmt=["%.6g", "%.6g", "%d", "%.12g", "%d", "%d", "%d"],
+    )
     codes = np.asarray(pd.result._value).ravel()
     summary = dict(
         params=fitted["params"],

@@ -6,10 +6,13 @@ which births two unstable states) lie within 0.003 deg of the stable branch's fo
 against the independent oracle, which decides stability on its own."""
 
 import math
+import os
 
 import numpy as np
 import oracle
 import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
 
 import jaxchute as jc
 
@@ -106,3 +109,58 @@ def test_theta_stop_of_a_thin_layer_where_single_shooting_fails():
     th = float(out.theta_stop_deg)
     assert _oracle_has_stable_state(40.0, th * (1 + 2e-5), par)
     assert not _oracle_has_stable_state(40.0, th * (1 - 2e-5), par)
+
+
+def _loguniform(lo, hi):
+    return st.floats(math.log(lo), math.log(hi)).map(math.exp)
+
+
+def _oracle_stable_near(H, theta_deg, par, tH):
+    """Whether the oracle finds a stable state at (H, theta): its roots from a 400-point
+    scan over all of tH and a 600-point scan of tH x [0.7, 1.4] (where the marginal state
+    at tH is born), each checked by its own stability computation."""
+    th = math.radians(theta_deg)
+    roots = np.concatenate(
+        [oracle.roots(H, th, par), oracle.roots(H, th, par, n=600, lo=0.7 * tH, hi=1.4 * tH)]
+    )
+    return any(oracle.leading_eigenvalue(x, H, th, par) < 0 for x in roots)
+
+
+# The region that fits of experimental H_stop laws explore (log-uniform draws). Slow: each
+# example costs four thresholds (the thick ones follow the fold curve to H = 80 and 300)
+# and the oracle's checks of the thin ones.
+@pytest.mark.slow
+@settings(
+    max_examples=int(os.environ.get("JAXCHUTE_REGION_EXAMPLES", "10")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    phases=[Phase.explicit, Phase.reuse, Phase.generate],
+)
+@given(
+    a=_loguniform(0.3, 10.0),
+    b=_loguniform(0.02, 1.0),
+    beta=st.floats(1.1, 4.0),
+    alpha0=_loguniform(0.005, 0.3),
+    z0=_loguniform(0.05, 2.0),
+)
+def test_theta_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
+    """theta_stop at H = 5, 20, 80 and 300: finite with a good status, or NaN with an
+    honest one; falling with H and above theta_inf; at H = 5 and 20 the birth of the
+    stable state by the oracle (a stable state 2e-5 relative above, none below)."""
+    par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
+    params = jc.Params(**par)
+    found = []
+    for H in (5.0, 20.0, 80.0, 300.0):
+        out = jc.theta_stop(H, params, full_output=True, throw=False)
+        th = float(out.theta_stop_deg)
+        if out.result == jc.RESULTS.successful:
+            assert math.isfinite(th)
+            found.append(th)
+            if H <= 20.0:
+                tH = float(out.tH)
+                assert _oracle_stable_near(H, th * (1 + 2e-5), par, tH), H
+                assert not _oracle_stable_near(H, th * (1 - 2e-5), par, tH), H
+        else:
+            honest = (jc.RESULTS.not_converged, jc.RESULTS.beyond_range)
+            assert math.isnan(th) and out.result in honest, (H, out.result)
+    assert np.all(np.diff(found) < 0) and min(found, default=90.0) > float(jc.theta_inf(params))
