@@ -10,10 +10,10 @@ that finds none is checked against the threshold, theta_stop(H), the smallest an
 which a layer of thickness H has a stable state:
 
 - theta <= theta_inf, or theta <= theta_stop(H): jammed by definition (certified);
-- theta > theta_stop(H): the stable state is sought along its branch. Between
-  `Options.fold_H_switch` and `Options.H_switch` it is first continued by multiple shooting
-  from a thinner, steeper layer (the thick-layer path of `flowing_states`, started at
-  fold_H_switch): at the fitted parameters (a, b, beta, z0) = (3.075, 0.3443, 2.565,
+- theta > theta_stop(H): the stable state is sought along its branch. Above
+  `Options.fold_H_switch` it is first continued by multiple shooting from a thinner,
+  steeper layer (the thick-layer path of `flowing_states`, started at fold_H_switch
+  rather than at `Options.H_switch`): at the fitted parameters (a, b, beta, z0) = (3.075, 0.3443, 2.565,
   0.116), 22 of 64 random points (H 20-80, theta 21.3-22.5 deg) that single shooting's
   scan called jammed flow, all but one of them thicker than 55, and there the branch
   followed by single shooting can jump to a neighbouring pair's root (the pairs crowd
@@ -23,8 +23,10 @@ which a layer of thickness H has a stable state:
   whose state is unstable: jammed (the stable window has closed: at z0 = 1e-5, H = 60,
   the stable branch born at 19.88 deg is unstable from 25 deg on). No state found:
   `not_converged`, never "jammed".
-- Thicker layers are already solved by that multiple-shooting path; a jammed verdict there
-  above theta_stop(H) is reported `not_converged`.
+- Layers thicker than H_switch are solved by that path already, started at H_switch; a
+  start at fold_H_switch is tried too (at the fit of Forterre & Pouliquen's law, H = 90
+  and 120, 0.25 deg above theta_stop, the start at 80 found no stable state, and no
+  single shooting reaches there to follow the branch): none found, `not_converged`.
 
 theta_stop(H) falls as H grows (the fold curve is followed under that constraint), so one
 threshold certifies every jammed point of a thinner layer at a lower angle: thresholds are
@@ -130,7 +132,7 @@ def second_look(H, theta_deg, params, options: Options, candidate, progress=Fals
             continue
         open_[i] = False
         found = False
-        if options.fold_H_switch < H[i] <= options.H_switch:
+        if options.fold_H_switch < H[i]:
             _say(progress, "continued by multiple shooting", H[i], theta_deg[i])
             tH, lam, found = _continued(H[i], theta_deg[i], params, options)
             found = found and lam < 0
