@@ -13,9 +13,10 @@ which a layer of thickness H has a stable state:
 - theta > theta_stop(H): the stable state is sought along its branch. Above
   `Options.fold_H_switch` it is first continued by multiple shooting from a thinner,
   steeper layer (the thick-layer path of `flowing_states`, started at fold_H_switch
-  rather than at `Options.H_switch`): at the fitted parameters (a, b, beta, z0) = (3.075, 0.3443, 2.565,
-  0.116), 22 of 64 random points (H 20-80, theta 21.3-22.5 deg) that single shooting's
-  scan called jammed flow, all but one of them thicker than 55, and there the branch
+  rather than at `Options.H_switch`): at the fitted parameters (a, b, beta, z0) =
+  (3.075, 0.3443, 2.565, 0.116), 22 of 64 random points (H 20-80, theta 21.3-22.5 deg)
+  that single shooting's scan called jammed flow, all but one thicker than 55, and there
+  the branch
   followed by single shooting can jump to a neighbouring pair's root (the pairs crowd
   within 1e-3 in log tH). Up to fold_H_switch, or where that continuation finds nothing,
   the branch is followed by single shooting from the fold where it is born
