@@ -16,9 +16,8 @@ which a layer of thickness H has a stable state:
   rather than at `Options.H_switch`): at the fitted parameters (a, b, beta, z0) =
   (3.075, 0.3443, 2.565, 0.116), 22 of 64 random points (H 20-80, theta 21.3-22.5 deg)
   that single shooting's scan called jammed flow, all but one thicker than 55, and there
-  the branch
-  followed by single shooting can jump to a neighbouring pair's root (the pairs crowd
-  within 1e-3 in log tH). Up to fold_H_switch, or where that continuation finds nothing,
+  the branch followed by single shooting can jump to a neighbouring pair's root (the
+  pairs crowd within 1e-3 in log tH). Up to fold_H_switch, or where that continuation finds nothing,
   the branch is followed by single shooting from the fold where it is born
   (`_stable_branch.follow`). A state found and stable: flowing. A branch followed to theta
   whose state is unstable: jammed (the stable window has closed: at z0 = 1e-5, H = 60,
