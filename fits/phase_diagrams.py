@@ -1,6 +1,6 @@
 """Phase diagrams of the models fitted to the two experimental H_stop laws.
 
-    python fits/phase_diagrams.py      # after fits/fit_all.py; about 10 min on 2 cores
+    python fits/phase_diagrams.py [dataset ...]   # after fits/fit_all.py; 12 min, 2 cores
 
 For each dataset with a fit in fits/results/<dataset>/fit.json, on a grid of (H, theta):
 jammed or flowing and the number of steady states (`jc.phase_diagram`), compared with
@@ -14,6 +14,7 @@ Writes fits/results/<dataset>/phase_diagram.{png,csv,json}.
 import glob
 import json
 import os
+import sys
 import time
 
 import jax
@@ -154,6 +155,8 @@ def run(fit_json):
 
 if __name__ == "__main__":
     jc.enable_compilation_cache()
+    only = sys.argv[1:]  # dataset names; default: every experimental fit
     for path in sorted(glob.glob(os.path.join(HERE, "results", "*", "fit.json"))):
-        if "synthetic" not in path:
+        name = os.path.basename(os.path.dirname(path))
+        if (name in only) if only else ("synthetic" not in name):
             run(path)
