@@ -17,8 +17,8 @@ which a layer of thickness H has a stable state:
   (3.075, 0.3443, 2.565, 0.116), 22 of 64 random points (H 20-80, theta 21.3-22.5 deg)
   that single shooting's scan called jammed flow, all but one thicker than 55, and there
   the branch followed by single shooting can jump to a neighbouring pair's root (the
-  pairs crowd within 1e-3 in log tH). Up to fold_H_switch, or where that continuation finds nothing,
-  the branch is followed by single shooting from the fold where it is born
+  pairs crowd within 1e-3 in log tH). Up to fold_H_switch, or where that continuation
+  finds nothing, the branch is followed by single shooting from the fold where it is born
   (`_stable_branch.follow`). A state found and stable: flowing. A branch followed to theta
   whose state is unstable: jammed (the stable window has closed: at z0 = 1e-5, H = 60,
   the stable branch born at 19.88 deg is unstable from 25 deg on). No state found:
@@ -132,7 +132,7 @@ def second_look(H, theta_deg, params, options: Options, candidate, progress=Fals
             continue
         open_[i] = False
         found = False
-        if options.fold_H_switch < H[i]:
+        if options.fold_H_switch < H[i] and options.H_switch != float("inf"):
             _say(progress, "continued by multiple shooting", H[i], theta_deg[i])
             tH, lam, found = _continued(H[i], theta_deg[i], params, options)
             found = found and lam < 0

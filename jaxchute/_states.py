@@ -605,17 +605,21 @@ def solve(
 
 
 def _solution_of(states, tH, H, theta_deg, params, options, n_points, velocity, max_roots):
-    """The `Solution` of a stable state found by the second look: profiles by single
-    shooting from its tH up to Options.fold_H_switch, else `solve` by multiple shooting
-    from fold_H_switch (the path that found it)."""
+    """The `Solution` of a stable state found by the second look: above
+    Options.fold_H_switch, `solve` by multiple shooting from fold_H_switch (the path that
+    found it there) if it lands on this state; else profiles by single shooting from its
+    tH (the path that found it otherwise: the branch followed from its fold)."""
     i = int(np.argmax(np.asarray(states.stable)))
-    if float(H) <= options.fold_H_switch:
+    prof = None
+    if float(H) > options.fold_H_switch and options.H_switch != float("inf"):
+        static = (options, max_roots, n_points, velocity, True)
+        sol = _solve_program(H, theta_deg, params, options.fold_H_switch, static)
+        if bool(sol.flowing) and abs(float(sol.tH) / tH - 1) < 1e-8:
+            prof = sol
+    if prof is None:
         prof = profiles(
             tH, H, theta_deg, params, n_points=n_points, velocity=velocity, options=options
         )
-    else:  # the program of thick layers, from fold_H_switch
-        static = (options, max_roots, n_points, velocity, True)
-        prof = _solve_program(H, theta_deg, params, options.fold_H_switch, static)
     return Solution(
         flowing=jnp.asarray(True),
         tH=jnp.asarray(tH),
