@@ -56,14 +56,12 @@ _MAX_ROOTS = 8  # flowing_states' default: its program is shared
 class SecondLook:
     """Per point (numpy arrays): `found` a stable state missed by the scan (its `tH` and
     `max_eigenvalue`), `failed` no stable state found although theta > theta_stop(H)
-    (report `not_converged`), `theta_stop_deg` where a threshold was computed for the
-    point itself (NaN elsewhere)."""
+    (report `not_converged`)."""
 
     found: np.ndarray
     tH: np.ndarray
     max_eigenvalue: np.ndarray
     failed: np.ndarray
-    theta_stop_deg: np.ndarray
 
 
 def _branch_state(x_f, theta_f_deg, H, theta_deg, params, options):
@@ -114,7 +112,6 @@ def second_look(H, theta_deg, params, options: Options, candidate, progress=Fals
         tH=np.full(n, np.nan),
         max_eigenvalue=np.full(n, np.nan),
         failed=np.zeros(n, bool),
-        theta_stop_deg=np.full(n, np.nan),
     )
     open_ = np.asarray(candidate, bool) & (theta_deg > float(theta_inf(params)))
     for i in np.argsort(-H, kind="stable"):
@@ -126,7 +123,6 @@ def second_look(H, theta_deg, params, options: Options, candidate, progress=Fals
             open_[i] = False  # no threshold: the scan's verdict stands, unchecked
             continue
         ts = float(thr.theta_stop_deg)
-        look.theta_stop_deg[i] = ts
         open_ &= ~((H <= H[i]) & (theta_deg <= ts))  # jammed, certified
         if not open_[i]:
             continue

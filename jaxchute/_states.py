@@ -513,6 +513,12 @@ def _ms_profiles(u, H, theta, params, options, n_points, velocity):
     )
 
 
+def _solution(prof, **rest) -> Solution:
+    """A `Solution` with the profiles of `prof` (a `Profiles` or a `Solution`)."""
+    fields = ("z", "t", "phi", "p", "sigma", "v")
+    return Solution(**{f: getattr(prof, f) for f in fields}, **rest)
+
+
 def _solve(H, theta_deg, params, switch, options, max_roots, n_points, velocity, thick_path=True):
     valid = inputs_valid(H, theta_deg, params)
     # an invalid lane integrates harmless inputs (its loops would otherwise run to their
@@ -538,15 +544,10 @@ def _solve(H, theta_deg, params, switch, options, max_roots, n_points, velocity,
     jam = _jammed_profiles(H, theta, params, n_points, velocity)
     prof = jax.tree_util.tree_map(lambda a, b: jnp.where(flowing, a, b), flow, jam)
     prof = jax.tree_util.tree_map(lambda a: jnp.where(valid, a, jnp.nan), prof)
-    return Solution(
+    return _solution(
+        prof,
         flowing=flowing,
         tH=jnp.where(flowing, jnp.exp(x), jnp.nan),
-        z=prof.z,
-        t=prof.t,
-        phi=prof.phi,
-        p=prof.p,
-        sigma=prof.sigma,
-        v=prof.v,
         max_eigenvalue=jnp.where(flowing, states.max_eigenvalue[i], jnp.nan),
         states=states,
         result=states.result,
@@ -620,15 +621,10 @@ def _solution_of(states, tH, H, theta_deg, params, options, n_points, velocity, 
         prof = profiles(
             tH, H, theta_deg, params, n_points=n_points, velocity=velocity, options=options
         )
-    return Solution(
+    return _solution(
+        prof,
         flowing=jnp.asarray(True),
         tH=jnp.asarray(tH),
-        z=prof.z,
-        t=prof.t,
-        phi=prof.phi,
-        p=prof.p,
-        sigma=prof.sigma,
-        v=prof.v,
         max_eigenvalue=states.max_eigenvalue[i],
         states=states,
         result=RESULTS.successful,
