@@ -5,8 +5,9 @@
 Prepared for a machine with a GPU (jax[cuda] installed); runs in a few minutes. Each batch
 is one chunk (`chunk_size` = batch), so on an accelerator it is one vmapped program; the
 first call of each size (compilation) is reported apart from the median of two timed calls.
-Also records where the linear stability's `eigvals` ran (JAX runs the non-symmetric
-eigensolver on the host CPU).
+The batched program alone is timed (`second_look=False`: the second look at jammed points
+runs in Python, point by point). Its stability test is made of matrix products
+(`_spectral_abscissa`), so nothing in it runs on the host.
 """
 
 import argparse
@@ -33,13 +34,13 @@ def main():
     while n <= args.max_batch:
         H, th = _batch_points(n, seed=1)
         t0 = time.perf_counter()
-        pd = jc.phase_diagram(H, th, chunk_size=n)
+        pd = jc.phase_diagram(H, th, chunk_size=n, second_look=False)
         jax.block_until_ready(pd.tH)
         first = time.perf_counter() - t0
         ts = []
         for _ in range(2):
             t0 = time.perf_counter()
-            jax.block_until_ready(jc.phase_diagram(H, th, chunk_size=n).tH)
+            jax.block_until_ready(jc.phase_diagram(H, th, chunk_size=n, second_look=False).tH)
             ts.append(time.perf_counter() - t0)
         t = float(np.median(ts))
         rows.append(

@@ -6,7 +6,9 @@ With time restored, $c\,\phi\,\partial_\tau t = \partial_z[(p+t)t_z/\sqrt t] + a
 discretised by finite volumes on a uniform grid (zero flux through both boundaries), $p$ is
 integrated from the top by RK4 on the same grid, and the Jacobian comes from forward-mode
 autodiff. A state is stable when every eigenvalue of $\mathrm{diag}(\phi)^{-1} J$ has negative
-real part; `c > 0` only rescales time, so the spectrum is reported for c = 1.
+real part; `c > 0` only rescales time, so the spectrum is reported for c = 1. The largest
+real part comes from matrix products (`_spectral_abscissa`), not from a non-symmetric
+eigensolver, so that the check runs on accelerators too.
 """
 
 import jax
@@ -16,6 +18,7 @@ import numpy as np
 from ._model import density, inv_g_over_w, pressure_slope, shear_stress, top_pressure
 from ._options import Options
 from ._shooting import trajectory
+from ._spectral_abscissa import spectral_abscissa
 
 
 def cell_zetas(n):
@@ -97,4 +100,4 @@ def leading_eigenvalue_on_cells(t, H, theta, params, weight: str = "phi"):
     """Largest real part of the spectrum, from the steady temperature on the cell centres
     (from single or multiple shooting)."""
     M = stability_matrix_on_cells(t, H, theta, params, weight)
-    return jnp.max(jnp.real(jnp.linalg.eigvals(M)))
+    return spectral_abscissa(M).value

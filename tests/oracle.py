@@ -386,6 +386,11 @@ def leading_eigenvalue(tH, H, theta, par=PAPER, n=400):
     order in H/n); the stable root is the largest tH, as Fig. 2 of the paper says."""
     from scipy.linalg import eigvals
 
+    return float(np.max(np.real(eigvals(stability_matrix(tH, H, theta, par, n)))))
+
+
+def stability_matrix(tH, H, theta, par=PAPER, n=400):
+    """diag(phi)^-1 dE/dt on the n + 1 nodes of `leading_eigenvalue` (see there)."""
     t = profile(tH, H, theta, par, n + 1)[2]
     eps = 1e-6 * t
     # columns t + eps e_j and t - eps e_j for every node j, evaluated in one batch
@@ -394,4 +399,4 @@ def leading_eigenvalue(tH, H, theta, par=PAPER, n=400):
     E, _ = _energy_on_nodes(np.concatenate([plus, minus], axis=1), H, theta, par)
     J = (E[:, : n + 1] - E[:, n + 1 :]) / (2.0 * eps)
     _, phi = _energy_on_nodes(t[:, None], H, theta, par)
-    return float(np.max(np.real(eigvals(J / phi))))
+    return J / phi

@@ -98,3 +98,27 @@ def test_stored_program_equals_traced_and_is_keyed_by_options(paper):
     np.testing.assert_allclose(np.asarray(stored.t), np.asarray(traced.t), rtol=1e-13, atol=0)
     assert not np.array_equal(np.asarray(stored.t), np.asarray(stored_loose.t))
     np.testing.assert_allclose(np.asarray(stored_loose.t), np.asarray(stored.t), rtol=1e-4)
+
+
+def test_no_stored_program_needs_the_host():
+    """No program of an entry point calls a kernel that only the host has: no
+    non-symmetric eigensolver (LAPACK's `geev`, which JAX runs on the CPU even on a GPU:
+    stability comes from `_spectral_abscissa` instead) and no host callback. Read from the
+    StableHLO of every program the run stored (CPU's: the other backends' LAPACK calls are
+    their own solvers, and `geev` is the one JAX has no accelerator kernel for)."""
+    import pathlib
+    import re
+
+    import jax
+
+    from jaxchute import _programs
+
+    for f in CALLS.values():
+        jax.block_until_ready(f())
+    paths = sorted(pathlib.Path(CACHE, "programs").glob("*.jaxexport"))
+    stored = {p.name.rsplit("-", 1)[0] for p in paths}
+    assert {"solve", "flowing_states", "h_stop", "theta_stop", "phase_diagram"} <= stored
+    for path in paths:
+        text = _programs._load(path)[0].mlir_module()
+        targets = set(re.findall(r"custom_call @(\w+)", text))
+        assert not any("geev" in t or "callback" in t for t in targets), (path.name, targets)

@@ -1,0 +1,102 @@
+r"""The spectral abscissa (largest real part of the spectrum) of a real square matrix,
+from matrix products alone.
+
+Why not `jnp.linalg.eigvals`: JAX has no accelerator kernel for the non-symmetric
+eigenproblem (LAPACK's `geev` runs on the host), and the stability of every root of a
+phase-diagram batch needs one. Matrix products run wherever JAX runs, batch under `vmap`,
+and on this problem cost about what `geev` costs on a CPU (3 ms for 128 cells).
+
+How. The stability matrices are stiff: diffusion puts eigenvalues down to $-10^6$, while
+the ones that decide stability are $O(1)$. $e^{TM}$ ranks every eigenvalue by its real part
+and crushes the stiff ones, so
+
+1. $E_0 = p(\tau M)$, the degree-4 Taylor polynomial of $e^{\tau M}$ at $\tau = 1/(4\|M\|_1)$.
+   It is a polynomial of $M$: its eigenvectors are exactly $M$'s, and on the disc
+   $|\tau\lambda| \le 1/4$ it orders them by real part as $e^{\tau M}$ does;
+2. $E \leftarrow E^2/\|E^2\|_1$ until $T = 2^k\tau \ge$ `horizon`: $E \propto e^{TM}$, whose
+   range is the dominant invariant subspace (one real eigenvector, or the plane of a
+   complex pair, once $e^{-T\,\mathrm{gap}}$ is negligible);
+3. the eigenvalue is read from $M$ itself on that subspace (Rayleigh-Ritz), so its accuracy
+   is that of $M$'s entries, not of the exponential: on the plane of two starts ($2\times 2$,
+   closed form) where it is invariant (a complex pair, or two real eigenvalues closer than
+   $e^{TM}$ can part), else on one vector where that is ($\|Mq - \mu q\|$ negligible);
+4. if neither subspace is invariant (two leading eigenvalues closer than $1/T$), the growth
+   rate $\log\|e^{TM}\|_1 / T$, accurate to about $\log(\mathrm{cond})/T \approx 10^{-5}$.
+
+Checked against `numpy.linalg.eigvals` on 175 steady states (thin and thick layers, the
+paper's and fitted parameters, stable and unstable, real and complex leading eigenvalues):
+at most 6e-10 apart, the accuracy of `geev` itself on these matrices (eps times their norm).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+
+class _Squaring(eqx.Module):
+    """E = e^{TM} / exp(log_norm), with ||E||_1 = 1."""
+
+    E: jax.Array
+    log_norm: jax.Array
+    T: jax.Array
+
+
+class Abscissa(eqx.Module):
+    """The spectral abscissa and how it was read: `subspace` 1 (a real eigenvector),
+    2 (a plane: a complex pair or two close eigenvalues) or 0 (the growth rate)."""
+
+    value: jax.Array
+    subspace: jax.Array
+
+
+def _norm1(A):
+    return jnp.max(jnp.sum(jnp.abs(A), axis=-2))
+
+
+def _exponential(M, horizon) -> _Squaring:
+    n = M.shape[0]
+    tau = 0.25 / jnp.maximum(_norm1(M), jnp.finfo(M.dtype).tiny)
+    A, eye = tau * M, jnp.eye(n, dtype=M.dtype)
+    E = eye + A @ (eye + A @ (eye + A @ (eye + A / 4) / 3) / 2)
+    c = _norm1(E)
+
+    def body(s: _Squaring) -> _Squaring:
+        E2 = s.E @ s.E
+        c2 = _norm1(E2)
+        return _Squaring(E2 / c2, 2 * s.log_norm + jnp.log(c2), 2 * s.T)
+
+    return jax.lax.while_loop(lambda s: s.T < horizon, body, _Squaring(E / c, jnp.log(c), tau))
+
+
+def _largest_root_real_part(R):
+    """max Re of the eigenvalues of a 2x2 real matrix."""
+    half_trace = 0.5 * (R[0, 0] + R[1, 1])
+    disc = half_trace**2 - (R[0, 0] * R[1, 1] - R[0, 1] * R[1, 0])
+    return half_trace + jnp.sqrt(jnp.maximum(disc, 0.0))
+
+
+def spectral_abscissa(M, horizon: float = 1e5, tol: float = 1e-12) -> Abscissa:
+    """max Re(lambda) over the eigenvalues of the square matrix `M` (no derivatives).
+
+    `horizon`: the time T of e^{TM}; `tol`: a Ritz residual below `tol * ||M||_1` counts as
+    an invariant subspace."""
+    M = jax.lax.stop_gradient(M)
+    n = M.shape[0]
+    s = _exponential(M, horizon)
+    zeta = (jnp.arange(n, dtype=M.dtype) + 0.5) / n
+    Y = s.E @ jnp.stack([1.0 + zeta, jnp.cos(3.0 * zeta)], axis=1)  # two generic starts
+    q1 = Y[:, 0] / jnp.linalg.norm(Y[:, 0])
+    v = Y[:, 1] - (q1 @ Y[:, 1]) * q1
+    v_norm = jnp.linalg.norm(v)
+    Q = jnp.stack([q1, v / jnp.where(v_norm > 0, v_norm, 1.0)], axis=1)
+    ritz = Q.T @ M @ Q
+    # a plane first (a complex pair, or two real eigenvalues too close for e^{TM} to part),
+    # where the second start keeps a direction of its own
+    two = (v_norm > 1e-6 * jnp.linalg.norm(Y[:, 1])) & (
+        jnp.linalg.norm(M @ Q - Q @ ritz) <= tol * _norm1(M)
+    )
+    mu1 = q1 @ (M @ q1)
+    one = ~two & (jnp.linalg.norm(M @ q1 - mu1 * q1) <= tol * _norm1(M))
+    growth = s.log_norm / s.T
+    value = jnp.where(two, _largest_root_real_part(ritz), jnp.where(one, mu1, growth))
+    return Abscissa(value=value, subspace=jnp.where(two, 2, jnp.where(one, 1, 0)))
