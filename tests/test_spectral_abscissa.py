@@ -39,10 +39,7 @@ def _leading(M):
 
 def test_matches_lapack_on_the_oracles_stability_matrices():
     Ms = np.stack(
-        [
-            oracle.stability_matrix(tH, H, math.radians(th), par, n=127)
-            for par, H, th, tH in STATES
-        ]
+        [oracle.stability_matrix(tH, H, math.radians(th), par, n=127) for par, H, th, tH in STATES]
     )
     got = _abscissa(jnp.asarray(Ms))
     expected = np.array([_leading(M) for M in Ms])
