@@ -22,7 +22,7 @@ which a layer of thickness H has a stable state:
   (`_stable_branch.follow`). A state found and stable: flowing. A branch followed to theta
   whose state is unstable: jammed (the stable window has closed: at z0 = 1e-5, H = 60,
   the stable branch born at 19.88 deg is unstable from 25 deg on). No state found:
-  `not_converged`, never "jammed".
+  `not_converged`, never "jammed". So is a point whose threshold search itself fails.
 - Layers thicker than H_switch are solved by that path already, started at H_switch; a
   start at fold_H_switch is tried too (at the fit of Forterre & Pouliquen's law, H = 90
   and 120, 0.25 deg above theta_stop, the start at 80 found no stable state, and no
@@ -47,6 +47,7 @@ import numpy as np
 from . import _programs as programs
 from ._config import as_float64
 from ._options import Options
+from ._results import RESULTS
 from ._stable_branch import follow
 
 _MAX_ROOTS = 8  # flowing_states' default: its program is shared
@@ -120,7 +121,13 @@ def second_look(H, theta_deg, params, options: Options, candidate, progress=Fals
         _say(progress, "threshold", H[i], theta_deg[i])
         thr = theta_stop(H[i], params, options=options, full_output=True, throw=False)
         if not bool(jnp.isfinite(thr.theta_stop_deg)):
-            open_[i] = False  # no threshold: the scan's verdict stands, unchecked
+            # no threshold: a failed search cannot certify "jammed" (`not_converged`); a
+            # threshold known not to exist in range (no stable state below H_max, say)
+            # leaves the verdict as it is
+            open_[i] = False
+            look.failed[i] = bool(
+                (thr.result == RESULTS.not_converged) | (thr.result == RESULTS.integration_failed)
+            )
             continue
         ts = float(thr.theta_stop_deg)
         open_ &= ~((H <= H[i]) & (theta_deg <= ts))  # jammed, certified

@@ -204,6 +204,17 @@ def _states_and_nodes(
     return states, us, thick
 
 
+class _Visit(eqx.Module):
+    """`stable_state`'s walk down the roots: the next root's index `j`, and the last root
+    refined (`x` = log tH, its `slope`), whether it is `stable`, whether any Newton `failed`."""
+
+    j: jax.Array
+    stable: jax.Array
+    x: jax.Array
+    slope: jax.Array
+    failed: jax.Array
+
+
 def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int):
     """Only what a phase-diagram point needs (single shooting, H <= H_switch): whether a
     stable state exists, its tH, the number of steady states and the status.
@@ -223,29 +234,27 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int)
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
     idx, n_change = _largest_sign_changes(change, max_roots)
 
-    def cond(carry):
-        j, stable, _, _, _ = carry
-        return (j < jnp.minimum(n_change, max_roots)) & ~stable & valid
+    def cond(v: _Visit):
+        return (v.j < jnp.minimum(n_change, max_roots)) & ~v.stable & valid
 
-    def body(carry):  # idx is descending: the largest root first
-        j, _, _, _, failed = carry
-        i = idx[j]
+    def body(v: _Visit):  # idx is descending: the largest root first
+        i = idx[v.j]
         root = bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options)
         good = root.converged & root.reached_bottom
         lam = leading_eigenvalue_on_cells(
             steady_temperature_on_cells(root.x, H, theta, params, options), H, theta, params
         )
-        stable = good & (lam < 0)
-        return j + 1, stable, root.x, root.slope, failed | ~root.converged
+        return _Visit(
+            j=v.j + 1,
+            stable=good & (lam < 0),
+            x=root.x,
+            slope=root.slope,
+            failed=v.failed | ~root.converged,
+        )
 
-    init = (
-        jnp.asarray(0),
-        jnp.asarray(False),
-        jnp.asarray(0.0),
-        jnp.asarray(0.0),
-        jnp.asarray(False),
-    )
-    _, stable, x, slope, failed = jax.lax.while_loop(cond, body, init)
+    zero, no = jnp.asarray(0.0), jnp.asarray(False)
+    v = jax.lax.while_loop(cond, body, _Visit(jnp.asarray(0), no, zero, zero, no))
+    stable, x, slope, failed = v.stable, v.x, v.slope, v.failed
     all_usable = jnp.all(usable)
     result = _status(
         valid,

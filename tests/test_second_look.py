@@ -6,6 +6,7 @@ sign change of its F within 1e-9 of the state, and its own stability computation
 
 import math
 
+import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
@@ -124,3 +125,23 @@ def test_a_state_sought_in_vain_is_not_converged_never_jammed(monkeypatch):
         np.asarray(pd.result._value),
         [jc.RESULTS.not_converged._value] + [jc.RESULTS.jammed._value] * 3,
     )
+
+
+@pytest.mark.parametrize(
+    "status, expected",
+    [(jc.RESULTS.not_converged, jc.RESULTS.not_converged), (jc.RESULTS.beyond_range, None)],
+)
+def test_a_failed_threshold_certifies_nothing(monkeypatch, status, expected):
+    """Where theta_stop(H) itself fails, "jammed" is not certified: `not_converged`. Where
+    it is known not to exist in range, the scan's verdict stands (here `jammed`, which the
+    scan says at this point)."""
+    from jaxchute import _threshold
+
+    class Failed:
+        theta_stop_deg = jnp.asarray(jnp.nan)
+        result = status
+
+    monkeypatch.setattr(_threshold, "theta_stop", lambda *a, **k: Failed())
+    H, theta = MISSED[3]
+    states = jc.flowing_states(H, theta, PARAMS, throw=False)
+    assert states.result == (jc.RESULTS.jammed if expected is None else expected)
