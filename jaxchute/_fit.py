@@ -44,6 +44,7 @@ _TRANSFORMS = {
     "alpha0": (lambda v: jnp.log(v / (1.0 - v)), jax.nn.sigmoid),
 }
 FITTABLE = tuple(_TRANSFORMS)
+DEFAULT_FREE = ("b", "z0")  # what H_stop data determine: see `fit`
 _TRACK_ITERS = 14
 
 
@@ -71,7 +72,16 @@ class FitResult:
       stall), `n_repairs` (bracketing re-solves after a failed continuation), `wall_time`
       (s, including compilation), `compile_time` (s, the first step and the initial solve),
       `misfit_rms` (of `residuals`),
-      `chi2`, `theta_c_deg`, `theta_c_error_deg`, `theta_inf_deg` of the fitted model.
+      `chi2` (of the data; `prior_chi2` the priors' part), `theta_c_deg`,
+      `theta_c_error_deg`, `theta_inf_deg` of the fitted model.
+    - `prior`: the priors given, `absolute_sigma`: whether the data carried uncertainties
+      (else the errors are scaled by chi2/dof).
+    - `intervals`: name -> (low, high), the 68 % profile-likelihood interval (chi2
+      minimised over the other free parameters rises by 1, times chi2/dof without
+      uncertainties); -inf or inf where chi2 does not rise that much within a factor
+      e^5 of the value (the data do not bound it on that side). Empty unless asked.
+
+    `print(result)` gives a report in the layout of lmfit's `fit_report`.
     """
 
     params: Params
@@ -98,6 +108,15 @@ class FitResult:
     theta_c_error_deg: float
     theta_inf_deg: float
     data: HstopData
+    prior: dict = dataclasses.field(default_factory=dict)
+    prior_chi2: float = 0.0
+    absolute_sigma: bool = False
+    intervals: dict = dataclasses.field(default_factory=dict)
+
+    def __str__(self) -> str:
+        from ._fit_report import fit_report  # noqa: PLC0415
+
+        return fit_report(self)
 
     def to_dict(self) -> dict:
         """A JSON-serialisable summary."""
@@ -128,15 +147,44 @@ class FitResult:
             "wall_time_s": self.wall_time,
             "compile_time_s": self.compile_time,
             "loss_history": np.asarray(self.loss_history).tolist(),
+            "prior": {k: list(v) for k, v in self.prior.items()},
+            "prior_chi2": self.prior_chi2,
+            "absolute_sigma": self.absolute_sigma,
+            "intervals": {k: [_json_float(x) for x in v] for k, v in self.intervals.items()},
+            "aic": _information(self)[0],
+            "bic": _information(self)[1],
         }
+
+
+def _json_float(x):
+    """inf and nan as strings: JSON has neither."""
+    x = float(x)
+    return x if np.isfinite(x) else str(x)
+
+
+def _information(res: "FitResult"):
+    """(AIC, BIC) as lmfit defines them for least squares: n log(chi2/n) + 2k, + k log n."""
+    n, k = int(np.sum(np.isfinite(res.residuals))), len(res.free)
+    if n == 0 or res.chi2 <= 0:
+        return float("nan"), float("nan")
+    base = n * np.log(res.chi2 / n)
+    return float(base + 2 * k), float(base + k * np.log(n))
 
 
 def _set(base, names, values):
     return eqx.tree_at(lambda p: [getattr(p, n) for n in names], base, list(values))
 
 
-def _unpack(z, base, names):
-    return _set(base, names, [_TRANSFORMS[n][1](z[i]) for i, n in enumerate(names)])
+def _unpack(z, base, free_mask):
+    """Params with the free ones (`free_mask` 1) from z and the others exactly as in base.
+
+    Why every fittable parameter is in z, free or not: one compiled step serves every
+    choice of `free` (and a profile, which freezes one more), instead of one per choice."""
+    values = [
+        jnp.where(free_mask[i] > 0, _TRANSFORMS[n][1](z[i]), getattr(base, n))
+        for i, n in enumerate(FITTABLE)
+    ]
+    return _set(base, FITTABLE, values)
 
 
 def _model_of(u, mode):
@@ -186,23 +234,46 @@ def _weighted(u, ok, target, scale, weight, mode):
     return r, jnp.all(ok | (weight == 0))
 
 
-def _dphys_dz(z, names):
-    """d param / d unconstrained variable, per free parameter."""
-    return jnp.stack([jax.grad(_TRANSFORMS[n][1])(z[i]) for i, n in enumerate(names)])
+def _dphys_dz(z):
+    """d param / d unconstrained variable, per fittable parameter."""
+    return jnp.stack([jax.grad(_TRANSFORMS[n][1])(z[i]) for i, n in enumerate(FITTABLE)])
+
+
+def _prior_residuals(z, prior):
+    """(p - mean) / sigma per fittable parameter; `prior` rows: mean, 1/sigma (0: none)."""
+    p = jnp.stack([_TRANSFORMS[n][1](z[i]) for i, n in enumerate(FITTABLE)])
+    return (p - prior[0]) * prior[1]
 
 
 def _step_of(
-    z, opt_state, us, fixed, target, scale, weight, base, names, optimizer, options, mode
+    z,
+    opt_state,
+    us,
+    fixed,
+    target,
+    scale,
+    weight,
+    base,
+    prior,
+    free_mask,
+    frozen,
+    optimizer,
+    options,
+    mode,
 ):
-    """One optimiser step: residuals r and their Jacobian dr/dz by forward mode through the
-    implicit function theorem (a few tangents, no reverse pass), the gradient of the loss
-    mean(r**2) as 2 J^T r/n, and the optax update. Returns the new z and state, the folds
-    at z, the loss, gradient norm, whether every fold was tracked, r and J at z."""
+    """One optimiser step: residuals r (the data's, then the priors') and their Jacobian
+    dr/dz by forward mode through the implicit function theorem (a few tangents, no reverse
+    pass), the gradient of the loss sum(r**2)/n_data as 2 J^T r/n_data, and the optax
+    update. z holds every fittable parameter; those not in `free_mask` keep their base
+    values. The columns of `frozen` parameters (the ones not free, and a profile's fixed
+    one) are zero, so they do not move. Returns the new z and state, the folds at z, the
+    loss, gradient norm, whether every fold was tracked, r and J at z."""
     n = jnp.sum(weight > 0)
 
     def residuals_at(z):
-        u, ok = _tracked(_unpack(z, base, names), us, fixed, options, mode)
+        u, ok = _tracked(_unpack(z, base, free_mask), us, fixed, options, mode)
         r, all_ok = _weighted(u, ok, target, scale, weight, mode)
+        r = jnp.concatenate([r, _prior_residuals(z, prior)])
         return r, (r, jax.lax.stop_gradient(u), all_ok)
 
     def value_fn(z, residuals=None, jacobian=None):  # optax line searches pass extra args on
@@ -210,6 +281,7 @@ def _step_of(
         return jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
 
     J, (r, u, all_ok) = jax.jacfwd(residuals_at, has_aux=True)(z)
+    J = J * (1.0 - frozen)[None, :]
     loss = jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
     grad = 2.0 * (J.T @ r) / n
     updates, opt_state = optimizer.update(
@@ -222,11 +294,14 @@ def _step_of(
 _step_jit = eqx.filter_jit(_step_of)
 
 
-def _step(z, opt_state, us, fixed, target, scale, weight, base, names, optimizer, options, mode):
+def _step(
+    z, opt_state, us, fixed, target, scale, weight, base, prior, free_mask, frozen, optimizer,
+    options, mode,
+):  # fmt: skip
     """`_step_of`, through a stored program where the optimiser has a stable name (as
     `levenberg_marquardt`'s; an optax transformation is traced in every process)."""
-    arrays = (z, opt_state, us, fixed, target, scale, weight, base)
-    static = (names, optimizer, options, mode)
+    arrays = (z, opt_state, us, fixed, target, scale, weight, base, prior, free_mask, frozen)
+    static = (optimizer, options, mode)
     return programs.run("fit_step", _step_of, _step_jit, arrays, static)
 
 
@@ -257,6 +332,10 @@ class _Named(optax.GradientTransformationExtraArgs):
 class _LMState(NamedTuple):
     damping: jax.Array
     trials: jax.Array  # value evaluations of the last update (diagnostic)
+    accepted: jax.Array  # whether the last update found a downhill step
+    predicted: jax.Array  # its reduction of sum(r**2) by the linear model, relative
+    actual: jax.Array  # its actual reduction, relative
+    step: jax.Array  # max |d| (unconstrained variables: relative change of a, b, z0)
 
 
 def levenberg_marquardt(
@@ -270,35 +349,57 @@ def levenberg_marquardt(
     `value_fn(params + d)` is below `value`, else lambda grows by `increase` and d is
     recomputed, at most `max_trials` times (no step if none is accepted). After an
     accepted step lambda shrinks by `decrease`. Steps that would leave the domain where the
-    loss is defined (`value_fn` = inf) are rejected like any other."""
+    loss is defined (`value_fn` = inf) are rejected like any other. The state records the
+    accepted step's size and its predicted and actual relative reductions of sum(r**2), on
+    which `fit` decides convergence (as MINPACK's `lmder` does: `xtol`, `ftol`).
+
+    Kept by hand rather than `optimistix.LevenbergMarquardt` because a fit step re-tracks
+    every data point's fold from the previous step's (the residual function changes its
+    starting points between steps) and repairs a lost fold outside jit; optimistix runs its
+    own loop inside one jitted call."""
 
     def init(params):
-        return _LMState(jnp.asarray(damping0), jnp.asarray(0))
+        zero = jnp.asarray(0.0)
+        return _LMState(
+            jnp.asarray(damping0), jnp.asarray(0), jnp.asarray(False), zero, zero, zero
+        )
 
     def update(updates, state, params=None, *, residuals, jacobian, value, value_fn, **extra):
         A = jacobian.T @ jacobian
         g = jacobian.T @ residuals
-        diag = jnp.maximum(jnp.diag(A), 1e-300)
+        free = jnp.diag(A) > 0  # a frozen parameter's column is zero: d = 0 along it
+        diag = jnp.where(free, jnp.diag(A), 1.0)
+        A = A + jnp.diag(jnp.where(free, 0.0, 1.0))
 
         def direction(lam):
             return -jnp.linalg.solve(A + lam * jnp.diag(diag), g)
 
         def cond(c):
-            lam, k, accepted, _ = c
+            lam, k, accepted, _, _ = c
             return ~accepted & (k < max_trials)
 
         def body(c):
-            lam, k, _, _ = c
+            lam, k, _, _, _ = c
             d = direction(lam)
             v = value_fn(params + d)
             accepted = jnp.isfinite(v) & (v < value)
-            return jnp.where(accepted, lam, lam * increase), k + 1, accepted, d
+            return jnp.where(accepted, lam, lam * increase), k + 1, accepted, d, v
 
-        lam, k, accepted, d = jax.lax.while_loop(
-            cond, body, (state.damping, 0, jnp.asarray(False), jnp.zeros_like(g))
+        lam, k, accepted, d, v = jax.lax.while_loop(
+            cond, body, (state.damping, 0, jnp.asarray(False), jnp.zeros_like(g), value)
         )
+        ss = jnp.maximum(residuals @ residuals, 1e-300)
+        predicted = -(2.0 * g @ d + d @ (jacobian.T @ (jacobian @ d))) / ss
         lam = jnp.where(accepted, jnp.maximum(lam * decrease, 1e-12), lam)
-        return jnp.where(accepted, d, 0.0), _LMState(lam, k)
+        new = _LMState(
+            damping=lam,
+            trials=k,
+            accepted=accepted,
+            predicted=predicted,
+            actual=jnp.where(accepted, (value - v) / jnp.maximum(value, 1e-300), 0.0),
+            step=jnp.where(accepted, jnp.max(jnp.abs(d)), 0.0),
+        )
+        return jnp.where(accepted, d, 0.0), new
 
     named = _Named(init, update)
     named.name = f"levenberg_marquardt({damping0!r}, {increase!r}, {decrease!r}, {max_trials!r})"
@@ -369,16 +470,246 @@ def _solve_all(fixed, params, options, mode, limit=False):
     return u, np.asarray(ok), bounds
 
 
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    """What one fit minimises: the data as the step sees them, the priors, the frozen
+    parameters' base values, and the static configuration. `weight` is 0 for a point that
+    does not take part (residual "H": no finite H_stop yet)."""
+
+    fixed: jax.Array
+    target: jax.Array
+    scale: jax.Array
+    weight: jax.Array
+    base: Params
+    prior: jax.Array  # (2, len(FITTABLE)): mean, 1/sigma (0: no prior)
+    free: tuple
+    optimizer: object
+    options: Options
+    mode: str
+
+    @property
+    def free_mask(self) -> jax.Array:
+        return jnp.asarray([float(n in self.free) for n in FITTABLE])
+
+    @property
+    def index(self) -> list:
+        """Where the free parameters are in z (the order of `free`)."""
+        return [FITTABLE.index(n) for n in self.free]
+
+    def step(self, z, opt_state, us, frozen=None):
+        """One step; `frozen` (default: the parameters that are not free) stay put."""
+        frozen = 1.0 - self.free_mask if frozen is None else frozen
+        return _step(
+            z, opt_state, us, self.fixed, self.target, self.scale, self.weight, self.base,
+            self.prior, self.free_mask, frozen, self.optimizer, self.options, self.mode,
+        )  # fmt: skip
+
+    def params(self, z) -> Params:
+        return _unpack(z, self.base, self.free_mask)
+
+    @property
+    def n_used(self) -> int:
+        return int(np.sum(np.asarray(self.weight) > 0))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Tolerances:
+    gtol: float
+    ftol: float
+    xtol: float
+
+
+@dataclasses.dataclass
+class _Descent:
+    """Where a descent stands: the point `z`, the optimiser's state, the tracked folds `us`,
+    and how it ended."""
+
+    z: jax.Array
+    opt_state: object
+    us: jax.Array
+    history: list
+    converged: bool = False
+    message: str = ""
+    steps: int = 0
+    restarts: int = 0
+    repairs: int = 0
+    compile_time: float | None = None
+
+
+def _problem_of(data, free, residual, prior, base, optimizer, options):
+    if residual == "theta":
+        fixed = jnp.asarray(data.H_stop)
+        target = jnp.asarray(data.theta_deg)
+        s = data.sigma_theta_deg
+        scale = jnp.asarray(s if s is not None else np.ones(len(data)))
+    else:
+        fixed = jnp.deg2rad(jnp.asarray(data.theta_deg))
+        target = jnp.log(jnp.asarray(data.H_stop))
+        s = data.sigma_H
+        scale = jnp.asarray(s / data.H_stop if s is not None else np.ones(len(data)))
+    rows = np.zeros((2, len(FITTABLE)))
+    for n, (mean, sigma) in prior.items():
+        rows[:, FITTABLE.index(n)] = mean, 1.0 / sigma
+    problem = _Problem(
+        fixed, target, scale, jnp.ones(len(data)), base, jnp.asarray(rows), free,
+        optimizer, options, residual,
+    )  # fmt: skip
+    return problem, s is not None
+
+
+def _start(problem: _Problem, data):
+    """The folds at the starting parameters, and which points take part."""
+    us, ok, _ = _solve_all(problem.fixed, problem.base, problem.options, problem.mode)
+    if problem.mode == "theta" and not ok.all():
+        i = int(np.argmin(ok))
+        raise RuntimeError(
+            f"fit: theta_stop failed at the starting parameters for H_stop = {data.H_stop[i]:g}"
+        )
+    if not ok.any():
+        raise RuntimeError("fit: the starting model has a finite H_stop at no data angle")
+    return us, jnp.asarray(ok, dtype=float)  # "H": points with H_stop = inf carry no weight
+
+
+def _lm_verdict(state: _LMState, tol: _Tolerances):
+    """MINPACK's tests on an accepted Levenberg-Marquardt step: (converged, message)."""
+    if not bool(state.accepted):
+        return False, ""
+    if float(state.step) <= tol.xtol:
+        return True, f"step {float(state.step):.1e} <= xtol (relative change of the parameters)"
+    if float(state.predicted) <= tol.ftol and float(state.actual) <= tol.ftol:
+        return True, (
+            f"predicted and actual relative reductions of chi2 ({float(state.predicted):.1e},"
+            f" {float(state.actual):.1e}) <= ftol"
+        )
+    return False, ""
+
+
+def _descend(problem: _Problem, d: _Descent, frozen, max_steps, tol: _Tolerances, report):
+    """Optimiser steps from `d` until a convergence test holds or `max_steps` in all;
+    `frozen` (None: the parameters that are not free) stay put.
+    A fold lost by the tracking is re-solved from scratch at the current point (a repair)."""
+    t0 = time.perf_counter()
+    g0, small, last_reset = None, 0, d.steps
+    d.converged, d.message = False, f"max_steps = {max_steps} reached"
+    for step in range(d.steps + 1, max_steps + 1):
+        out = problem.step(d.z, d.opt_state, d.us, frozen)
+        if d.compile_time is None:
+            jax.block_until_ready(out)
+            d.compile_time = time.perf_counter() - t0
+        if not bool(out[5]):  # continuation failed somewhere: re-solve every fold here
+            params = problem.params(d.z)
+            d.us = _solve_all(problem.fixed, params, problem.options, problem.mode)[0]
+            out = problem.step(d.z, d.opt_state, d.us, frozen)
+            d.repairs += 1
+            if not bool(out[5]):
+                d.message = f"step {step}: the fold of a data point was lost"
+                break
+        d.z, d.opt_state, d.us, d.steps = out[0], _strong(out[1]), out[2], step
+        loss, gnorm = float(out[3]), float(out[4])
+        g0 = gnorm if g0 is None else g0
+        d.history.append(loss)
+        report(step, loss, gnorm)
+        if gnorm <= tol.gtol * max(g0, 1.0) or loss < 1e-24:
+            d.converged = True
+            d.message = (
+                f"gradient norm {gnorm:.1e} <= gtol x initial" if loss >= 1e-24 else "loss < 1e-24"
+            )
+            break
+        if isinstance(d.opt_state, _LMState):
+            d.converged, message = _lm_verdict(d.opt_state, tol)
+            if d.converged:
+                d.message = message
+                break
+            if not bool(d.opt_state.accepted):
+                d.converged = gnorm <= 1e3 * tol.gtol * max(g0, 1.0)
+                d.message = (
+                    f"no downhill step at any damping; gradient norm {gnorm:.1e}"
+                    f" ({g0:.1e} at the start)"
+                )
+                break
+            continue
+        # other optimisers: a loss that stops moving with a large gradient means a failing
+        # line search (curvature pairs spoilt by a jump): restart the optimiser's memory
+        if len(d.history) > 1:
+            small = small + 1 if abs(d.history[-2] - loss) <= tol.ftol * max(loss, 1e-300) else 0
+        if small >= 3:
+            if d.restarts < 5 and step - last_reset > 3:
+                d.opt_state = _strong(problem.optimizer.init(d.z))
+                d.restarts, last_reset, small = d.restarts + 1, step, 0
+                continue
+            d.converged = gnorm <= 1e3 * tol.gtol * max(g0, 1.0)
+            d.message = (
+                f"loss stationary to ftol for 3 steps, gradient norm {gnorm:.1e}"
+                f" ({g0:.1e} at the start; {d.restarts} optimiser restart(s))"
+            )
+            break
+    return d
+
+
+def _admit(problem: _Problem, d: _Descent):
+    """Residual "H": points without a finite H_stop at the start join the fit once the
+    model reaches them. Returns the problem with their weight (None if none joined)."""
+    params = problem.params(d.z)
+    us_full, ok_full, _ = _solve_all(problem.fixed, params, problem.options, problem.mode)
+    new = ok_full & (np.asarray(problem.weight) == 0)
+    if not new.any():
+        return None, 0
+    weight = jnp.asarray((np.asarray(problem.weight) > 0) | new, dtype=float)
+    d.us = jnp.where(jnp.asarray(new)[:, None], us_full, d.us)
+    return dataclasses.replace(problem, weight=weight), int(new.sum())
+
+
+def _check_branch(problem: _Problem, d: _Descent):
+    """The folds at the answer, tracked, and the bracketing solve there: are the tracked
+    folds still the stable branch's? Returns the step's output at the answer (residuals
+    and Jacobian; its update is discarded) and theta_c."""
+    params = problem.params(d.z)
+    out = problem.step(d.z, d.opt_state, d.us)
+    us_full, ok_full, limit = _solve_all(
+        problem.fixed, params, problem.options, problem.mode, limit=True
+    )
+    gap = np.max(np.abs(np.asarray(us_full - out[2])), axis=1)
+    switched = ok_full & (gap > 1e-7) & (np.asarray(problem.weight) > 0)
+    if switched.any() or not bool(out[5]):
+        out = problem.step(d.z, d.opt_state, us_full)
+        d.converged = False
+        d.message += (
+            f"; at {int(switched.sum())} point(s) the stable branch's fold is not the one "
+            f"tracked from the start (largest gap {float(np.max(gap[switched], initial=0)):.1e})"
+        )
+    return out, limit
+
+
+def _check_prior(prior, free):
+    prior = dict(prior or {})
+    for n, v in prior.items():
+        if n not in free:
+            raise ValueError(f"Argument `prior` names {n!r}, which is not free ({free})")
+        try:
+            mean, sigma = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"Argument `prior` of {n!r} must be (mean, sigma), got {v!r}"
+            ) from None
+        if not (np.isfinite(mean) and np.isfinite(sigma) and sigma > 0):
+            raise ValueError(f"Argument `prior` of {n!r}: sigma = {sigma} must be finite, > 0")
+        prior[n] = (mean, sigma)
+    return prior
+
+
 def fit(
     data,
     params0: Params = Params(),
-    free=("a", "b", "beta", "z0"),
+    free=DEFAULT_FREE,
     *,
     residual: str = "theta",
+    prior=None,
     optimizer=None,
     max_steps: int = 300,
     gtol: float = 1e-8,
     ftol: float = 1e-10,
+    xtol: float = 1e-10,
+    intervals: bool = False,
     options: Options = Options(),
     progress=False,
 ) -> FitResult:
@@ -391,31 +722,50 @@ def fit(
     - `params0`: starting parameters; the fields not in `free` stay exactly fixed.
     - `free`: names among `a`, `b`, `beta`, `alpha0`, `z0`. Optimised in transformed
       variables that keep every step in range: log for a, b, z0; log(beta - 1); logit(alpha0).
+      Default `("b", "z0")`: what H_stop(theta) data determine. b/a sets theta_inf, the
+      angle where H_stop diverges, and z0 the thin-layer end; with a and beta free too,
+      both shipped experimental datasets leave a combination of about
+      0.4 log a - 0.9 log beta undetermined (one standard error of thousands of per cent)
+      and the fit creeps along it without converging. Free more where the data have the
+      information (the report's "Combinations the data hardly determine" says whether they
+      do), or pass a `prior`.
     - `residual`: `"theta"` (default), theta_stop(H_i) - theta_i in degrees divided by
       `sigma_theta_deg` (1 if absent); or `"H"`, log H_stop(theta_i) - log H_i divided by
       sigma_H/H_i (1 if absent). Points whose model H_stop is infinite at the start (at or
       below its theta_inf) carry no weight until the model reaches them: at convergence the
       full fold solve is repeated and such points, once finite, join the fit, which goes on.
+    - `prior`: `{name: (mean, sigma)}`, Gaussian priors on free parameters (in their own
+      units): each adds the residual (p - mean)/sigma, so the fit is the maximum a
+      posteriori and the errors are the posterior's. The honest way to fit a parameter the
+      data hardly determine (see `FitResult.gn_eigenvectors`).
     - `optimizer`: an optax transformation of the unconstrained variables. Its `update`
       receives `value`, `grad`, `value_fn`, `residuals` and `jacobian` as extra arguments.
       Default `DEFAULT_OPTIMIZER`: `levenberg_marquardt()`, suited to a least-squares
       misfit of a few parameters.
       `optax.lbfgs()` or first-order ones such as `optax.adam(1e-2)` work too (slower in
       the long valleys that poorly constrained combinations make).
-    - `max_steps`, `gtol`, `ftol`: converged when the gradient norm (unconstrained
-      variables) falls below `gtol` times its initial value, or the loss below 1e-24. When the
-      loss changes by less than `ftol` (relative) for three steps with a larger gradient, the
-      optimiser's state is restarted (at most 5 times); a stall after that stops the fit,
-      converged only if the gradient fell by 1e3 gtol. Otherwise it stops after `max_steps`.
+    - `max_steps`, `gtol`, `ftol`, `xtol`: converged when the gradient norm (unconstrained
+      variables) falls below `gtol` times its initial value, or the loss below 1e-24; with
+      Levenberg-Marquardt also when an accepted step changes no parameter by more than
+      `xtol` (relative), or when its predicted and actual relative reductions of chi2 are
+      both at most `ftol` (MINPACK's tests). With other optimisers, a loss that changes by
+      less than `ftol` (relative) for three steps restarts the optimiser's state (at most 5
+      times), and a stall after that stops the fit, converged only if the gradient fell by
+      1e3 gtol. Otherwise it stops after `max_steps`, and the message says which
+      combination of parameters was still moving.
+    - `intervals`: also compute profile-likelihood intervals (`FitResult.intervals`): for
+      each free parameter, where chi2 minimised over the others rises by 1 (scaled as the
+      errors are). About ten warm-started fits of a few steps each per parameter.
     - `progress`: True to print a line every 10 steps to stderr, or a callable
       `progress(step, loss, grad_norm)`.
 
-    **Returns:** a `FitResult`.
+    **Returns:** a `FitResult`; `print(result)` shows its report.
     """
     data = _as_data(data)
     free = check_free(free)
     if residual not in ("theta", "H"):
         raise ValueError(f"Argument `residual` must be 'theta' or 'H', got {residual!r}")
+    prior = _check_prior(prior, free)
     base = prepare_params(params0)
     if "beta" in free and float(base.beta) <= 1.0 + 1e-6:
         raise ValueError(
@@ -423,143 +773,93 @@ def fit(
         )
     optimizer = _wrapped(optimizer)
     report = _progress_fn(progress)
+    tol = _Tolerances(gtol, ftol, xtol)
     t_start = time.perf_counter()
 
-    mode = residual
-    if mode == "theta":
-        fixed = jnp.asarray(data.H_stop)
-        target = jnp.asarray(data.theta_deg)
-        s = data.sigma_theta_deg
-        scale = jnp.asarray(s if s is not None else np.ones(len(data)))
-    else:
-        fixed = jnp.deg2rad(jnp.asarray(data.theta_deg))
-        target = jnp.log(jnp.asarray(data.H_stop))
-        s = data.sigma_H
-        scale = jnp.asarray(s / data.H_stop if s is not None else np.ones(len(data)))
-    absolute_sigma = s is not None
-
-    us, ok, _ = _solve_all(fixed, base, options, mode)
-    if mode == "theta" and not ok.all():
-        i = int(np.argmin(ok))
-        raise RuntimeError(
-            f"fit: theta_stop failed at the starting parameters for H_stop = {data.H_stop[i]:g}"
-        )
-    if not ok.any():
-        raise RuntimeError("fit: the starting model has a finite H_stop at no data angle")
-    weight = jnp.asarray(ok, dtype=float)  # "H": points with H_stop = inf carry no weight
-
-    z = jnp.stack([_TRANSFORMS[n][0](getattr(base, n)) for n in free])
-    opt_state = _strong(optimizer.init(z))
-    args = (fixed, target, scale, weight, base, free, optimizer, options, mode)
-    history, converged, message = [], False, f"max_steps = {max_steps} reached"
-    compile_time, g0, small, resets, last_reset, step, repairs = None, None, 0, 0, 0, 0, 0
+    problem, absolute_sigma = _problem_of(data, free, residual, prior, base, optimizer, options)
+    us, weight = _start(problem, data)
+    problem = dataclasses.replace(problem, weight=weight)
+    z = jnp.stack([_TRANSFORMS[n][0](getattr(base, n)) if n in free else 0.0 for n in FITTABLE])
+    d = _Descent(z, _strong(optimizer.init(z)), us, [])
+    compile_time = None
     admitted = 0
     while True:
-        for step in range(step + 1, max_steps + 1):
-            out = _step(z, opt_state, us, *args)
-            if compile_time is None:
-                jax.block_until_ready(out)
-                compile_time = time.perf_counter() - t_start
-            if not bool(out[5]):  # continuation failed somewhere: re-solve every fold here
-                us = _solve_all(fixed, _unpack(z, base, free), options, mode)[0]
-                out = _step(z, opt_state, us, *args)
-                repairs += 1
-                if not bool(out[5]):
-                    message = f"step {step}: the fold of a data point was lost"
-                    break
-            z, opt_state, us = out[0], _strong(out[1]), out[2]
-            loss, gnorm = float(out[3]), float(out[4])
-            g0 = gnorm if g0 is None else g0
-            history.append(loss)
-            report(step, loss, gnorm)
-            if gnorm <= gtol * max(g0, 1.0) or loss < 1e-24:
-                converged = True
-                message = (
-                    f"gradient norm {gnorm:.1e} <= gtol x initial"
-                    if loss >= 1e-24
-                    else ("loss < 1e-24")
-                )
-                break
-            if len(history) > 1:
-                small = small + 1 if abs(history[-2] - loss) <= ftol * max(loss, 1e-300) else 0
-            if small >= 3:
-                # The loss stopped moving but the gradient is not small: the line search is
-                # failing (curvature pairs spoilt by a jump). Restart the optimiser's memory.
-                if resets < 5 and step - last_reset > 3:
-                    opt_state = _strong(optimizer.init(z))
-                    resets, last_reset, small = resets + 1, step, 0
-                    continue
-                converged = gnorm <= 1e3 * gtol * max(g0, 1.0)
-                message = (
-                    f"loss stationary to ftol for 3 steps, gradient norm {gnorm:.1e}"
-                    f" ({g0:.1e} at the start; {resets} optimiser restart(s))"
-                )
-                break
-        if mode != "H" or not converged:
+        d = _descend(problem, d, None, max_steps, tol, report)
+        compile_time = d.compile_time if compile_time is None else compile_time
+        if problem.mode != "H" or not d.converged or d.steps >= max_steps:
             break
-        # residual "H": points without a finite H_stop at the start join the fit once the
-        # model reaches them; the fit then continues from here
-        us_full, ok_full, _ = _solve_all(fixed, _unpack(z, base, free), options, mode)
-        new = ok_full & (np.asarray(weight) == 0)
-        if not new.any():
+        joined, n_new = _admit(problem, d)
+        if joined is None:
             break
-        weight = jnp.asarray((np.asarray(weight) > 0) | new, dtype=float)
-        us = jnp.where(jnp.asarray(new)[:, None], us_full, us)
-        args = (fixed, target, scale, weight, base, free, optimizer, options, mode)
-        opt_state, converged, small, g0 = _strong(optimizer.init(z)), False, 0, None
-        admitted += int(new.sum())
-        if step >= max_steps:
-            break
-    params = _unpack(z, base, free)
+        problem, admitted = joined, admitted + n_new
+        d.opt_state = _strong(optimizer.init(d.z))
+    out, (theta_c_deg, theta_c_err) = _check_branch(problem, d)
+    return _result(
+        problem, d, out, data, absolute_sigma, theta_c_deg, theta_c_err, prior, intervals,
+        tol, t_start, compile_time,
+    )  # fmt: skip
 
-    # the folds at the answer, tracked, and the bracketing solve there: are the tracked
-    # folds still the stable branch's? (residuals and Jacobian from the step at z; its
-    # update is discarded)
-    out = _step(z, opt_state, us, *args)
-    us_full, ok_full, (theta_c_deg, theta_c_err) = _solve_all(
-        fixed, params, options, mode, limit=True
-    )
-    gap = np.max(np.abs(np.asarray(us_full - out[2])), axis=1)
-    switched = ok_full & (gap > 1e-7) & (np.asarray(weight) > 0)
-    if switched.any() or not bool(out[5]):
-        out = _step(z, opt_state, us_full, *args)
-        converged = False
-        message += (
-            f"; at {int(switched.sum())} point(s) the stable branch's fold is not the one "
-            f"tracked from the start (largest gap {float(np.max(gap[switched], initial=0)):.1e})"
-        )
+
+def _result(
+    problem, d, out, data, absolute_sigma, theta_c_deg, theta_c_err, prior, intervals, tol,
+    t_start, compile_time,
+):  # fmt: skip
+    """The FitResult at the answer: errors from the Gauss-Newton matrix (priors included),
+    residuals, the thick-layer limit, and, if asked, profile intervals."""
+    free, params = problem.free, problem.params(d.z)
+    n_data = len(data)
     all_ok, r = bool(out[5]), np.asarray(out[6])
-    J = np.asarray(out[7]) / np.asarray(_dphys_dz(z, free))[None, :]  # d r / d param
+    idx = problem.index
+    J = np.asarray(out[7])[:, idx] / np.asarray(_dphys_dz(d.z))[None, idx]  # d r / d param
     phys = np.array([float(getattr(params, n)) for n in free])
-    n_used = int(np.sum(np.asarray(weight) > 0))
-    chi2 = float(np.sum(r**2))
+    n_used = problem.n_used
+    chi2 = float(np.sum(r[:n_data] ** 2))
+    prior_chi2 = float(np.sum(r[n_data:] ** 2))
     dof = n_used - len(free)
     s2 = 1.0 if absolute_sigma else (chi2 / dof if dof > 0 else np.nan)
     cov = np.linalg.pinv(J.T @ J) * s2
     sd = np.sqrt(np.abs(np.diag(cov)))
     with np.errstate(invalid="ignore", divide="ignore"):
         correlation = cov / np.outer(sd, sd)
-    J_rel = J * phys[None, :]
+    J_rel = J[:n_data] * phys[None, :]  # the data's alone: what they determine
     eigval, eigvec = np.linalg.eigh(J_rel.T @ J_rel)
+    converged = bool(d.converged and all_ok)
+    message = d.message
+    if not converged and d.message.startswith("max_steps"):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            spread = float(np.sqrt(s2 / eigval[0]))  # one standard error along it, relative
+        message += "; still moving along " + _direction(eigval, eigvec, free)
+        if spread > 1.0:
+            message += (
+                f", which the data do not determine (+-{100 * spread:.3g}% at one standard"
+                " error): fix one of these parameters or give it a `prior`"
+            )
+        else:
+            message += ": raise max_steps"
 
-    model = np.asarray(us)[:, 1]
-    if mode == "theta":
+    model = np.asarray(d.us)[:, 1]
+    if problem.mode == "theta":
         model = np.rad2deg(model)
         resid = model - data.theta_deg
     else:
-        model = np.where(np.asarray(weight) > 0, np.exp(model), np.inf)
+        model = np.where(np.asarray(problem.weight) > 0, np.exp(model), np.inf)
         resid = np.where(np.isfinite(model), np.log(model) - np.log(data.H_stop), np.nan)
     # theta_c when it was computed, else the bulk bound theta_inf <= theta_c
     theta_inf_deg = float(jnp.rad2deg(theta_inf_rad(params)))
     limit = theta_c_deg if np.isfinite(theta_c_deg) else theta_inf_deg
     unreachable = data.theta_deg <= limit
-    if mode == "H":
+    if problem.mode == "H":
         unreachable = unreachable | ~np.isfinite(model)
+    found = {}
+    if intervals:
+        from ._profile import profile_intervals  # noqa: PLC0415 - it imports this module
+
+        found = profile_intervals(problem, d, sd, chi2 + prior_chi2, s2, tol)
     return FitResult(
         params=params,
         free=free,
-        residual=residual,
-        loss_history=np.asarray(history),
+        residual=problem.mode,
+        loss_history=np.asarray(d.history),
         stderr={n: float(v) for n, v in zip(free, sd)},
         correlation=correlation,
         gn_eigenvalues=eigval,
@@ -567,11 +867,11 @@ def fit(
         residuals=resid,
         model=model,
         unreachable=unreachable,
-        converged=bool(converged and all_ok),
+        converged=converged,
         message=message,
-        n_steps=step,
-        n_restarts=resets,
-        n_repairs=repairs,
+        n_steps=d.steps,
+        n_restarts=d.restarts,
+        n_repairs=d.repairs,
         wall_time=time.perf_counter() - t_start,
         compile_time=float(compile_time or 0.0),
         misfit_rms=float(np.sqrt(np.nanmean(resid**2))),
@@ -580,7 +880,18 @@ def fit(
         theta_c_error_deg=float(theta_c_err),
         theta_inf_deg=theta_inf_deg,
         data=data,
+        prior=prior,
+        prior_chi2=prior_chi2,
+        absolute_sigma=absolute_sigma,
+        intervals=found,
     )
+
+
+def _direction(eigval, eigvec, free):
+    """The weakest Gauss-Newton direction, in words."""
+    v = eigvec[:, 0] * np.sign(eigvec[np.argmax(np.abs(eigvec[:, 0])), 0])
+    terms = " ".join(f"{c:+.2f} log {n}" for c, n in zip(v, free) if abs(c) >= 0.05)
+    return f"({terms}; Gauss-Newton eigenvalue {eigval[0]:.1e} of {eigval[-1]:.1e})"
 
 
 def _progress_fn(progress):

@@ -282,6 +282,27 @@ def _check_arguments(args, jc):
             raise ValueError(f"argument --free: {e}") from None
         if args.max_steps < 1:
             raise ValueError(f"argument --max-steps = {args.max_steps} must be >= 1")
+        args.priors = _prior_list(args.prior, args.free)
+
+
+def _prior_list(items, free):
+    """`--prior name=mean:sigma` (repeatable) -> {name: (mean, sigma)}, checked."""
+    from ._fit import _check_prior
+
+    prior = {}
+    for item in items or ():
+        name, _, rest = item.partition("=")
+        mean, _, sigma = rest.partition(":")
+        try:
+            prior[name.strip()] = (float(mean), float(sigma))
+        except ValueError:
+            raise ValueError(
+                f"argument --prior: {item!r} is not name=mean:sigma (e.g. beta=1.5:0.3)"
+            ) from None
+    try:
+        return _check_prior(prior, free)
+    except ValueError as e:
+        raise ValueError(f"argument --prior: {e}") from None
 
 
 def _threshold_outputs(jc, plot, params, thetas, out_dir, stem):
@@ -428,8 +449,17 @@ def cmd_fit(args):
         f"fitting {', '.join(free)} to {len(data)} points of {data.name} "
         f"({args.residual} residual); compiling the solver first (about a minute, cached)..."
     )
+    if not args.no_intervals:
+        _progress("then profile-likelihood intervals (--no-intervals skips them)")
     res = jc.fit(
-        data, params0, free, residual=args.residual, max_steps=args.max_steps, progress=True
+        data,
+        params0,
+        free,
+        residual=args.residual,
+        prior=args.priors,
+        max_steps=args.max_steps,
+        intervals=not args.no_intervals,
+        progress=True,
     )
     _progress(f"{res.message}; {res.n_steps} steps in {res.wall_time:.1f} s")
     lo = max(res.theta_inf_deg + 0.1, float(data.theta_deg.min()) - 0.5)
@@ -452,24 +482,7 @@ def cmd_fit(args):
     _sensitivity_outputs(
         jc, plot, res.params, thetas, out_dir, f"sensitivity at the fit to {stem}"
     )
-    print(f"{data.name}: {res.message}")
-    for n in free:
-        print(f"  {n:7s} = {float(getattr(res.params, n)):.6g} +- {res.stderr[n]:.2g}")
-    print(
-        f"  rms misfit = {res.misfit_rms:.4g} ({'deg' if args.residual == 'theta' else 'log H'})"
-    )
-    print(
-        f"  theta_inf = {res.theta_inf_deg:.4f} deg, theta_c = {res.theta_c_deg:.4f} "
-        f"+- {res.theta_c_error_deg:.2g} deg"
-    )
-    if res.unreachable.any():
-        bad = ", ".join(f"{t:g}" for t in data.theta_deg[res.unreachable])
-        lim = "theta_c" if np.isfinite(res.theta_c_deg) else "theta_inf (theta_c not computed)"
-        print(f"  data at theta = {bad} deg lie at or below the fitted model's {lim}")
-    print(
-        "  Gauss-Newton eigenvalues (relative parameters): "
-        + np.array2string(res.gn_eigenvalues, precision=3)
-    )
+    print(res)
     print(f"wrote {out_dir}/fit.json, fit.png, loss.png, sensitivity.png")
     return 0 if res.converged else 1
 
@@ -536,8 +549,22 @@ def build_parser():
     d.set_defaults(func=cmd_phase_diagram)
     f = sub.add_parser("fit", help="fit parameters to an H_stop(theta) CSV")
     f.add_argument("data", help="CSV with columns theta_deg,H_stop[,sigma_theta_deg,sigma_H]")
-    f.add_argument("--free", default="a,b,beta,z0", help="parameters to fit (default a,b,beta,z0)")
+    f.add_argument(
+        "--free",
+        default="b,z0",
+        help="parameters to fit, among a,b,beta,alpha0,z0 (default b,z0: what H_stop data"
+        " determine; the report says whether more are)",
+    )
     f.add_argument("--residual", choices=("theta", "H"), default="theta")
+    f.add_argument(
+        "--prior",
+        action="append",
+        metavar="NAME=MEAN:SIGMA",
+        help="a Gaussian prior on a free parameter, e.g. beta=1.5:0.3 (repeatable)",
+    )
+    f.add_argument(
+        "--no-intervals", action="store_true", help="skip the profile-likelihood intervals"
+    )
     f.add_argument("--max-steps", type=int, default=300)
     f.add_argument("--out", help="output directory (default: fit_<data file stem>)")
     _add_params(f)

@@ -5,6 +5,7 @@ import tempfile
 
 import jax.numpy as jnp
 import numpy as np
+import oracle
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -113,30 +114,34 @@ def test_bad_fit_arguments():
     with pytest.raises(ValueError, match="`residual` must be 'theta' or 'H', got 'h'"):
         jc.fit(d, residual="h")
     with pytest.raises(ValueError, match="Params.beta = 1.0 is at its bound"):
-        jc.fit(d, jc.Params(beta=1.0))
+        jc.fit(d, jc.Params(beta=1.0), free=("beta", "z0"))
     with pytest.raises(ValueError, match="H_stop = 0.0 must be > 0"):
         jc.HstopData([22.0], [0.0])
 
 
 @pytest.fixture(scope="session")
 def synthetic_exact():
-    """Noise-free theta_stop at TRUTH, at the H of the shipped synthetic dataset."""
+    """Noise-free theta_stop at TRUTH, at the H of the shipped synthetic dataset, made by
+    the independent oracle from scratch (0.1-0.4 s a point)."""
     H = jc.load_hstop_csv(os.path.join(FITS, "synthetic_jaxchute.csv")).H_stop
+    par = {n: float(getattr(TRUTH, n)) for n in ("a", "b", "beta", "alpha0", "z0")}
+    theta = np.array([np.rad2deg(oracle.theta_stop(float(h), par)[1]) for h in H])
+    assert np.all(np.isfinite(theta))
+    return jc.HstopData(theta, H, name="exact (oracle)")
+
+
+def test_fold_curve_equals_bracketed_theta_stop_and_the_oracle(synthetic_exact):
+    """The fit's folds (continuation along the data from the thinnest layer, bracketing as
+    the fallback) are the folds the bracketing search finds from scratch at each point,
+    and the oracle's (to 1e-11 relative, measured 5e-12)."""
+    H = synthetic_exact.H_stop
     u, ok, _ = _fit._solve_all(jnp.asarray(H), TRUTH, Options(), "theta")
     assert ok.all()
-    return jc.HstopData(np.rad2deg(np.asarray(u[:, 1])), H, name="exact")
-
-
-def test_fold_curve_equals_bracketed_theta_stop(synthetic_exact):
-    """The fit's folds (continuation along the data from the thinnest layer, bracketing as
-    the fallback) are the folds the bracketing search finds from scratch at each point."""
+    np.testing.assert_allclose(np.rad2deg(u[:, 1]), synthetic_exact.theta_deg, rtol=1e-11)
     for i in (0, 4, 9):  # H = 1.5 (the chain's bracketed start), 6.45, 40
-        H = float(synthetic_exact.H_stop[i])
-        out = jc.theta_stop(H, TRUTH, full_output=True)
+        out = jc.theta_stop(float(H[i]), TRUTH, full_output=True)
         assert out.result == jc.RESULTS.successful
-        np.testing.assert_allclose(
-            synthetic_exact.theta_deg[i], float(out.theta_stop_deg), rtol=1e-10
-        )
+        np.testing.assert_allclose(np.rad2deg(u[i, 1]), float(out.theta_stop_deg), rtol=1e-12)
 
 
 @pytest.fixture(scope="session")
@@ -149,7 +154,7 @@ def test_synthetic_recovery_noise_free(exact_fit):
     assert r.converged, r.message
     for n in FREE:
         np.testing.assert_allclose(
-            float(getattr(r.params, n)), float(getattr(TRUTH, n)), rtol=1e-3
+            float(getattr(r.params, n)), float(getattr(TRUTH, n)), rtol=1e-4
         )
     assert r.misfit_rms < 1e-6
     # frozen parameters did not move at all
@@ -188,18 +193,21 @@ def test_loss_gradient_matches_finite_differences(synthetic_exact):
     fixed, target = jnp.asarray(d.H_stop), jnp.asarray(d.theta_deg)
     ones = jnp.ones(len(d))
     us, ok, _ = _fit._solve_all(fixed, base, Options(), "theta")
-    z = jnp.stack([_fit._TRANSFORMS[n][0](getattr(base, n)) for n in FREE])
+    free = jnp.asarray([float(n in FREE) for n in _fit.FITTABLE])  # alpha0 is not
+    z = jnp.stack([_fit._TRANSFORMS[n][0](getattr(base, n)) for n in _fit.FITTABLE])
     state = _fit._strong(opt.init(z))
-    args = (fixed, target, ones, ones, base, FREE, opt, Options(), "theta")
+    no_prior = jnp.zeros((2, 5))
+    args = (fixed, target, ones, ones, base, no_prior, free, 1.0 - free, opt, Options(), "theta")
 
     def at(z):
         return _fit._step(z, state, us, *args)
 
     out = at(z)
     grad = np.asarray(2.0 * out[7].T @ out[6] / len(d))
+    assert grad[_fit.FITTABLE.index("alpha0")] == 0.0  # not free: its column is zero
     h = 1e-5
-    for i in range(4):
-        e = jnp.zeros(4).at[i].set(h)
+    for i in (_fit.FITTABLE.index(n) for n in FREE):
+        e = jnp.zeros(5).at[i].set(h)
         fd = (float(at(z + e)[3]) - float(at(z - e)[3])) / (2 * h)
         np.testing.assert_allclose(grad[i], fd, rtol=1e-5, atol=1e-8 * np.abs(grad).max())
 

@@ -176,6 +176,10 @@ def _solve_at(a, b, beta, alpha0, z0, H, dtheta):
 def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
     sol, th, par = _solve_at(a, b, beta, alpha0, z0, H, dtheta)
     flagged = (jc.RESULTS.ill_conditioned, jc.RESULTS.too_many_roots)
+    if beta == 1.0:
+        # Enskog-like: the flowing branch is born from t = 0, not at a fold, so theta_stop
+        # (a fold) finds no threshold and a jammed verdict cannot be certified: not_converged
+        flagged += (jc.RESULTS.not_converged,)
     assert sol.result in (jc.RESULTS.successful, jc.RESULTS.jammed) + flagged
     n_found = int(sol.states.n_roots)
     if sol.result == jc.RESULTS.too_many_roots:
