@@ -478,7 +478,7 @@ def cmd_fit(args):
         {"theta_deg": thetas, "H_stop_fit": curve, "H_stop_start": start},
     )
     plot.fit_figure(res, thetas, curve, start, os.path.join(out_dir, "fit.png"))
-    plot.loss_figure(res.loss_history, os.path.join(out_dir, "loss.png"))
+    plot.loss_figure(res.loss_history, os.path.join(out_dir, "loss.png"), res)
     _sensitivity_outputs(
         jc, plot, res.params, thetas, out_dir, f"sensitivity at the fit to {stem}"
     )

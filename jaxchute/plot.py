@@ -159,8 +159,8 @@ def fit_figure(fit, curve_theta, curve_H, start_H, path):
     theta_c of the fitted model marked; unreachable points drawn as open symbols."""
     plt = _plt()
     d = fit.data
-    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
-    for a, logy in zip(ax, (False, True)):
+    fig, ax = plt.subplots(1, 3, figsize=(17, 4.5))
+    for a, logy in zip(ax[:2], (False, True)):
         reach = ~np.asarray(fit.unreachable)
         a.plot(d.theta_deg[reach], d.H_stop[reach], "ko", label=f"data: {d.name}")
         if (~reach).any():
@@ -185,6 +185,7 @@ def fit_figure(fit, curve_theta, curve_H, start_H, path):
     top = max(float(np.nanmax(d.H_stop)) * 1.5, 5.0)
     ax[0].set_ylim(0, top)
     ax[0].legend(fontsize=8)
+    _residual_panel(ax[2], fit)
     free = ", ".join(f"{n} = {float(getattr(fit.params, n)):.4g}" for n in fit.free)
     fig.suptitle(f"fit ({fit.residual} residual): {free}; rms misfit {fit.misfit_rms:.3g}")
     fig.tight_layout()
@@ -192,10 +193,29 @@ def fit_figure(fit, curve_theta, curve_H, start_H, path):
     plt.close(fig)
 
 
-def loss_figure(history, path):
+def _residual_panel(a, fit):
+    """model - data at each point, with the data's error bars where they carry some."""
+    d = fit.data
+    sigma = d.sigma_theta_deg if fit.residual == "theta" else d.sigma_H
+    if sigma is not None and fit.residual == "H":
+        sigma = sigma / d.H_stop  # in log H
+    a.errorbar(d.theta_deg, fit.residuals, yerr=sigma, fmt="ko", ms=4, capsize=2)
+    a.axhline(0.0, color="C0", lw=1)
+    a.set_xlabel("theta (deg)")
+    unit = "theta_stop(H_i) - theta_i (deg)" if fit.residual == "theta" else "log H_stop - log H_i"
+    a.set_ylabel(f"residual: {unit}")
+    a.set_title(f"residuals (rms {fit.misfit_rms:.3g})", fontsize=10)
+    a.grid(alpha=0.3)
+
+
+def loss_figure(history, path, fit=None):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.semilogy(np.arange(1, len(history) + 1), history)
+    if fit is not None and len(history):  # where the fit stopped, and why
+        label = ("converged: " if fit.converged else "stopped: ") + fit.message.split(";")[0]
+        ax.semilogy([len(history)], [history[-1]], "o", color="C3", label=label)
+        ax.legend(fontsize=7)
     ax.set_xlabel("optimiser step")
     ax.set_ylabel("loss (mean squared weighted residual)")
     ax.grid(alpha=0.3)
