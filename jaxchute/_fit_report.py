@@ -93,6 +93,10 @@ def _undetermined(res, lines):
 
 def fit_report(res) -> str:
     lines = [f"[[Fit of {', '.join(res.free)} to {res.data.name}]] ({res.residual} residual)"]
+    d = res.data.grain_diameter_mm
+    if d is not None:  # the loader converted millimetres: say so
+        size = f"{d[0]:g} mm" if np.all(d == d[0]) else f"{d.min():g}-{d.max():g} mm"
+        lines.append(f"    H_stop converted from mm to grain diameters (d = {size})")
     _statistics(res, lines)
     _variables(res, lines)
     _correlations(res, lines)

@@ -275,7 +275,13 @@ def _check_arguments(args, jc):
     if args.command == "phase-diagram" and args.H:
         args.Hs = _parse_range(args.H, "H", count=True)
     if args.command == "fit":
-        args.dataset = jc.load_hstop_csv(args.data)  # its errors name the file and line
+        d = args.grain_diameter_mm
+        try:  # its errors name the file and line
+            args.dataset = jc.load_hstop_csv(args.data, grain_diameter_mm=d)
+        except ValueError as e:
+            if d is not None and ("grain diameter" in str(e) or "grain_diameter_mm =" in str(e)):
+                raise ValueError(f"argument --grain-diameter-mm = {d}: {e}") from None
+            raise
         try:
             args.free = check_free(_free_list(args.free))
         except ValueError as e:
@@ -421,7 +427,7 @@ def cmd_phase_diagram(args):
     return 0
 
 
-def _sensitivity_outputs(jc, plot, params, thetas, out_dir, title):
+def _sensitivity_outputs(jc, plot, params, thetas, out_dir, title, names=None):
     sens = jc.sensitivity(thetas, params)
     cols = {"theta_deg": thetas, "H_stop": np.asarray(sens.H_stop)}
     for name, d in sens.derivative.items():
@@ -429,7 +435,7 @@ def _sensitivity_outputs(jc, plot, params, thetas, out_dir, title):
     for name, e in sens.elasticity.items():
         cols[f"elasticity_{name}"] = e
     _write_csv(os.path.join(out_dir, "sensitivity.csv"), cols)
-    plot.sensitivity_figure(sens, os.path.join(out_dir, "sensitivity.png"), title)
+    plot.sensitivity_figure(sens, os.path.join(out_dir, "sensitivity.png"), title, names)
     return sens
 
 
@@ -480,7 +486,7 @@ def cmd_fit(args):
     plot.fit_figure(res, thetas, curve, start, os.path.join(out_dir, "fit.png"))
     plot.loss_figure(res.loss_history, os.path.join(out_dir, "loss.png"), res)
     _sensitivity_outputs(
-        jc, plot, res.params, thetas, out_dir, f"sensitivity at the fit to {stem}"
+        jc, plot, res.params, thetas, out_dir, f"sensitivity at the fit to {stem}", free
     )
     print(res)
     print(f"wrote {out_dir}/fit.json, fit.png, loss.png, sensitivity.png")
@@ -564,6 +570,12 @@ def build_parser():
     )
     f.add_argument(
         "--no-intervals", action="store_true", help="skip the profile-likelihood intervals"
+    )
+    f.add_argument(
+        "--grain-diameter-mm",
+        type=float,
+        help="grain diameter for a file whose thicknesses are in mm (column H_stop_mm), if the"
+        " file does not give it (a line '# grain_diameter_mm: 0.5' or a column)",
     )
     f.add_argument("--max-steps", type=int, default=300)
     f.add_argument("--out", help="output directory (default: fit_<data file stem>)")

@@ -224,12 +224,15 @@ def loss_figure(history, path, fit=None):
     plt.close(fig)
 
 
-def sensitivity_figure(sens, path, title=""):
-    """Elasticities (param/H_stop) dH_stop/dparam and H_stop along the curve."""
+def sensitivity_figure(sens, path, title="", names=None):
+    """Elasticities (param/H_stop) dH_stop/dparam of the parameters `names` (default all;
+    a fit passes its free ones) and H_stop along the curve."""
     plt = _plt()
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     th = np.asarray(sens.theta_deg)
     for name, e in sens.elasticity.items():
+        if names is not None and name not in names:
+            continue
         ax[0].plot(th, e, label=name)
     ax[0].axhline(0, color="k", lw=0.5)
     ax[0].set_xlabel("theta (deg)")

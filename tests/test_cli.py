@@ -59,6 +59,7 @@ BAD = [
     (["fit", SYNTHETIC, "--prior", "z0=0.5:-1"], "--prior: Argument `prior` of 'z0': sigma"),
     (["fit", SYNTHETIC, "--residual", "h"], "--residual: invalid choice"),
     (["fit", "no_such_file.csv"], "no_such_file.csv: cannot read"),
+    (["fit", SYNTHETIC, "--grain-diameter-mm", "0.5"], "--grain-diameter-mm = 0.5: "),
     (["bench", "--tasks", "solve,nope"], "unknown task 'nope' in --tasks"),
     (["nope"], "invalid choice: 'nope'"),
 ]

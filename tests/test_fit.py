@@ -376,3 +376,65 @@ def test_a_fit_that_cannot_converge_says_why():
     assert not r.converged
     assert "max_steps = 1 reached; still moving along (+1.00 log z0" in r.message
     assert r.message.endswith(": raise max_steps")
+
+
+# ---- H_stop in millimetres ----
+
+
+def _csv(tmp_path, text, name="mm.csv"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_millimetres_are_divided_by_the_grain_diameter(tmp_path):
+    """From a header line, a column (several bead sizes) or the argument; sigma_H too."""
+    line = "# grain_diameter_mm: 0.5\ntheta_deg,H_stop_mm,sigma_H_mm\n22,5.0,0.25\n25,2.0,0.1\n"
+    d = jc.load_hstop_csv(_csv(tmp_path, line))
+    np.testing.assert_array_equal(d.H_stop, [10.0, 4.0])
+    np.testing.assert_array_equal(d.sigma_H, [0.5, 0.2])
+    np.testing.assert_array_equal(d.grain_diameter_mm, [0.5, 0.5])
+    column = "theta_deg,H_stop_mm,grain_diameter_mm\n22,5.0,0.5\n25,2.0,0.25\n"
+    np.testing.assert_array_equal(jc.load_hstop_csv(_csv(tmp_path, column)).H_stop, [10.0, 8.0])
+    bare = "theta_deg,H_stop_mm\n22,5.0\n"
+    d = jc.load_hstop_csv(_csv(tmp_path, bare), grain_diameter_mm=0.25)
+    np.testing.assert_array_equal(d.H_stop, [20.0])
+    assert jc.load_hstop_csv(os.path.join(DATA, "valid.csv")).grain_diameter_mm is None
+
+
+@pytest.mark.parametrize(
+    "text, kwargs, message",
+    [
+        ("theta_deg,H_stop_mm\n22,5\n", {}, r"mm\.csv: H_stop_mm needs the grain diameter"),
+        (
+            "# grain_diameter_mm: 0.5\ntheta_deg,H_stop_mm\n22,5\n",
+            {"grain_diameter_mm": 0.5},
+            r"mm\.csv: the grain diameter is given 2 times \(the argument",
+        ),
+        (
+            "# grain_diameter_mm: -1\ntheta_deg,H_stop_mm\n22,5\n",
+            {},
+            r"line 1: grain_diameter_mm = -1\.0 must be > 0",
+        ),
+        (
+            "# grain_diameter_mm: x\ntheta_deg,H_stop_mm\n22,5\n",
+            {},
+            r"line 1: grain_diameter_mm = 'x' is not",
+        ),
+        (
+            "theta_deg,H_stop_mm,grain_diameter_mm\n22,5,0.5\n25,2,0\n",
+            {},
+            r"line 3: grain_diameter_mm = 0\.0",
+        ),
+        ("theta_deg,H_stop,H_stop_mm\n22,5,1\n", {}, r"line 1: both H_stop .* and H_stop_mm"),
+        (
+            "theta_deg,H_stop_mm,sigma_H\n22,5,1\n",
+            {"grain_diameter_mm": 1},
+            r"unknown column 'sigma_H'",
+        ),
+        ("theta_deg,H_stop\n22,5\n", {"grain_diameter_mm": 0.5}, r"H_stop is in grain diameters"),
+    ],
+)
+def test_millimetre_errors_name_the_file_and_line(tmp_path, text, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        jc.load_hstop_csv(_csv(tmp_path, text), **kwargs)
