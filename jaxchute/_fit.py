@@ -119,47 +119,55 @@ class FitResult:
         return fit_report(self)
 
     def to_dict(self) -> dict:
-        """A JSON-serialisable summary."""
+        """A JSON-serialisable summary (strict JSON: inf and nan as the strings "inf" and
+        "nan")."""
         p = self.params
-        return {
-            "data": self.data.name,
-            "n_points": len(self.data),
-            "free": list(self.free),
-            "residual": self.residual,
-            "params": {n: float(getattr(p, n)) for n in ("a", "b", "beta", "alpha0", "z0")},
-            "stderr": {k: float(v) for k, v in self.stderr.items()},
-            "correlation": np.asarray(self.correlation).tolist(),
-            "gn_eigenvalues": np.asarray(self.gn_eigenvalues).tolist(),
-            "gn_eigenvectors": np.asarray(self.gn_eigenvectors).tolist(),
-            "misfit_rms": self.misfit_rms,
-            "chi2": self.chi2,
-            "residuals": np.asarray(self.residuals).tolist(),
-            "model": np.asarray(self.model).tolist(),
-            "unreachable": np.flatnonzero(self.unreachable).tolist(),
-            "theta_c_deg": self.theta_c_deg,
-            "theta_c_error_deg": self.theta_c_error_deg,
-            "theta_inf_deg": self.theta_inf_deg,
-            "converged": self.converged,
-            "message": self.message,
-            "n_steps": self.n_steps,
-            "n_restarts": self.n_restarts,
-            "n_repairs": self.n_repairs,
-            "wall_time_s": self.wall_time,
-            "compile_time_s": self.compile_time,
-            "loss_history": np.asarray(self.loss_history).tolist(),
-            "prior": {k: list(v) for k, v in self.prior.items()},
-            "prior_chi2": self.prior_chi2,
-            "absolute_sigma": self.absolute_sigma,
-            "intervals": {k: [_json_float(x) for x in v] for k, v in self.intervals.items()},
-            "aic": _information(self)[0],
-            "bic": _information(self)[1],
-        }
+        return _strict(
+            {
+                "data": self.data.name,
+                "n_points": len(self.data),
+                "free": list(self.free),
+                "residual": self.residual,
+                "params": {n: float(getattr(p, n)) for n in ("a", "b", "beta", "alpha0", "z0")},
+                "stderr": {k: float(v) for k, v in self.stderr.items()},
+                "correlation": np.asarray(self.correlation).tolist(),
+                "gn_eigenvalues": np.asarray(self.gn_eigenvalues).tolist(),
+                "gn_eigenvectors": np.asarray(self.gn_eigenvectors).tolist(),
+                "misfit_rms": self.misfit_rms,
+                "chi2": self.chi2,
+                "residuals": np.asarray(self.residuals).tolist(),
+                "model": np.asarray(self.model).tolist(),
+                "unreachable": np.flatnonzero(self.unreachable).tolist(),
+                "theta_c_deg": self.theta_c_deg,
+                "theta_c_error_deg": self.theta_c_error_deg,
+                "theta_inf_deg": self.theta_inf_deg,
+                "converged": self.converged,
+                "message": self.message,
+                "n_steps": self.n_steps,
+                "n_restarts": self.n_restarts,
+                "n_repairs": self.n_repairs,
+                "wall_time_s": self.wall_time,
+                "compile_time_s": self.compile_time,
+                "loss_history": np.asarray(self.loss_history).tolist(),
+                "prior": {k: list(v) for k, v in self.prior.items()},
+                "prior_chi2": self.prior_chi2,
+                "absolute_sigma": self.absolute_sigma,
+                "intervals": {k: list(v) for k, v in self.intervals.items()},
+                "aic": _information(self)[0],
+                "bic": _information(self)[1],
+            }
+        )
 
 
-def _json_float(x):
-    """inf and nan as strings: JSON has neither."""
-    x = float(x)
-    return x if np.isfinite(x) else str(x)
+def _strict(obj):
+    """Every float that is inf or nan as a string: JSON has neither."""
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return str(obj)
+    return obj
 
 
 def _information(res: "FitResult"):

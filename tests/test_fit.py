@@ -281,9 +281,23 @@ def _chi2(data, params):
     return float(np.sum(((model - data.theta_deg) / data.sigma_theta_deg) ** 2))
 
 
+class _NoLimit:
+    """theta_c, which every fit computes at its end (three multiple-shooting thicknesses,
+    seconds), stubbed where a test is about something else (it is tested with the fits
+    above and in test_thick_layers)."""
+
+    theta_c_deg = error_deg = float("nan")
+
+
+def _without_theta_c(monkeypatch):
+    monkeypatch.setattr(_fit, "theta_c", lambda *a, **k: _NoLimit())
+
+
 @pytest.fixture(scope="module")
 def z0_fit():
-    return jc.fit(NOISY, START, ("z0",), intervals=True)
+    with pytest.MonkeyPatch.context() as m:
+        _without_theta_c(m)
+        return jc.fit(NOISY, START, ("z0",), intervals=True)
 
 
 def test_profile_interval_is_where_chi2_rises_by_one(z0_fit):
@@ -304,9 +318,10 @@ def test_profile_interval_is_where_chi2_rises_by_one(z0_fit):
     np.testing.assert_allclose([z0 - lo, hi - z0], r.stderr["z0"], rtol=0.05)
 
 
-def test_a_prior_combines_with_the_data_as_gaussians(z0_fit):
+def test_a_prior_combines_with_the_data_as_gaussians(z0_fit, monkeypatch):
     """A Gaussian prior on a parameter the data fix nearly linearly: the answer and its
     error are the inverse-variance combination of the data's and the prior's."""
+    _without_theta_c(monkeypatch)
     mean, sigma = 0.78, 0.005
     r = jc.fit(NOISY, START, ("z0",), prior={"z0": (mean, sigma)})
     z_d, s_d = float(z0_fit.params.z0), z0_fit.stderr["z0"]
@@ -368,10 +383,11 @@ def test_edges_of_known_profiles(monkeypatch, profile, open_below):
         np.testing.assert_allclose(got, want, atol=1e-3)
 
 
-def test_a_fit_that_cannot_converge_says_why():
+def test_a_fit_that_cannot_converge_says_why(monkeypatch):
     """Stopped by max_steps, a fit names the combination still moving (the weakest
     Gauss-Newton direction) and what to do about it: here z0 is well determined (a 1 %
     standard error), so more steps."""
+    _without_theta_c(monkeypatch)
     r = jc.fit(NOISY, START, ("z0",), max_steps=1)
     assert not r.converged
     assert "max_steps = 1 reached; still moving along (+1.00 log z0" in r.message
