@@ -815,43 +815,13 @@ def _result(
     """The FitResult at the answer: errors from the Gauss-Newton matrix (priors included),
     residuals, the thick-layer limit, and, if asked, profile intervals."""
     free, params = problem.free, problem.params(d.z)
-    n_data = len(data)
-    all_ok, r = bool(out[5]), np.asarray(out[6])
-    idx = problem.index
-    J = np.asarray(out[7])[:, idx] / np.asarray(_dphys_dz(d.z))[None, idx]  # d r / d param
-    phys = np.array([float(getattr(params, n)) for n in free])
-    n_used = problem.n_used
-    chi2 = float(np.sum(r[:n_data] ** 2))
-    prior_chi2 = float(np.sum(r[n_data:] ** 2))
-    dof = n_used - len(free)
-    s2 = 1.0 if absolute_sigma else (chi2 / dof if dof > 0 else np.nan)
-    cov = np.linalg.pinv(J.T @ J) * s2
-    sd = np.sqrt(np.abs(np.diag(cov)))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        correlation = cov / np.outer(sd, sd)
-    J_rel = J[:n_data] * phys[None, :]  # the data's alone: what they determine
-    eigval, eigvec = np.linalg.eigh(J_rel.T @ J_rel)
+    all_ok = bool(out[5])
+    e = _errors(problem, d, out, len(data), absolute_sigma)
     converged = bool(d.converged and all_ok)
     message = d.message
     if not converged and d.message.startswith("max_steps"):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            spread = float(np.sqrt(s2 / eigval[0]))  # one standard error along it, relative
-        message += "; still moving along " + _direction(eigval, eigvec, free)
-        if spread > 1.0:
-            message += (
-                f", which the data do not determine (+-{100 * spread:.3g}% at one standard"
-                " error): fix one of these parameters or give it a `prior`"
-            )
-        else:
-            message += ": raise max_steps"
-
-    model = np.asarray(d.us)[:, 1]
-    if problem.mode == "theta":
-        model = np.rad2deg(model)
-        resid = model - data.theta_deg
-    else:
-        model = np.where(np.asarray(problem.weight) > 0, np.exp(model), np.inf)
-        resid = np.where(np.isfinite(model), np.log(model) - np.log(data.H_stop), np.nan)
+        message += _still_moving(e)
+    model, resid = _model_and_residuals(problem, d, data)
     # theta_c when it was computed, else the bulk bound theta_inf <= theta_c
     theta_inf_deg = float(jnp.rad2deg(theta_inf_rad(params)))
     limit = theta_c_deg if np.isfinite(theta_c_deg) else theta_inf_deg
@@ -862,16 +832,16 @@ def _result(
     if intervals:
         from ._profile import profile_intervals  # noqa: PLC0415 - it imports this module
 
-        found = profile_intervals(problem, d, sd, chi2 + prior_chi2, s2, tol)
+        found = profile_intervals(problem, d, e.sd, e.chi2 + e.prior_chi2, e.s2, tol)
     return FitResult(
         params=params,
         free=free,
         residual=problem.mode,
         loss_history=np.asarray(d.history),
-        stderr={n: float(v) for n, v in zip(free, sd)},
-        correlation=correlation,
-        gn_eigenvalues=eigval,
-        gn_eigenvectors=eigvec,
+        stderr={n: float(v) for n, v in zip(free, e.sd)},
+        correlation=e.correlation,
+        gn_eigenvalues=e.eigval,
+        gn_eigenvectors=e.eigvec,
         residuals=resid,
         model=model,
         unreachable=unreachable,
@@ -883,16 +853,74 @@ def _result(
         wall_time=time.perf_counter() - t_start,
         compile_time=float(compile_time or 0.0),
         misfit_rms=float(np.sqrt(np.nanmean(resid**2))),
-        chi2=chi2,
+        chi2=e.chi2,
         theta_c_deg=float(theta_c_deg),
         theta_c_error_deg=float(theta_c_err),
         theta_inf_deg=theta_inf_deg,
         data=data,
         prior=prior,
-        prior_chi2=prior_chi2,
+        prior_chi2=e.prior_chi2,
         absolute_sigma=absolute_sigma,
         intervals=found,
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class _Errors:
+    """chi2 (the data's and the priors'), the variance scale s2, standard errors and
+    correlations from the Gauss-Newton matrix, and its eigen-decomposition in relative
+    parameters (the data's rows alone: what they determine)."""
+
+    chi2: float
+    prior_chi2: float
+    s2: float
+    sd: np.ndarray
+    correlation: np.ndarray
+    eigval: np.ndarray
+    eigvec: np.ndarray
+    free: tuple
+
+
+def _errors(problem: _Problem, d: _Descent, out, n_data, absolute_sigma) -> _Errors:
+    idx, r = problem.index, np.asarray(out[6])
+    J = np.asarray(out[7])[:, idx] / np.asarray(_dphys_dz(d.z))[None, idx]  # d r / d param
+    params = problem.params(d.z)
+    phys = np.array([float(getattr(params, n)) for n in problem.free])
+    chi2 = float(np.sum(r[:n_data] ** 2))
+    dof = problem.n_used - len(problem.free)
+    s2 = 1.0 if absolute_sigma else (chi2 / dof if dof > 0 else np.nan)
+    cov = np.linalg.pinv(J.T @ J) * s2
+    sd = np.sqrt(np.abs(np.diag(cov)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = cov / np.outer(sd, sd)
+    J_rel = J[:n_data] * phys[None, :]
+    eigval, eigvec = np.linalg.eigh(J_rel.T @ J_rel)
+    prior_chi2 = float(np.sum(r[n_data:] ** 2))
+    return _Errors(chi2, prior_chi2, s2, sd, correlation, eigval, eigvec, problem.free)
+
+
+def _still_moving(e: _Errors) -> str:
+    """What a fit stopped by max_steps was doing, and what to do about it."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        spread = float(np.sqrt(e.s2 / e.eigval[0]))  # one standard error along it, relative
+    text = "; still moving along " + _direction(e.eigval, e.eigvec, e.free)
+    if spread > 1.0:
+        return text + (
+            f", which the data do not determine (+-{100 * spread:.3g}% at one standard"
+            " error): fix one of these parameters or give it a `prior`"
+        )
+    return text + ": raise max_steps"
+
+
+def _model_and_residuals(problem: _Problem, d: _Descent, data):
+    """theta_stop(H_i) in degrees and model - data, or H_stop(theta_i) and log residuals."""
+    model = np.asarray(d.us)[:, 1]
+    if problem.mode == "theta":
+        model = np.rad2deg(model)
+        return model, model - data.theta_deg
+    model = np.where(np.asarray(problem.weight) > 0, np.exp(model), np.inf)
+    resid = np.where(np.isfinite(model), np.log(model) - np.log(data.H_stop), np.nan)
+    return model, resid
 
 
 def _direction(eigval, eigvec, free):

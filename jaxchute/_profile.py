@@ -73,6 +73,8 @@ def _edge(problem, best: _Descent, k, sign, dz0, chi2_min, rise, tol):
 def profile_intervals(problem: _Problem, best: _Descent, stderr, chi2_min, s2, tol):
     """name -> (low, high) in the parameter's own units, for each free parameter (`stderr`
     in the order of `problem.free`): see the module docstring."""
+    if not np.isfinite(s2):  # no degrees of freedom to scale chi2 by: no interval
+        return {name: (np.nan, np.nan) for name in problem.free}
     slope = np.asarray(_dphys_dz(best.z))
     out = {}
     for name, k, sd in zip(problem.free, problem.index, stderr):
