@@ -64,8 +64,12 @@ def test_thin_layer_is_jammed(paper):
 def test_printed_momentum_equation_does_not_flow_at_fig2_angle():
     """The paper prints t/(p+t) in the momentum balance (`momentum="printed"`); as printed, H = 40
     does not flow at 20.55 deg, where the paper's Fig. 2 shows a flowing state."""
-    sol = jc.solve(40.0, 20.55, jc.Params(momentum="printed"))
-    assert not bool(sol.flowing)
+    # the scan's verdicts (a second look at the jammed one would compile theta_stop for
+    # the printed equation: 20 s of CI for one verdict); 4 points, the program of test_scan
+    H, theta = np.full(4, 40.0), np.array([20.55, 20.55, 21.0, 22.5])
+    printed = jc.phase_diagram(H, theta, jc.Params(momentum="printed"), second_look=False)
+    assert not bool(printed.flowing[0])
+    assert jc.result_messages(printed.result)[0] == jc.RESULTS[jc.RESULTS.jammed]
     consistent = jc.solve(40.0, 20.55, jc.Params())
     assert bool(consistent.flowing)
 
