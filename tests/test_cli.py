@@ -143,6 +143,7 @@ def test_sensitivity_writes_h_stop_and_its_derivatives(tmp_path, capsys):
     assert len(out.splitlines()) == 5
 
 
+@pytest.mark.slow  # 35 s of CI for one subcommand's files (CI time; run with -m slow)
 def test_phase_diagram_writes_the_curve_and_the_map(tmp_path, capsys):
     # 4 angles and one H: the programs of the other tests (hstop_curve of 4 angles, a
     # phase_diagram chunk of 4 points, theta_c)

@@ -6,6 +6,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 SCRIPT = textwrap.dedent(
     """
     import jax
@@ -32,6 +34,7 @@ SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow  # a subprocess with two devices compiles its own programs (CI time)
 def test_sharded_equals_unsharded():
     flags = os.environ.get("XLA_FLAGS", "")  # the suite's own (conftest.py), kept
     env = dict(os.environ, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=2")
