@@ -77,7 +77,8 @@ def _optimistix(data, params0, free, max_steps=300, tol=1e-10):
             break
     r, _ = fn(y, us)
     z = jnp.zeros(len(_fit.FITTABLE)).at[jnp.asarray(idx)].set(y)
-    return problem.params(z), n, float(jnp.sum(r**2)), bool(stop) and result == optx.RESULTS.successful
+    ok = bool(stop) and bool(result == optx.RESULTS.successful)
+    return problem.params(z), n, float(jnp.sum(r**2)), ok
 
 
 def _ours(data, params0, free):
