@@ -78,8 +78,10 @@ class FitResult:
       (else the errors are scaled by chi2/dof).
     - `intervals`: name -> (low, high), the 68 % profile-likelihood interval (chi2
       minimised over the other free parameters rises by 1, times chi2/dof without
-      uncertainties); -inf or inf where chi2 does not rise that much within a factor
-      e^5 of the value (the data do not bound it on that side). Empty unless asked.
+      uncertainties). Where chi2 does not rise that much within a factor e^5 of the value
+      (in the optimiser's variable), the side is open and reported at the edge of the
+      parameter's domain (0 or inf for a, b, z0; 1 or inf for beta; 0 or 1 for alpha0):
+      the data do not bound it there. NaN where a refit failed. Empty unless asked.
 
     `print(result)` gives a report in the layout of lmfit's `fit_report`.
     """
@@ -661,10 +663,10 @@ def _admit(problem: _Problem, d: _Descent):
     us_full, ok_full, _ = _solve_all(problem.fixed, params, problem.options, problem.mode)
     new = ok_full & (np.asarray(problem.weight) == 0)
     if not new.any():
-        return None, 0
+        return None
     weight = jnp.asarray((np.asarray(problem.weight) > 0) | new, dtype=float)
     d.us = jnp.where(jnp.asarray(new)[:, None], us_full, d.us)
-    return dataclasses.replace(problem, weight=weight), int(new.sum())
+    return dataclasses.replace(problem, weight=weight)
 
 
 def _check_branch(problem: _Problem, d: _Descent):
@@ -790,16 +792,15 @@ def fit(
     z = jnp.stack([_TRANSFORMS[n][0](getattr(base, n)) if n in free else 0.0 for n in FITTABLE])
     d = _Descent(z, _strong(optimizer.init(z)), us, [])
     compile_time = None
-    admitted = 0
     while True:
         d = _descend(problem, d, None, max_steps, tol, report)
         compile_time = d.compile_time if compile_time is None else compile_time
         if problem.mode != "H" or not d.converged or d.steps >= max_steps:
             break
-        joined, n_new = _admit(problem, d)
+        joined = _admit(problem, d)
         if joined is None:
             break
-        problem, admitted = joined, admitted + n_new
+        problem = joined
         d.opt_state = _strong(optimizer.init(d.z))
     out, (theta_c_deg, theta_c_err) = _check_branch(problem, d)
     return _result(

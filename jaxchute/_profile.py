@@ -29,10 +29,8 @@ def _refit(problem: _Problem, start: _Descent, k, z_k, tol):
     z = start.z.at[k].set(z_k)
     d = _Descent(z, _strong(problem.optimizer.init(z)), start.us, [])
     d = _descend(problem, d, frozen, _STEPS, tol, lambda *a: None)
-    if d.message.startswith("step") and "lost" in d.message:
-        return np.nan, d
     out = problem.step(d.z, d.opt_state, d.us, frozen)
-    if not bool(out[5]):
+    if not bool(out[5]):  # a fold lost (by the descent too: then its repair failed here)
         return np.nan, d
     return float(out[3]) * problem.n_used, d
 
@@ -84,7 +82,7 @@ def profile_intervals(problem: _Problem, best: _Descent, stderr, chi2_min, s2, t
             dz = _edge(problem, best, k, sign, dz0, chi2_min, s2, tol)
             if np.isnan(dz):
                 ends.append(dz)
-            else:  # an open side: the edge of the parameter's domain
+            else:  # an open side (dz = +-inf) maps to the edge of the parameter's domain
                 ends.append(float(_TRANSFORMS[name][1](best.z[k] + dz)))
         out[name] = tuple(ends)
     return out

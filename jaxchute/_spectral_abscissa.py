@@ -25,7 +25,8 @@ and crushes the stiff ones, so
 
 Checked against `numpy.linalg.eigvals` on 175 steady states (thin and thick layers, the
 paper's and fitted parameters, stable and unstable, real and complex leading eigenvalues):
-at most 6e-10 apart, the accuracy of `geev` itself on these matrices (eps times their norm).
+at most 6e-10 apart, the accuracy of `geev` itself on these matrices (eps times their norm)
+(`python benchmarks/spectral_abscissa_check.py`).
 """
 
 import equinox as eqx

@@ -1,0 +1,60 @@
+"""The spectral abscissa from matrix products (`_spectral_abscissa`) against LAPACK's
+non-symmetric eigensolver on the stability matrices of many steady states.
+
+    python benchmarks/spectral_abscissa_check.py      # about 2 minutes on 2 cores
+
+Every steady state of `flowing_states` at 35 points: 10 chosen (thin and thick layers,
+the paper's parameters and those of the fit of Pouliquen & Forterre's law with all four
+parameters free) and 25 random ones (seed 1: H 3-80, theta 21.3-30 deg). For each, the
+largest real part of the spectrum of its stability matrix by `spectral_abscissa` and by
+`numpy.linalg.eigvals`, and which reading the abscissa used (1: a line, 2: a plane,
+0: the growth rate). Prints the worst difference and the counts.
+"""
+
+import collections
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+import jaxchute as jc  # noqa: E402
+from jaxchute import _stability  # noqa: E402
+from jaxchute._options import Options  # noqa: E402
+from jaxchute._spectral_abscissa import spectral_abscissa  # noqa: E402
+
+PAPER = jc.Params()
+FITTED = jc.Params(a=3.075, b=0.3443, beta=2.565, z0=0.116)
+CHOSEN = [
+    (PAPER, 40.0, 22.5), (PAPER, 10.0, 25.0), (PAPER, 20.0, 21.5), (FITTED, 30.0, 22.5),
+    (FITTED, 40.0, 22.3), (PAPER, 5.0, 30.0), (PAPER, 2.0, 35.0), (FITTED, 80.0, 22.1),
+    (PAPER, 80.0, 21.5), (PAPER, 60.0, 23.0),
+]  # fmt: skip
+
+
+def main():
+    rng = np.random.default_rng(1)
+    cases = list(CHOSEN)
+    for _ in range(25):
+        params = PAPER if rng.random() < 0.5 else FITTED
+        cases.append((params, float(rng.uniform(3, 80)), float(rng.uniform(21.3, 30))))
+    abscissa = jax.jit(spectral_abscissa)
+    worst, readings, n = 0.0, collections.Counter(), 0
+    for params, H, theta in cases:
+        states = jc.flowing_states(H, theta, params, throw=False)
+        th = np.deg2rad(theta)
+        for tH in np.asarray(states.tH)[np.isfinite(np.asarray(states.tH))]:
+            t = _stability.steady_temperature_on_cells(np.log(tH), H, th, params, Options())
+            M = _stability.stability_matrix_on_cells(t, H, th, params)
+            reference = float(np.max(np.real(np.linalg.eigvals(np.asarray(M)))))
+            got = abscissa(M)
+            worst = max(worst, abs(float(got.value) - reference))
+            readings[int(got.subspace)] += 1
+            n += 1
+    print(f"{n} steady states; largest |abscissa - eigvals| = {worst:.1e}")
+    print(f"readings: {dict(sorted(readings.items()))} (1: a line, 2: a plane, 0: growth)")
+
+
+if __name__ == "__main__":
+    main()
