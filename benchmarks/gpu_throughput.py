@@ -19,9 +19,9 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+from bench import _batch_points, machine  # noqa: E402  (beside this file)
 
 import jaxchute as jc  # noqa: E402
-from jaxchute._bench import _batch_points, machine  # noqa: E402
 
 
 def main():

@@ -10,6 +10,8 @@ import os
 
 import numpy as np
 
+from jaxchute import _laws as laws  # the published laws, as the figures draw them
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -26,10 +28,8 @@ def _write(name, header, rows, comment):
 
 def forterre_pouliquen_2003():
     # h_stop = L (tan z2 - tan theta)/(tan theta - tan z1), J. Fluid Mech. 486, 21 (2003)
-    z1, z2, L_over_d = np.deg2rad(20.9), np.deg2rad(32.76), 1.65  # L = 0.825 mm, d = 0.5 mm
     theta = np.arange(21.5, 30.0 + 1e-9, 0.5)
-    t = np.tan(np.deg2rad(theta))
-    H = L_over_d * (np.tan(z2) - t) / (t - np.tan(z1))
+    H = laws.hstop_forterre_pouliquen_2003(theta)
     _write(
         "forterre_pouliquen_2003_glass",
         ("theta_deg", "H_stop"),
@@ -43,10 +43,8 @@ def forterre_pouliquen_2003():
 
 def pouliquen_forterre_2002():
     # tan theta_stop(h) = tan d1 + (tan d2 - tan d1)/(1 + h/L), J. Fluid Mech. 453, 133 (2002)
-    d1, d2, L_mm, d_mm = np.deg2rad(21.0), np.deg2rad(30.7), 0.65, 0.5
     H = np.array([1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0, 20.0, 26.0, 32.0])
-    tan_th = np.tan(d1) + (np.tan(d2) - np.tan(d1)) / (1.0 + H * d_mm / L_mm)
-    theta = np.rad2deg(np.arctan(tan_th))
+    theta = laws.theta_stop_pouliquen_forterre_2002(H)
     _write(
         "pouliquen_forterre_2002_glass",
         ("theta_deg", "H_stop"),

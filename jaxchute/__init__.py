@@ -19,6 +19,7 @@ from ._options import Options as Options
 from ._params import Params as Params
 from ._results import RESULTS as RESULTS
 from ._results import messages as result_messages  # noqa: F401
+from ._results import names as result_names  # noqa: F401
 from ._scan import PhaseDiagram as PhaseDiagram
 from ._scan import phase_diagram as phase_diagram
 from ._sensitivity import Sensitivity as Sensitivity

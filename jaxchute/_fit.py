@@ -766,7 +766,7 @@ def fit(
     - `intervals`: also compute profile-likelihood intervals (`FitResult.intervals`): for
       each free parameter, where chi2 minimised over the others rises by 1 (scaled as the
       errors are). About ten warm-started fits of a few steps each per parameter.
-    - `progress`: True to print a line every 10 steps to stderr, or a callable
+    - `progress`: True for a progress bar of the steps on stderr (tqdm), or a callable
       `progress(step, loss, grad_norm)`.
 
     **Returns:** a `FitResult`; `print(result)` shows its report.
@@ -782,7 +782,7 @@ def fit(
             f"Params.beta = {float(base.beta)} is at its bound 1: start a fit of beta above 1"
         )
     optimizer = _wrapped(optimizer)
-    report = _progress_fn(progress)
+    report = _progress_fn(progress, max_steps)
     tol = _Tolerances(gtol, ftol, xtol)
     t_start = time.perf_counter()
 
@@ -802,6 +802,8 @@ def fit(
             break
         problem = joined
         d.opt_state = _strong(optimizer.init(d.z))
+    if isinstance(report, _StepBar):
+        report.close()
     out, (theta_c_deg, theta_c_err) = _check_branch(problem, d)
     return _result(
         problem, d, out, data, absolute_sigma, theta_c_deg, theta_c_err, prior, intervals,
@@ -931,17 +933,26 @@ def _direction(eigval, eigvec, free):
     return f"({terms}; Gauss-Newton eigenvalue {eigval[0]:.1e} of {eigval[-1]:.1e})"
 
 
-def _progress_fn(progress):
+class _StepBar:
+    """A progress bar of the optimiser's steps on stderr (tqdm: rate and ETA to max_steps,
+    the loss and gradient norm beside it)."""
+
+    def __init__(self, max_steps):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=max_steps, desc="[jaxchute fit]", unit="step", file=sys.stderr)
+
+    def __call__(self, step, loss, gnorm):
+        self.bar.update(step - self.bar.n)
+        self.bar.set_postfix_str(f"loss {loss:.3e} |grad| {gnorm:.1e}")
+
+    def close(self):
+        self.bar.close()
+
+
+def _progress_fn(progress, max_steps):
     if callable(progress):
         return progress
     if not progress:
         return lambda *a: None
-
-    def report(step, loss, gnorm):
-        if step == 1 or step % 10 == 0:
-            sys.stderr.write(
-                f"[jaxchute fit] step {step:4d}  loss {loss:.6e}  |grad| {gnorm:.2e}\n"
-            )
-            sys.stderr.flush()
-
-    return report
+    return _StepBar(max_steps)

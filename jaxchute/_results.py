@@ -45,6 +45,15 @@ def messages(result) -> list[str]:
     return [table[int(i)] for i in np.asarray(result._value).ravel()]
 
 
+def names(result) -> list[str]:
+    """The name of every entry of a (possibly batched) `RESULTS` value ("successful",
+    "jammed", ...): what JSON outputs and tables print."""
+    import numpy as np
+
+    table = {item._value.item(): name for name, item in RESULTS._name_to_item.items()}
+    return [table[int(i)] for i in np.asarray(result._value).ravel()]
+
+
 def raise_if_failed(result, failed: tuple, where: str):
     """Raise `RuntimeError` when any entry of `result` is one of the statuses `failed`.
 

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
+from tqdm import tqdm
 
 from . import _missed_states
 from . import _programs as programs
@@ -96,7 +97,8 @@ def phase_diagram(
       Concrete values out of range raise `ValueError`.
     - `params`: a `jaxchute.Params`.
     - `chunk_size`: points per compiled batch.
-    - `progress`: print one line per chunk to stderr.
+    - `progress`: a progress bar of the chunks on stderr (tqdm), and a line per point of
+      the second look.
     - `devices`: the devices to shard the chunks over; default `jax.local_devices()`.
     - `lanes`: points of a chunk evaluated in lock-step by `vmap` (the rest of the chunk is a
       sequential `lax.map` over such groups). Default: 1 on CPUs (vmapped while loops wait
@@ -137,12 +139,10 @@ def phase_diagram(
         n_lanes = _default_lanes(device, chunk) if lanes is None else int(lanes)
         static = (options, max_roots, thick_path, max(1, n_lanes))
         outs.append(programs.run("phase_diagram", _chunk_of, classify_chunk, (h, th, p), static))
-    host = []
-    for i, out in enumerate(outs):
-        host.append(jax.device_get(out))
-        if progress:
-            sys.stderr.write(f"[jaxchute] phase diagram: chunk {i + 1}/{n_chunks}\n")
-            sys.stderr.flush()
+    chunks = tqdm(
+        outs, desc="[jaxchute] phase diagram", unit="chunk", disable=not progress, file=sys.stderr
+    )
+    host = [jax.device_get(out) for out in chunks]
     outs = jax.device_put(host, devices[0])
     joined = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:n].reshape(shape), *outs)
     if second_look:

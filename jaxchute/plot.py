@@ -56,97 +56,140 @@ def fig2_figure(temp, dens, H, path):
 
 
 def velocity_figure(vel, H, path):
-    """v/vmax against z/H with Bagnold's 1 - (1 - z/H)**1.5."""
+    """v/vmax against z/H with Bagnold's 1 - (1 - z/H)**1.5, and the difference from it."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4.5), sharey=True)
     s = np.linspace(0, 1, 201)
-    ax.plot(1 - (1 - s) ** 1.5, s, "k--", lw=2, label="Bagnold 1-(1-z/H)^1.5")
+    ax[0].plot(1 - (1 - s) ** 1.5, s, "k--", lw=2, label="Bagnold 1-(1-z/H)^1.5")
+    ax[1].axvline(0.0, color="k", ls="--", lw=1)
     for th, sol in vel:
-        v = np.asarray(sol.v)
-        ax.plot(v / v[-1], np.asarray(sol.z) / H, label=f"{th:g} deg")
-    ax.set_xlabel("v/vmax")
-    ax.set_ylabel("z/H")
-    ax.set_title(f"Velocity profiles, H = {H:g}")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+        v, z = np.asarray(sol.v), np.asarray(sol.z) / H
+        line = ax[0].plot(v / v[-1], z, label=f"{th:g} deg")[0]
+        ax[1].plot(v / v[-1] - (1 - (1 - z) ** 1.5), z, color=line.get_color())
+    ax[0].set_xlabel("v/vmax")
+    ax[0].set_ylabel("z/H")
+    ax[0].set_title(f"Velocity profiles, H = {H:g}")
+    ax[0].legend(fontsize=8)
+    ax[1].set_xlabel("v/vmax - (1 - (1 - z/H)^1.5)")
+    ax[1].set_title("difference from Bagnold's profile")
+    for a in ax:
+        a.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title=""):
-    """H_stop(theta) (the paper's Fig. 1) with theta_inf and theta_c marked."""
+def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title="", laws=True):
+    """H_stop(theta) (the paper's Fig. 1) with theta_inf and theta_c marked, beside the
+    published laws of glass beads (`laws=True`; in grain diameters, d = 0.5 mm)."""
+    from ._laws import HSTOP_LAWS
+
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
     th = np.asarray(theta_deg)
     H = np.asarray(H_stop)
     fin = np.isfinite(H)
-    ax.plot(th[fin], H[fin], "o-", ms=3, label="H_stop(theta)")
+    ax.plot(th[fin], H[fin], "o-", ms=3, label="model H_stop(theta)")
+    if laws:
+        fine = np.linspace(th.min(), th.max(), 400)
+        for (name, law), style in zip(HSTOP_LAWS.items(), ("--", ":")):
+            h = law(fine)
+            ok = np.isfinite(h) & (h > 0)
+            ax.plot(fine[ok], h[ok], style, color="k", lw=1.2, label=f"experiment: {name}")
     ax.axvline(theta_inf_deg, color="r", ls="--", label=f"theta_inf = {theta_inf_deg:.3f} deg")
     if theta_c_deg is not None and np.isfinite(theta_c_deg):
         ax.axvline(theta_c_deg, color="g", ls=":", label=f"theta_c ~ {theta_c_deg:.3f} deg")
     ax.set_xlabel("theta (deg)")
     ax.set_ylabel("H_stop (grain diameters)")
     ax.set_yscale("log")
+    top = np.nanmax(H[fin]) if fin.any() else 100.0
+    ax.set_ylim(0.5, 3 * top)
     ax.set_title(title or "Jamming threshold (cf. paper Fig. 1)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def phase_map_figure(H, theta_deg, n_roots, flowing, path):
-    """(H, theta) map: jammed / flowing, coloured by the number of steady states."""
+def phase_map_figure(H, theta_deg, n_roots, flowing, path, hstop=None):
+    """(H, theta) map: jammed / flowing, coloured by the number of steady states, with the
+    threshold curve `hstop = (theta_deg, H_stop)` drawn over it when given."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(7.5, 5))
     nr = np.where(np.asarray(flowing), np.asarray(n_roots), -1)
+    top = max(int(nr.max()), 1)
+    cmap = plt.get_cmap("viridis", top + 2)
     m = ax.pcolormesh(
-        np.asarray(theta_deg), np.asarray(H), nr, shading="nearest", cmap="viridis", vmin=-1
+        np.asarray(theta_deg),
+        np.asarray(H),
+        nr,
+        shading="nearest",
+        cmap=cmap,
+        vmin=-1.5,
+        vmax=top + 0.5,
     )
-    cb = fig.colorbar(m, ax=ax)
-    cb.set_label("number of flowing-state roots (-1: jammed)")
+    cb = fig.colorbar(m, ax=ax, ticks=range(-1, top + 1))
+    cb.set_label("flowing: number of steady states (-1: jammed)")
+    if hstop is not None:
+        th, hs = (np.asarray(x) for x in hstop)
+        ok = np.isfinite(hs)
+        ax.plot(th[ok], hs[ok], "w-", lw=2, label="H_stop(theta) (fold of the stable branch)")
+        ax.legend(fontsize=8, loc="upper right")
     ax.set_xlabel("theta (deg)")
     ax.set_ylabel("H (grain diameters)")
-    ax.set_title("Phase diagram: jammed (-1) / flowing (number of steady states)")
+    ax.set_ylim(float(np.min(H)), float(np.max(H)))
+    ax.set_title("Phase diagram: jammed below H_stop, flowing above")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
 def vmax_figure(rows, path):
-    """vmax against H**1.5 per angle, with the fitted vmax = (2/3) A_v sqrt(sin th) H**1.5."""
+    """vmax against H on log axes, per angle, with its fitted vmax = (2/3) A_v
+    sqrt(sin theta) H**1.5 (the H^1.5 line), and each point's deviation from that line."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     for th, H, vmax, A_v in rows:
         H = np.asarray(H)
-        line = ax.plot(H**1.5, vmax, "o", ms=4, label=f"{th:g} deg, A_v = {A_v:.3f}")[0]
-        ax.plot(
-            H**1.5,
-            (2 / 3) * A_v * np.sqrt(np.sin(np.deg2rad(th))) * H**1.5,
-            "-",
-            color=line.get_color(),
-            lw=1,
-        )
-    ax.set_xlabel("H^1.5")
-    ax.set_ylabel("vmax (units of k sqrt(g d))")
-    ax.set_title("vmax = (2/3) A_v sqrt(sin theta) H^1.5")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+        law = (2 / 3) * A_v * np.sqrt(np.sin(np.deg2rad(th))) * H**1.5
+        line = ax[0].loglog(H, vmax, "o", ms=4, label=f"{th:g} deg, A_v = {A_v:.3f}")[0]
+        ax[0].loglog(H, law, "-", color=line.get_color(), lw=1)
+        ax[1].semilogx(H, vmax / law - 1, "o-", ms=4, color=line.get_color())
+    ax[0].set_xlabel("H (grain diameters)")
+    ax[0].set_ylabel("vmax (units of k sqrt(g d))")
+    ax[0].set_title("vmax and the H^1.5 line (2/3) A_v sqrt(sin theta) H^1.5")
+    ax[0].legend(fontsize=8)
+    ax[1].axhline(0.0, color="k", lw=1)
+    ax[1].set_xlabel("H (grain diameters)")
+    ax[1].set_ylabel("vmax / H^1.5 line - 1")
+    ax[1].set_title("deviation from the H^1.5 law")
+    for a in ax:
+        a.grid(alpha=0.3, which="both")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def flow_rule_figure(rows, path):
-    """Pouliquen's flow rule: depth-averaged u/sqrt(H) against H/H_stop(theta)."""
+def flow_rule_figure(rows, path, k=1.0):
+    """Pouliquen's flow rule: the Froude number u/sqrt(g H) of the depth-averaged velocity
+    against H/H_stop(theta), beside the glass beads' line u/sqrt(g H) = 0.136 H/H_stop.
+    `rows` hold the model's u/sqrt(H) in units of k sqrt(g d) (H in grain diameters), so
+    the Froude number is k times it: k = rho_c d^3/eta0 is not given by the paper, and the
+    figure states the value used."""
+    from ._laws import FLOW_RULE_BETA
+
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    top = 0.0
     for th, ratio, u_scaled in rows:
-        ax.plot(ratio, u_scaled, "o-", ms=3, label=f"{th:g} deg")
+        ax.plot(ratio, k * np.asarray(u_scaled), "o-", ms=3, label=f"model, {th:g} deg")
+        top = max(top, float(np.max(ratio)))
+    x = np.linspace(0.0, top, 50)
+    ax.plot(x, FLOW_RULE_BETA * x, "k--", lw=1.5, label="experiment: 0.136 H/H_stop (glass)")
     ax.set_xlabel("H / H_stop(theta)")
-    ax.set_ylabel("u / sqrt(H)  (model, units of k sqrt(g d))")
-    ax.set_title("Pouliquen's rule u/sqrt(gH) = beta H/H_stop would collapse these")
+    ax.set_ylabel("Froude number u / sqrt(g H)")
+    ax.set_title(f"Flow rule (model velocities with k = {k:g}; the rule collapses all angles)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -46,10 +46,12 @@ BAD = [
     (["state", "--H", "40", "--theta", "22", "--alpha0", "1.5"], "--alpha0: Params.alpha0"),
     (["state", "--H", "40", "--theta", "22", "--momentum", "x"], "--momentum: invalid choice"),
     (["phase-diagram", "--theta", "10:100:10"], "--theta = 90.0"),
-    (["phase-diagram", "--theta", "21:24"], "--theta must be start:stop:step"),
-    (["phase-diagram", "--theta", "24:21:1"], "--theta: need start <= stop"),
+    (["phase-diagram", "--theta", "21:24"], "--theta must be START:STOP:STEP or V1,V2,..."),
+    (["phase-diagram", "--theta", "24:21:1"], "--theta: need START <= STOP"),
     (["phase-diagram", "--theta", "21:24:1", "--H", "0:10:3"], "--H = 0.0"),
-    (["phase-diagram", "--theta", "21:24:1", "--H", "1:10:2.5"], "--H: count must be"),
+    (["phase-diagram", "--theta", "21:24:1", "--H", "5,x"], "--H must be START:STOP:STEP"),
+    (["phase-diagram", "--theta", "21,95", "--H", "5,10"], "--theta = 95.0"),
+    (["phase-diagram", "--theta", "21:24:1", "--format", "xml"], "--format: invalid choice"),
     (["sensitivity", "--theta", "21:inf:1"], "--theta must be finite"),
     (["fit", SYNTHETIC, "--free", "a,k"], "--free: Argument `free` names 'k'"),
     (["fit", SYNTHETIC, "--free", "a,a"], "--free: Argument `free` = ('a', 'a') repeats"),
@@ -60,7 +62,6 @@ BAD = [
     (["fit", SYNTHETIC, "--residual", "h"], "--residual: invalid choice"),
     (["fit", "no_such_file.csv"], "no_such_file.csv: cannot read"),
     (["fit", SYNTHETIC, "--grain-diameter-mm", "0.5"], "--grain-diameter-mm = 0.5: "),
-    (["bench", "--tasks", "solve,nope"], "unknown task 'nope' in --tasks"),
     (["nope"], "invalid choice: 'nope'"),
 ]
 
@@ -117,6 +118,80 @@ def test_state_prints_every_root_and_writes_the_stable_profile(tmp_path, capsys)
     assert (tmp_path / "state_H40_theta22.5.png").stat().st_size > 10_000
 
 
+def test_state_as_json_with_quiet_prints_only_the_document(capsys):
+    argv = ["state", "--H", "40", "--theta", "22.5", "--format", "json", "--quiet"]
+    code, out, err = _main(argv, capsys)
+    assert code == 0 and err == ""
+    doc = json.loads(out)
+    expected = oracle.roots(40.0, np.deg2rad(22.5))
+    assert doc["status"] == "successful" and doc["n_roots"] == 4 and doc["flowing"]
+    np.testing.assert_allclose([r["tH"] for r in doc["roots"]], expected, rtol=1e-9)
+    assert [r["stable"] for r in doc["roots"]] == [False, False, False, True]
+    np.testing.assert_allclose(doc["stable_tH"], expected[-1], rtol=1e-10)
+    assert doc["params"]["a"] == 1.3
+
+
+def test_a_state_without_an_answer_exits_1_with_one_line(monkeypatch, tmp_path, capsys):
+    """A solve whose status is a failure (here forced: no cheap real input fails) is exit
+    code 1, one line naming the status, and no files."""
+    import equinox as eqx
+
+    import jaxchute as jc
+
+    real = jc.solve
+
+    def failing(*args, **kwargs):
+        return eqx.tree_at(lambda s: s.result, real(*args, **kwargs), jc.RESULTS.not_converged)
+
+    monkeypatch.setattr(jc, "solve", failing)
+    out_dir = tmp_path / "out"
+    argv = ["state", "--H", "40", "--theta", "22.5", "-q", "--out", str(out_dir)]
+    code, _, err = _main(argv, capsys)
+    assert code == 1
+    assert err == "jaxchute: error: no answer at H = 40, theta = 22.5 deg: not_converged\n"
+    assert not out_dir.exists()
+
+
+def test_a_library_error_exits_1_with_one_line(monkeypatch, tmp_path, capsys):
+    import jaxchute as jc
+
+    def fit(*args, **kwargs):
+        raise RuntimeError("fit: the starting model has a finite H_stop at no data angle\nmore")
+
+    monkeypatch.setattr(jc, "fit", fit)
+    out_dir = tmp_path / "out"
+    code, out, err = _main(["fit", SYNTHETIC, "-q", "--out", str(out_dir)], capsys)
+    assert code == 1 and out == ""
+    assert err == "jaxchute: error: fit: the starting model has a finite H_stop at no data angle\n"
+    assert not out_dir.exists()
+
+
+def test_version_and_python_m_jaxchute():
+    import importlib.metadata
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-m", "jaxchute", "--version"], capture_output=True, text=True
+    )
+    assert run.returncode == 0
+    assert run.stdout == f"jaxchute {importlib.metadata.version('jaxchute')}\n"
+
+
+def test_every_option_has_help_and_shows_its_default():
+    parser = cli.build_parser()
+    subparsers = next(a for a in parser._actions if a.dest == "command").choices
+    assert set(subparsers) == {"state", "phase-diagram", "fit", "sensitivity", "reproduce"}
+    for name, sub in subparsers.items():
+        for action in sub._actions:
+            assert action.help, (name, action.dest)
+        text = sub.format_help()
+        assert "exit codes:" in text and "2  bad input" in text
+        if name != "reproduce":
+            assert "--a A                 viscous heating, > 0 (default: 1.3)" in text
+    assert "(default: b,z0)" in subparsers["fit"].format_help()
+
+
 def test_state_of_a_jammed_layer_writes_nothing(tmp_path, capsys):
     out_dir = tmp_path / "out"
     code, out, _ = _main(["state", "--H", "5", "--theta", "22", "--out", str(out_dir)], capsys)
@@ -140,7 +215,7 @@ def test_sensitivity_writes_h_stop_and_its_derivatives(tmp_path, capsys):
         d = rows[:, head.index(f"dH_d{n}")]
         np.testing.assert_allclose(e, value * d / rows[:, 1], rtol=1e-9)
     assert (tmp_path / "sensitivity.png").stat().st_size > 10_000
-    assert len(out.splitlines()) == 5
+    assert len(out.splitlines()) == 4  # one line per angle; "wrote ..." goes to stderr
 
 
 @pytest.mark.slow  # 35 s of CI for one subcommand's files (CI time; run with -m slow)

@@ -80,11 +80,3 @@ def test_inside_jit_bad_values_give_status_not_exception():
     assert np.all(np.asarray(out.n_roots[:4]) == 0) and np.all(np.isnan(np.asarray(out.tH[:4])))
     assert res[4] == jc.RESULTS[jc.RESULTS.successful]
     assert int(out.n_roots[4]) == 4  # as the unbatched solve finds (test_states)
-
-
-def test_bench_rejects_an_unknown_task(tmp_path, capsys):
-    from jaxchute import cli
-
-    assert cli.main(["bench", "--tasks", "solve,nope", "--out", str(tmp_path)]) == 2
-    err = capsys.readouterr().err
-    assert "'nope'" in err and "h_stop" in err

@@ -1,6 +1,8 @@
 """The jamming threshold against the independent oracle's fold (`oracle.py`, from scratch)
 and the bulk bound."""
 
+from pathlib import Path
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -166,7 +168,10 @@ def test_scipy_baseline_h_stop_from_scratch(thresholds):
     """The benchmark's scipy baseline (ascending H sweep, bisection, fold-Newton with
     finite differences; no jaxchute code) finds the same folds: from scratch at 22 deg,
     then by one continuation step at 21 deg."""
-    from jaxchute import _scipy_baseline as sb
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    import scipy_baseline as sb
 
     tH, H = sb.hstop_curve([21.0, 22.0], rtol=1e-11)
     for i, th in enumerate((21.0, 22.0)):

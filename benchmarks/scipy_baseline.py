@@ -2,9 +2,9 @@
 
 Original variables (p, t, q), `solve_ivp` (DOP853) shooting from the top, `brentq` for the
 stable state, and a fold-Newton (`scipy.optimize.root`, finite-difference derivatives) for
-H_stop with continuation along a curve. Used as the independent reference of the tests
-(`tests/reference.py`) and as the baseline of `jaxchute bench`. Parameters are a dict with
-keys a, b, beta, alpha0, z0 (consistent momentum balance).
+H_stop with continuation along a curve. The baseline of `benchmarks/bench.py` (the tests'
+reference is `tests/oracle.py`, written separately). Parameters are a dict with keys a, b,
+beta, alpha0, z0 (consistent momentum balance).
 """
 
 import numpy as np

@@ -1,9 +1,11 @@
-"""`jaxchute bench`: speed against error, the scipy baseline side by side, and scaling.
+"""Speed against error, the scipy baseline side by side, and scaling.
 
-Run as `jaxchute bench [--quick] --out DIR`. Everything is timed after compilation (a first
-call compiles; the medians of the next calls are reported), errors are measured against a
-reference solution, and every baseline ratio comes from the same run. Worker subprocesses
-(`python -m jaxchute._bench WORKER JSON`) measure what needs a fresh process: cold and warm
+Run as `python benchmarks/bench.py [--quick] --out DIR` (the benchmark is not part of the
+installed package: it imports jaxchute's private functions and the scipy baseline).
+Everything is timed after compilation (a first call compiles; the medians of the next calls
+are reported), errors are measured against a reference solution, and every baseline ratio
+comes from the same run. Worker subprocesses
+(`python benchmarks/bench.py --worker NAME JSON`) measure what needs a fresh process: cold and warm
 compile times, peak memory, and sharding over two forced host devices.
 """
 
@@ -37,7 +39,7 @@ GRAD_NAMES = ("theta_deg", "a", "b", "beta", "alpha0", "z0")
 
 
 def _progress(msg):
-    sys.stderr.write(f"[jaxchute bench] {msg}\n")
+    sys.stderr.write(f"[bench] {msg}\n")
     sys.stderr.flush()
 
 
@@ -132,7 +134,7 @@ def _error(task, value, ref):
 
 
 def _scipy_fns(task, quick):
-    from . import _scipy_baseline as sb
+    import scipy_baseline as sb  # beside this file
 
     if task == "solve":
         H, th = SOLVE_POINT
@@ -329,7 +331,7 @@ def ratios(rows, quick):
 def _run_worker(name, spec, env_extra=None, timeout=3000):
     env = dict(os.environ)
     env.update(env_extra or {})
-    cmd = [sys.executable, "-m", "jaxchute._bench", name, json.dumps(spec)]
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", name, json.dumps(spec)]
     # stderr (progress) goes straight through; the result is the last line of stdout
     res = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, env=env, timeout=timeout)
     if res.returncode != 0:
@@ -358,7 +360,7 @@ def _worker_batch(spec):
     jax, jc = _worker_setup(spec.get("cache_dir"))
     import jax.numpy as jnp
 
-    from ._scan import classify, classify_chunk
+    from jaxchute._scan import classify, classify_chunk
 
     P, opts = jc.Params(), jc.Options()
     mode = spec["mode"]
@@ -695,6 +697,37 @@ def run_bench(jc, out, quick=False, tasks=TASKS, do_scaling=True):
     return result
 
 
+def main(argv=None):
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python benchmarks/bench.py",
+        description="work-precision against scipy, scaling, compile times",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    ap.add_argument("--quick", action="store_true", help="a reduced run (under five minutes)")
+    ap.add_argument("--out", default="bench", help="output directory")
+    ap.add_argument("--tasks", help=f"comma-separated subset of {','.join(TASKS)} (default: all)")
+    ap.add_argument("--no-scaling", action="store_true", help="skip the scaling measurements")
+    ap.add_argument("--worker", nargs=2, metavar=("NAME", "JSON"), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:  # a measurement that needs a fresh process
+        name, spec = args.worker
+        print(json.dumps(WORKERS[name](json.loads(spec))))
+        return 0
+    tasks = tuple(t for t in args.tasks.split(",") if t) if args.tasks else TASKS
+    for t in tasks:
+        if t not in TASKS:
+            ap.error(f"argument --tasks: unknown task {t!r}; expected some of {TASKS}")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxchute
+
+    jaxchute.enable_compilation_cache()
+    run_bench(jaxchute, args.out, quick=args.quick, tasks=tasks, do_scaling=not args.no_scaling)
+    return 0
+
+
 if __name__ == "__main__":
-    name, spec = sys.argv[1], json.loads(sys.argv[2])
-    print(json.dumps(WORKERS[name](spec)))
+    raise SystemExit(main())
