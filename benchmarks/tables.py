@@ -1,4 +1,4 @@
-"""Markdown tables of a `jaxchute bench` output directory (what the README quotes).
+"""Markdown tables of a `benchmarks/bench.py` output directory (what the README quotes).
 
 python benchmarks/tables.py benchmarks/results/full > benchmarks/results/full/tables.md
 """

@@ -728,7 +728,7 @@ def cmd_sensitivity(args):
 def build_parser():
     p = _Parser(
         prog="jaxchute",
-        description="Granular chute flow: the Bocquet-Errami-Lubensky kinetic-hydrodynamic "
+        description="Granular chute flow: the Bocquet-Errami-Lubensky kinetic-hydrodynamic\n"
         "model (PRL 89, 184301, 2002). Lengths in grain diameters, angles in degrees.",
         epilog=EXIT_CODES,
     )

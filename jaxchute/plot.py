@@ -12,6 +12,15 @@ def _plt():
     return plt
 
 
+def _plain_ticks(axis):
+    """Plain numbers (2, 5, 10, 20, 50) on a log axis, no minor labels."""
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+
+    axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(ScalarFormatter())
+    axis.set_minor_formatter(NullFormatter())
+
+
 def profiles_figure(sols, labels, path, title=""):
     """Four panels: t, phi, p/sigma and v against z for one or more solutions."""
     plt = _plt()
@@ -138,6 +147,9 @@ def phase_map_figure(H, theta_deg, n_roots, flowing, path, hstop=None):
         ax.legend(fontsize=8, loc="upper right")
     ax.set_xlabel("theta (deg)")
     ax.set_ylabel("H (grain diameters)")
+    if float(np.min(H)) > 0 and float(np.max(H)) > 10 * float(np.min(H)):
+        ax.set_yscale("log")  # a geometric grid of thicknesses, as reproduce draws
+        _plain_ticks(ax.yaxis)
     ax.set_ylim(float(np.min(H)), float(np.max(H)))
     ax.set_title("Phase diagram: jammed below H_stop, flowing above")
     fig.tight_layout()
@@ -166,6 +178,7 @@ def vmax_figure(rows, path):
     ax[1].set_title("deviation from the H^1.5 law")
     for a in ax:
         a.grid(alpha=0.3, which="both")
+        _plain_ticks(a.xaxis)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -189,7 +202,7 @@ def flow_rule_figure(rows, path, k=1.0):
     ax.plot(x, FLOW_RULE_BETA * x, "k--", lw=1.5, label="experiment: 0.136 H/H_stop (glass)")
     ax.set_xlabel("H / H_stop(theta)")
     ax.set_ylabel("Froude number u / sqrt(g H)")
-    ax.set_title(f"Flow rule (model velocities with k = {k:g}; the rule collapses all angles)")
+    ax.set_title(f"Flow rule: model (velocities with k = {k:g}) against experiment")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -252,6 +265,8 @@ def _residual_panel(a, fit):
 
 
 def loss_figure(history, path, fit=None):
+    """The loss against the optimiser step on a log axis, with where (and why) the fit
+    stopped marked."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.semilogy(np.arange(1, len(history) + 1), history)
