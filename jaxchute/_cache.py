@@ -24,7 +24,7 @@ def default_cache_dir() -> pathlib.Path:
     return pathlib.Path(base).expanduser() / "jaxchute"
 
 
-def enable_compilation_cache(path=None) -> pathlib.Path:
+def enable_compilation_cache(path: str | os.PathLike | None = None) -> pathlib.Path:
     """Store every program jaxchute compiles in JAX's persistent compilation cache.
 
     Call it once, before the first computation; the command-line interface calls it for

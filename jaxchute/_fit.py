@@ -16,8 +16,10 @@ checks the final answer.
 """
 
 import dataclasses
+import os
 import sys
 import time
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import equinox as eqx
@@ -708,20 +710,20 @@ def _check_prior(prior, free):
 
 
 def fit(
-    data,
+    data: HstopData | str | os.PathLike,
     params0: Params = Params(),
-    free=DEFAULT_FREE,
+    free: Sequence[str] = DEFAULT_FREE,
     *,
     residual: str = "theta",
-    prior=None,
-    optimizer=None,
+    prior: dict | None = None,
+    optimizer: optax.GradientTransformation | None = None,
     max_steps: int = 300,
     gtol: float = 1e-8,
     ftol: float = 1e-10,
     xtol: float = 1e-10,
     intervals: bool = False,
     options: Options = Options(),
-    progress=False,
+    progress: bool | Callable = False,
 ) -> FitResult:
     """Fit the free parameters to H_stop(theta) data by optax minimisation of the mean
     squared weighted residual.

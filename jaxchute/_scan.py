@@ -16,6 +16,7 @@ from ._options import Options
 from ._params import Params
 from ._results import RESULTS
 from ._states import all_states, may_be_thick, stable_state
+from ._typing import Points
 
 
 class PhaseDiagram(eqx.Module):
@@ -64,8 +65,8 @@ def _default_lanes(device, chunk):
 
 
 def phase_diagram(
-    H,
-    theta_deg,
+    H: Points,
+    theta_deg: Points,
     params: Params = Params(),
     *,
     chunk_size: int = 256,

@@ -14,6 +14,7 @@ from ._options import Options
 from ._params import Params
 from ._results import RESULTS
 from ._threshold import hstop_curve
+from ._typing import Angles
 
 PARAMETERS = ("a", "b", "beta", "alpha0", "z0")
 
@@ -49,7 +50,9 @@ def _derivatives(u, theta, params, options):
 _derivatives_jit = eqx.filter_jit(_derivatives)
 
 
-def sensitivity(theta_deg, params: Params = Params(), *, options: Options = Options()):
+def sensitivity(
+    theta_deg: Angles, params: Params = Params(), *, options: Options = Options()
+) -> Sensitivity:
     """dH_stop/dparam and elasticities at each angle of `theta_deg` (1-d array, degrees),
     for every model parameter that H_stop depends on (a, b, beta, alpha0, z0; not k), and
     dH_stop/dtheta. H_stop comes from `hstop_curve`; the derivatives from the implicit

@@ -19,6 +19,7 @@ from ._params import Params
 from ._results import RESULTS, raise_if_failed
 from ._shooting import bracketed_newton, implicit_root, scan_residual, trajectory
 from ._stability import cell_zetas, leading_eigenvalue_on_cells, steady_temperature_on_cells
+from ._typing import Scalar
 
 
 class FlowingStates(eqx.Module):
@@ -309,8 +310,8 @@ def _throw_if_failed(result, throw, where):
 
 
 def flowing_states(
-    H,
-    theta_deg,
+    H: Scalar,
+    theta_deg: Scalar,
     params: Params = Params(),
     *,
     max_roots: int = 8,
@@ -481,9 +482,9 @@ _profiles_jit = eqx.filter_jit(_profiles_of)
 
 
 def profiles(
-    tH,
-    H,
-    theta_deg,
+    tH: Scalar,
+    H: Scalar,
+    theta_deg: Scalar,
     params: Params = Params(),
     *,
     n_points: int = 201,
@@ -572,8 +573,8 @@ def _solve_program(H, theta_deg, params, switch, static):
 
 
 def solve(
-    H,
-    theta_deg,
+    H: Scalar,
+    theta_deg: Scalar,
     params: Params = Params(),
     *,
     n_points: int = 201,

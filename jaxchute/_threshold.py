@@ -24,6 +24,7 @@ from ._thick_fold import (
     implicit_extended,
     thickness_at,
 )
+from ._typing import Angles, CurveResult, Scalar, ScalarResult
 
 
 class Threshold(eqx.Module):
@@ -216,13 +217,13 @@ def _check(result, throw, where):
 
 
 def h_stop(
-    theta_deg,
+    theta_deg: Scalar,
     params: Params = Params(),
     *,
     options: Options = Options(),
     full_output: bool = False,
     throw: bool = True,
-):
+) -> ScalarResult | Threshold:
     """H_stop(theta): the smallest thickness at which a linearly stable flowing state exists.
 
     Solved as the fold (F = 0, dF/dlog tH = 0) of the stable branch by damped Newton, from a
@@ -289,13 +290,13 @@ def _may_need_thick(args, options) -> bool:
 
 
 def theta_stop(
-    H,
+    H: Scalar,
     params: Params = Params(),
     *,
     options: Options = Options(),
     full_output: bool = False,
     throw: bool = True,
-):
+) -> ScalarResult | Threshold:
     """theta_stop(H) in degrees: the smallest inclination at which a layer of thickness `H`
     has a linearly stable flowing state (the inverse of `h_stop`). Single shooting up to
     `Options.fold_H_switch`; for a thicker layer, the fold at fold_H_switch followed along
@@ -324,7 +325,7 @@ def theta_stop(
     return out if full_output else out.theta_stop_deg
 
 
-def theta_inf(params: Params = Params()):
+def theta_inf(params: Params = Params()) -> ScalarResult:
     """The bulk bound in degrees: tan(theta_inf)^2 = b/(a max h), h = (1 - alpha)/(alpha g).
 
     No layer of any thickness flows below it. Differentiable w.r.t. every `Params` leaf.
@@ -354,13 +355,13 @@ _hstop_curve_jit = eqx.filter_jit(_hstop_curve)
 
 
 def hstop_curve(
-    theta_deg,
+    theta_deg: Angles,
     params: Params = Params(),
     *,
     options: Options = Options(),
     full_output: bool = False,
     throw: bool = True,
-):
+) -> CurveResult | Threshold:
     """H_stop at many angles in one jitted call, by continuation (`lax.scan`) from the
     steepest angle, where the fold is easy to find, towards theta_c; a step whose Newton
     fails or jumps branch falls back to the full bracketing search.
@@ -436,7 +437,7 @@ THETA_C_H = (250.0, 500.0, 1000.0)
 def theta_c(
     params: Params = Params(),
     *,
-    H=THETA_C_H,
+    H: Angles = THETA_C_H,
     options: Options = Options(),
 ) -> ThickLayerLimit:
     """The thick-layer limit theta_c = lim theta_stop(H) as H -> infinity.

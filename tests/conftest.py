@@ -40,6 +40,25 @@ import jaxchute as jc  # noqa: E402
 # compiled and traced programs shared by the workers (and by the subprocesses of the tests)
 jc.enable_compilation_cache(CACHE)
 
+
+def _with_runtime_type_checks(module):
+    """Every public function of jaxchute wrapped in jaxtyping's runtime checks (beartype):
+    each call of a test, of the CLI or of a user-level composition (`jax.grad(jc.h_stop)`,
+    `jax.vmap(jc.solve)`) checks the arguments and results against the signature, array
+    shapes and dtypes included. Internal calls inside the package are not wrapped."""
+    import inspect
+
+    from beartype import beartype
+    from jaxtyping import jaxtyped
+
+    for name in dir(module):
+        f = getattr(module, name)
+        if not name.startswith("_") and inspect.isfunction(f):
+            setattr(module, name, jaxtyped(typechecker=beartype)(f))
+
+
+_with_runtime_type_checks(jc)
+
 PAPER = jc.Params()
 
 

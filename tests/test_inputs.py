@@ -80,3 +80,15 @@ def test_inside_jit_bad_values_give_status_not_exception():
     assert np.all(np.asarray(out.n_roots[:4]) == 0) and np.all(np.isnan(np.asarray(out.tH[:4])))
     assert res[4] == jc.RESULTS[jc.RESULTS.successful]
     assert int(out.n_roots[4]) == 4  # as the unbatched solve finds (test_states)
+
+
+def test_public_signatures_are_checked_at_run_time():
+    """The tests run the public API under jaxtyping's runtime checks (`conftest.py`): a
+    thickness of the wrong shape, or a 2-d set of angles, is refused by the annotation
+    before anything is computed."""
+    import jaxtyping
+
+    with pytest.raises(jaxtyping.TypeCheckError, match="parameter 'H'"):
+        jc.solve(jnp.ones(2), 22.0)
+    with pytest.raises(jaxtyping.TypeCheckError, match="parameter 'theta_deg'"):
+        jc.hstop_curve(jnp.ones((2, 2)))
