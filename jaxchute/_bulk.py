@@ -1,4 +1,4 @@
-"""The bulk bound theta_inf: no layer of any thickness flows below it (MODEL.md).
+"""The bulk bound theta_inf: no layer of any thickness flows below it (docs/model.md).
 
 Far below the top (p >> p0) and without conduction, heating balances dissipation locally when
 (a/b) tan(theta)^2 h(alpha) = 1, h(alpha) = (1 - alpha)/(alpha g(alpha)). Net heat production

@@ -84,7 +84,9 @@ def _check_values(name, theta, H, lines):
         seen[key] = i
 
 
-def load_hstop_csv(path: str | os.PathLike, grain_diameter_mm: float | None = None) -> HstopData:
+def load_hstop_csv(
+    path: str | os.PathLike, grain_diameter_mm: float | int | None = None
+) -> HstopData:
     """Read a CSV with columns `theta_deg,H_stop` and optional `sigma_theta_deg`, `sigma_H`
     (H_stop in grain diameters), or with `H_stop_mm` (and `sigma_H_mm`) in millimetres.
 

@@ -72,8 +72,7 @@ def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
     assert float(lim.theta_inf_deg) < float(lim.theta_c_deg) < th80
 
 
-# slow since the second look (2026-12-15): CI at 5 min 46 s needed the margin; the thick
-# h_stop program stays in CI through test_beyond_range_between_theta_inf_and_theta_c
+# slow since the second look (2026-12-15): CI at 5 min 46 s needed the margin
 @pytest.mark.slow
 def test_h_stop_of_a_thick_layer_follows_the_fold_curve():
     """Above H = fold_H_switch, h_stop follows the fold curve (single shooting found no
@@ -91,12 +90,11 @@ def test_h_stop_of_a_thick_layer_follows_the_fold_curve():
     assert not _oracle_has_stable_state(H / 1.015, 22.655, par)
 
 
+@pytest.mark.slow  # 45-53 s of CI: compiling the thick h_stop program (run with -m slow)
 def test_beyond_range_between_theta_inf_and_theta_c():
     """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg), paper's parameters: the fold
     curve never reaches the angle up to H_max = 1000, so H_stop is infinite, with the status
-    `beyond_range` (not a failure: throw=True returns it); below theta_inf, `jammed`.
-    (Here, beside the other thick h_stop, so that one worker compiles its program; in CI
-    this is the one test of the thick h_stop program.)"""
+    `beyond_range` (not a failure: throw=True returns it); below theta_inf, `jammed`."""
     r = jc.h_stop(19.9, full_output=True)
     assert r.result == jc.RESULTS.beyond_range and np.isinf(float(r.H_stop))
     below = jc.h_stop(19.5, full_output=True, throw=False)

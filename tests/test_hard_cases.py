@@ -169,10 +169,10 @@ def _solve_at(a, b, beta, alpha0, z0, H, dtheta):
 # replays a failure); each costs a solve and two oracle shots per root. Layers up to 40 in
 # CI: a jammed verdict between 40 and 80 gets a second look by multiple shooting, whose
 # programs (25 and 30 s to compile) the thick-layer tests compile, likely on the other
-# worker (all of 5-60 with JAXCHUTE_FUZZ=1). 4 examples in CI (15 before the second look,
-# which costs a threshold at every jammed draw, 8 until the fit tests grew; 50 with
-# JAXCHUTE_FUZZ=1).
-@settings(SLOW_EXAMPLES, max_examples=50 if FUZZ else 4)
+# worker (all of 5-60 with JAXCHUTE_FUZZ=1). 3 examples in CI (15 before the second look,
+# which costs a threshold at every jammed draw, 8 until the fit tests grew, 4 until the
+# CLI and documentation tests; about 9 s each; 50 with JAXCHUTE_FUZZ=1).
+@settings(SLOW_EXAMPLES, max_examples=50 if FUZZ else 3)
 @given(**dict(RANDOM_PARAMS, H=st.floats(5.0, 60.0 if FUZZ else 40.0)))
 def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
     sol, th, par = _solve_at(a, b, beta, alpha0, z0, H, dtheta)

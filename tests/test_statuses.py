@@ -1,8 +1,8 @@
 """Every status of `jc.RESULTS` produced by a real input, and the `throw=True` errors.
 
 `invalid_input` inside jit is in test_inputs.py (concrete bad values raise `ValueError`
-before any compilation there too); `beyond_range` in test_fold_curve.py, beside the other
-thick-layer h_stop (one program)."""
+before any compilation there too); `beyond_range` in test_threshold.py (H_stop beyond
+Options.H_max) and, for thick layers, in test_fold_curve.py (`-m slow`)."""
 
 import numpy as np
 import oracle

@@ -155,11 +155,18 @@ def test_vmap_and_curve_equal_pointwise(thresholds, paper):
     # H_max = fold_H_switch: single shooting alone, as every H_stop here is below 40 (under
     # vmap the default options compile the thick layers' fold curve too, 2 min)
     thin = jc.Options(H_max=40.0)
-    batched = jax.vmap(lambda th: jc.h_stop(th, paper, options=thin, throw=False))(ths)
+    full = jax.vmap(lambda th: jc.h_stop(th, paper, options=thin, full_output=True, throw=False))
+    out = full(jnp.append(ths, 20.1))
+    batched = out.H_stop
     curve = jc.hstop_curve(ths, paper)
     for i, th in enumerate((30.0, 22.0, 21.0)):
         np.testing.assert_allclose(float(batched[i]), float(thresholds[th].H_stop), rtol=1e-9)
         np.testing.assert_allclose(float(curve[i]), float(thresholds[th].H_stop), rtol=1e-9)
+    # 19 deg is below theta_inf (19.79): jammed at every H; H_stop(20.1) = 60.36 (the
+    # curve's continuation reaches it) is beyond H_max = 40: `beyond_range`, H_stop = inf
+    # (the thick layers' beyond_range, between theta_inf and theta_c, is in -m slow)
+    assert jc.result_names(out.result) == ["successful"] * 3 + ["jammed", "beyond_range"]
+    assert np.all(np.isinf(np.asarray(batched[3:])))
     assert np.isinf(float(batched[3])) and np.isinf(float(curve[3]))
 
 
