@@ -22,7 +22,8 @@ def _plain_ticks(axis):
 
 
 def profiles_figure(sols, labels, path, title=""):
-    """Four panels: t, phi, p/sigma and v against z for one or more solutions."""
+    """Four panels: t, phi, p/sigma and v against z for one or more solutions; beside each
+    velocity profile, Bagnold's vmax (1 - (1 - z/H)^1.5) with the same vmax (dotted)."""
     plt = _plt()
     fig, ax = plt.subplots(1, 4, figsize=(15, 4), sharey=True)
     for sol, lab in zip(sols, labels):
@@ -32,8 +33,12 @@ def profiles_figure(sols, labels, path, title=""):
         ax[2].plot(np.asarray(sol.p), z, label=f"p {lab}")
         ax[2].plot(np.asarray(sol.sigma), z, "--", label=f"sigma {lab}")
         if sol.v is not None:
-            ax[3].plot(np.asarray(sol.v), z, label=lab)
-    for a, name in zip(ax, ["temperature t", "density phi", "p (solid), sigma (dashed)", "v"]):
+            v = np.asarray(sol.v)
+            line = ax[3].plot(v, z, label=lab)[0]
+            s = z / z[-1]  # Bagnold's profile with the same vmax, for comparison
+            ax[3].plot(v[-1] * (1 - (1 - s) ** 1.5), z, ":", color=line.get_color(), lw=1)
+    names = ["temperature t", "density phi", "p (solid), sigma (dashed)", "v (dotted: Bagnold)"]
+    for a, name in zip(ax, names):
         a.set_xlabel(name)
         a.grid(alpha=0.3)
     ax[0].set_ylabel("z (grain diameters)")
@@ -88,11 +93,20 @@ def velocity_figure(vel, H, path):
     plt.close(fig)
 
 
+def _laws_on(ax, theta_deg):
+    """The published H_stop laws of glass beads over the angles `theta_deg` (black)."""
+    from ._laws import HSTOP_LAWS
+
+    fine = np.linspace(np.min(theta_deg), np.max(theta_deg), 400)
+    for (name, law), style in zip(HSTOP_LAWS.items(), ("--", ":")):
+        h = law(fine)
+        ok = np.isfinite(h) & (h > 0)
+        ax.plot(fine[ok], h[ok], style, color="k", lw=1.2, label=f"experiment: {name}")
+
+
 def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title="", laws=True):
     """H_stop(theta) (the paper's Fig. 1) with theta_inf and theta_c marked, beside the
     published laws of glass beads (`laws=True`; in grain diameters, d = 0.5 mm)."""
-    from ._laws import HSTOP_LAWS
-
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     th = np.asarray(theta_deg)
@@ -100,11 +114,7 @@ def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title="", 
     fin = np.isfinite(H)
     ax.plot(th[fin], H[fin], "o-", ms=3, label="model H_stop(theta)")
     if laws:
-        fine = np.linspace(th.min(), th.max(), 400)
-        for (name, law), style in zip(HSTOP_LAWS.items(), ("--", ":")):
-            h = law(fine)
-            ok = np.isfinite(h) & (h > 0)
-            ax.plot(fine[ok], h[ok], style, color="k", lw=1.2, label=f"experiment: {name}")
+        _laws_on(ax, th)
     ax.axvline(theta_inf_deg, color="r", ls="--", label=f"theta_inf = {theta_inf_deg:.3f} deg")
     if theta_c_deg is not None and np.isfinite(theta_c_deg):
         ax.axvline(theta_c_deg, color="g", ls=":", label=f"theta_c ~ {theta_c_deg:.3f} deg")
@@ -147,8 +157,9 @@ def phase_map_figure(H, theta_deg, n_roots, flowing, path, hstop=None):
         ax.legend(fontsize=8, loc="upper right")
     ax.set_xlabel("theta (deg)")
     ax.set_ylabel("H (grain diameters)")
-    if float(np.min(H)) > 0 and float(np.max(H)) > 10 * float(np.min(H)):
-        ax.set_yscale("log")  # a geometric grid of thicknesses, as reproduce draws
+    step = np.diff(np.log(np.asarray(H, dtype=float)))
+    if step.size > 1 and np.allclose(step, step[0]):
+        ax.set_yscale("log")  # a geometric grid of thicknesses (reproduce's), log cells
         _plain_ticks(ax.yaxis)
     ax.set_ylim(float(np.min(H)), float(np.max(H)))
     ax.set_title("Phase diagram: jammed below H_stop, flowing above")
@@ -284,7 +295,7 @@ def loss_figure(history, path, fit=None):
 
 def sensitivity_figure(sens, path, title="", names=None):
     """Elasticities (param/H_stop) dH_stop/dparam of the parameters `names` (default all;
-    a fit passes its free ones) and H_stop along the curve."""
+    a fit passes its free ones), and H_stop along the curve beside the glass-bead laws."""
     plt = _plt()
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     th = np.asarray(sens.theta_deg)
@@ -297,9 +308,11 @@ def sensitivity_figure(sens, path, title="", names=None):
     ax[0].set_ylabel("elasticity (p/H_stop) dH_stop/dp")
     ax[0].legend(fontsize=8)
     ax[0].grid(alpha=0.3)
-    ax[1].semilogy(th, np.asarray(sens.H_stop))
+    ax[1].semilogy(th, np.asarray(sens.H_stop), label="model")
+    _laws_on(ax[1], th)
     ax[1].set_xlabel("theta (deg)")
     ax[1].set_ylabel("H_stop (grain diameters)")
+    ax[1].legend(fontsize=7)
     ax[1].grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
