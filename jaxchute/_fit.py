@@ -84,6 +84,8 @@ class FitResult:
       (in the optimiser's variable), the side is open and reported at the edge of the
       parameter's domain (0 or inf for a, b, z0; 1 or inf for beta; 0 or 1 for alpha0):
       the data do not bound it there. NaN where a refit failed. Empty unless asked.
+    - `multistart`: with `fit(..., starts=...)`, where each start's descent ended (see
+      `_multistart.MultiStart`: starts, ends, loss, converged, best, distance, same).
 
     `print(result)` gives a report in the layout of lmfit's `fit_report`.
     """
@@ -116,6 +118,7 @@ class FitResult:
     prior_chi2: float = 0.0
     absolute_sigma: bool = False
     intervals: dict = dataclasses.field(default_factory=dict)
+    multistart: object = None  # a `MultiStart` when `fit(..., starts=...)`
 
     def __str__(self) -> str:
         from ._fit_report import fit_report  # noqa: PLC0415
@@ -159,6 +162,7 @@ class FitResult:
                 "intervals": {k: list(v) for k, v in self.intervals.items()},
                 "aic": _information(self)[0],
                 "bic": _information(self)[1],
+                "multistart": None if self.multistart is None else self.multistart.to_dict(),
             }
         )
 
@@ -722,6 +726,9 @@ def fit(
     ftol: float = 1e-10,
     xtol: float = 1e-10,
     intervals: bool = False,
+    starts: int | Sequence[Params] | None = None,
+    start_factor: float = 3.0,
+    seed: int = 0,
     options: Options = Options(),
     progress: bool | Callable = False,
 ) -> FitResult:
@@ -768,6 +775,12 @@ def fit(
     - `intervals`: also compute profile-likelihood intervals (`FitResult.intervals`): for
       each free parameter, where chi2 minimised over the others rises by 1 (scaled as the
       errors are). About ten warm-started fits of a few steps each per parameter.
+    - `starts`: multi-start. An int N: `params0` and N - 1 points drawn around it (each
+      free parameter up to `start_factor` times larger or smaller, in its optimiser
+      variable; `seed` fixes the draw), or a sequence of `Params`. All are descended
+      together by one batched program (the step under `vmap`); the fit is then refined
+      from the best end as usual, and `FitResult.multistart` records where every start
+      ended and how far from the best (the report says how many reached it).
     - `progress`: True for a progress bar of the steps on stderr (tqdm), or a callable
       `progress(step, loss, grad_norm)`.
 
@@ -783,6 +796,15 @@ def fit(
         raise ValueError(
             f"Params.beta = {float(base.beta)} is at its bound 1: start a fit of beta above 1"
         )
+    if starts is not None:
+        from ._multistart import fit_from_starts  # noqa: PLC0415 (it builds on this module)
+
+        kwargs = dict(
+            residual=residual, prior=prior, optimizer=optimizer, max_steps=max_steps,
+            gtol=gtol, ftol=ftol, xtol=xtol, intervals=intervals, options=options,
+            progress=progress,
+        )  # fmt: skip
+        return fit_from_starts(data, base, free, starts, start_factor, seed, kwargs)
     optimizer = _wrapped(optimizer)
     report = _progress_fn(progress, max_steps)
     tol = _Tolerances(gtol, ftol, xtol)

@@ -91,6 +91,23 @@ def _undetermined(res, lines):
         lines.append(f"    +/- {100 * spread[i]:.3g}% along {terms}{verdict}")
 
 
+def _multistart(ms, lines):
+    n, same = len(ms.loss), int(ms.same.sum())
+    lines.append(
+        f"[[Multi-start]] {n} starts in one batched program, {ms.wall_time:.1f} s: {same} "
+        f"reached the best minimum (within 0.1 % in every parameter), "
+        f"{int(ms.converged.sum())} converged"
+    )
+    for i in range(n):
+        start = ", ".join(f"{v:.4g}" for v in ms.starts[i])
+        end = ", ".join(f"{v:.4g}" for v in ms.ends[i])
+        tag = "best" if i == ms.best else f"{100 * (np.exp(ms.distance[i]) - 1):.2g} % away"
+        lines.append(
+            f"    start {i}: ({start}) -> ({end}), loss {ms.loss[i]:.6g}"
+            f"{'' if ms.converged[i] else ', not converged'} [{tag}]"
+        )
+
+
 def fit_report(res) -> str:
     lines = [f"[[Fit of {', '.join(res.free)} to {res.data.name}]] ({res.residual} residual)"]
     d = res.data.grain_diameter_mm
@@ -101,6 +118,8 @@ def fit_report(res) -> str:
     _variables(res, lines)
     _correlations(res, lines)
     _undetermined(res, lines)
+    if res.multistart is not None:
+        _multistart(res.multistart, lines)
     lines.append("[[Thresholds of the fitted model]]")
     lines.append(
         f"    theta_inf = {res.theta_inf_deg:.4f} deg, theta_c = {res.theta_c_deg:.4f}"

@@ -451,6 +451,10 @@ def _check_arguments(args, jc):
             raise ValueError(f"argument --free: {e}") from None
         if args.max_steps < 1:
             raise ValueError(f"argument --max-steps = {args.max_steps} must be >= 1")
+        if args.starts < 1:
+            raise ValueError(f"argument --starts = {args.starts} must be >= 1")
+        if not args.start_factor > 1.0:
+            raise ValueError(f"argument --start-factor = {args.start_factor} must be > 1")
         args.priors = _prior_list(args.prior, args.free)
 
 
@@ -657,6 +661,8 @@ def cmd_fit(args):
         prior=args.priors,
         max_steps=args.max_steps,
         intervals=not args.no_intervals,
+        starts=args.starts if args.starts > 1 else None,
+        start_factor=args.start_factor,
         progress=not _QUIET,
     )
     _progress(f"{res.message}; {res.n_steps} steps in {res.wall_time:.1f} s")
@@ -789,6 +795,19 @@ def build_parser():
         " (a line '# grain_diameter_mm: 0.5' or a column)",
     )
     f.add_argument("--max-steps", type=int, default=300, help="most optimiser steps")
+    f.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        help="multi-start: descend from the start and N - 1 points drawn around it, in one"
+        " batched program, and report where each ended",
+    )
+    f.add_argument(
+        "--start-factor",
+        type=float,
+        default=3.0,
+        help="with --starts: each free parameter drawn up to this factor from its start",
+    )
     f.add_argument("--out", help="output folder (default: fit_<data file stem>)")
     _add_common(f)
     _add_params(f)

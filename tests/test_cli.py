@@ -56,6 +56,8 @@ BAD = [
     (["fit", SYNTHETIC, "--free", "a,k"], "--free: Argument `free` names 'k'"),
     (["fit", SYNTHETIC, "--free", "a,a"], "--free: Argument `free` = ('a', 'a') repeats"),
     (["fit", SYNTHETIC, "--max-steps", "0"], "--max-steps = 0"),
+    (["fit", SYNTHETIC, "--starts", "0"], "--starts = 0 must be >= 1"),
+    (["fit", SYNTHETIC, "--starts", "4", "--start-factor", "1"], "--start-factor = 1.0"),
     (["fit", SYNTHETIC, "--prior", "beta=1.5:0.3"], "--prior: Argument `prior` names 'beta'"),
     (["fit", SYNTHETIC, "--prior", "z0=x:1"], "--prior: 'z0=x:1' is not name=mean:sigma"),
     (["fit", SYNTHETIC, "--prior", "z0=0.5:-1"], "--prior: Argument `prior` of 'z0': sigma"),

@@ -123,6 +123,12 @@ def test_bad_fit_arguments():
         jc.fit(d, jc.Params(beta=1.0), free=("beta", "z0"))
     with pytest.raises(ValueError, match="H_stop = 0.0 must be > 0"):
         jc.HstopData([22.0], [0.0])
+    with pytest.raises(ValueError, match="`starts` = 1 must be >= 2"):
+        jc.fit(d, starts=1)
+    with pytest.raises(ValueError, match="`start_factor` = 1.0 must be > 1"):
+        jc.fit(d, starts=3, start_factor=1.0)
+    with pytest.raises(ValueError, match="`starts` is empty"):
+        jc.fit(d, starts=[])
 
 
 @pytest.fixture(scope="session")
@@ -454,3 +460,26 @@ def test_millimetres_are_divided_by_the_grain_diameter(tmp_path):
 def test_millimetre_errors_name_the_file_and_line(tmp_path, text, kwargs, message):
     with pytest.raises(ValueError, match=message):
         jc.load_hstop_csv(_csv(tmp_path, text), **kwargs)
+
+
+@pytest.mark.slow  # the batched step is a program of its own (about 20 s to compile)
+def test_multistart_descends_every_start_and_keeps_the_best():
+    """Four starts (the paper's parameters and three drawn within a factor 3) on the
+    Pouliquen & Forterre law, b and z0 free: one batched program; every descent reaches the
+    single fit's minimum, so the report says 4 of 4, and the fit refined from the best end
+    is the single fit's to 1e-6."""
+    d = jc.load_hstop_csv(os.path.join(FITS, "pouliquen_forterre_2002_glass.csv"))
+    single = jc.fit(d)
+    res = jc.fit(d, starts=4)
+    ms = res.multistart
+    assert ms.starts.shape == ms.ends.shape == (4, 2) and ms.converged.all() and ms.same.all()
+    np.testing.assert_allclose(ms.starts[0], [0.111, 0.5])  # the first start is params0
+    assert np.all(np.max(np.abs(np.log(ms.starts[1:] / ms.starts[0])), axis=1) <= np.log(3))
+    for n in ("b", "z0"):
+        np.testing.assert_allclose(
+            float(getattr(res.params, n)), float(getattr(single.params, n)), rtol=1e-6
+        )
+    np.testing.assert_allclose(ms.ends, np.tile(ms.ends[ms.best], (4, 1)), rtol=1e-4)
+    assert "[[Multi-start]] 4 starts in one batched program" in str(res)
+    assert "4 reached the best minimum" in str(res)
+    assert json.loads(json.dumps(res.to_dict()))["multistart"]["best"] == ms.best
