@@ -112,8 +112,9 @@ def _batched_step(problem, z, opt_state, us, weight):
 @dataclasses.dataclass
 class _Lanes:
     """Where the batched descent stands, per lane: the point, optimiser state, tracked
-    folds and weights; whether it still moves, has converged, was repaired once (its folds
-    re-solved from scratch) or lost a fold for good; its loss and first gradient norm."""
+    folds and weights; whether it still moves, has converged, has just been repaired (its
+    folds re-solved from scratch) or lost a fold for good; its loss and first gradient
+    norm."""
 
     z: jax.Array
     opt_state: object
@@ -173,6 +174,7 @@ def _update(lanes, out, tol):
     lanes.opt_state = _strong(jax.tree_util.tree_map(where, out[1], lanes.opt_state))
     lanes.us = where(out[2], lanes.us)
     loss, gnorm = np.asarray(out[3]), np.asarray(out[4])
+    lanes.repaired &= ~moved  # a repair holds once its lane steps again
     for i in np.flatnonzero(moved):
         lanes.loss[i] = loss[i]
         lanes.g0[i] = gnorm[i] if np.isnan(lanes.g0[i]) else lanes.g0[i]
@@ -182,8 +184,8 @@ def _update(lanes, out, tol):
 
 
 def _repair(problem, lanes, failed):
-    """A lane that lost a fold: its folds re-solved from scratch once (as `fit` repairs);
-    stopped, and lost, if that fails or it loses a fold again."""
+    """A lane that lost a fold: its folds re-solved from scratch (as `fit` repairs);
+    stopped, and lost, if that fails or the next step loses a fold again."""
     for i in failed:
         u, ok, _ = _solve_all(problem.fixed, problem.params(lanes.z[i]), problem.options,
                               problem.mode)  # fmt: skip
