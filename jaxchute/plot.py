@@ -161,7 +161,8 @@ def phase_map_figure(H, theta_deg, n_roots, flowing, path, hstop=None):
     if step.size > 1 and np.allclose(step, step[0]):
         ax.set_yscale("log")  # a geometric grid of thicknesses (reproduce's), log cells
         _plain_ticks(ax.yaxis)
-    ax.set_ylim(float(np.min(H)), float(np.max(H)))
+    if float(np.max(H)) > float(np.min(H)):  # one thickness: matplotlib's own margin
+        ax.set_ylim(float(np.min(H)), float(np.max(H)))
     ax.set_title("Phase diagram: jammed below H_stop, flowing above")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
