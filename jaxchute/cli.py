@@ -824,7 +824,7 @@ def build_parser():
 
     r = sub.add_parser(
         "reproduce",
-        help="the paper's figures at its parameters (about 3 minutes)",
+        help="the paper's figures at its parameters (about 1.5 minutes)",
         epilog=EXIT_CODES,
     )
     r.add_argument("--out", default="results", help="output folder")
