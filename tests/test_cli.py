@@ -249,3 +249,21 @@ def test_fit_of_the_synthetic_dataset(tmp_path, capsys):
     assert summary["converged"]
     for name in ("fit.png", "loss.png", "sensitivity.png", "fit_curve.csv"):
         assert (tmp_path / name).exists()
+
+
+@pytest.mark.slow  # the main job: every figure of the paper (about 100 s)
+def test_reproduce_writes_every_figure_and_its_numbers(tmp_path, capsys):
+    code, out, err = _main(["reproduce", "--out", str(tmp_path), "-q", "--format", "json"], capsys)
+    assert code == 0 and err == ""
+    summary = json.loads(out)
+    assert summary == json.loads((tmp_path / "summary.json").read_text())
+    curve = summary["hstop_curve"]
+    i = curve["theta_deg"].index(22.0)
+    # the oracle's H_stop(22 deg) (see oracle.py), from scratch
+    np.testing.assert_allclose(curve["H_stop"][i], 10.5676174088, rtol=1e-9)
+    assert {e["status"] for e in summary["states"]} == {"successful"}
+    assert all(e["roots_stable"].count(True) == 1 for e in summary["states"])
+    assert summary["phase_diagram"]["n_disagree"] == 0
+    for name in ("fig1_hstop", "fig2_profiles", "velocity_bagnold", "vmax_scaling",
+                 "flow_rule", "phase_diagram"):  # fmt: skip
+        assert (tmp_path / f"{name}.png").stat().st_size > 20_000, name
