@@ -84,6 +84,11 @@ class FitResult:
       (in the optimiser's variable), the side is open and reported at the edge of the
       parameter's domain (0 or inf for a, b, z0; 1 or inf for beta; 0 or 1 for alpha0):
       the data do not bound it there. NaN where a refit failed. Empty unless asked.
+    - `profiles`: name -> (values, rise), the points of each profile computed for its
+      interval, ascending in the parameter: the rise of the profiled chi2 over its minimum,
+      in the units of the interval (1 at its ends; chi2/dof without uncertainties).
+      `plot.profile_figure` draws them beside the Gauss-Newton parabola. Empty unless
+      `intervals`.
     - `multistart`: with `fit(..., starts=...)`, where each start's descent ended (see
       `_multistart.MultiStart`: starts, ends, loss, converged, best, distance, same).
 
@@ -118,6 +123,7 @@ class FitResult:
     prior_chi2: float = 0.0
     absolute_sigma: bool = False
     intervals: dict = dataclasses.field(default_factory=dict)
+    profiles: dict = dataclasses.field(default_factory=dict)
     multistart: object = None  # a `MultiStart` when `fit(..., starts=...)`
 
     def __str__(self) -> str:
@@ -160,6 +166,10 @@ class FitResult:
                 "prior_chi2": self.prior_chi2,
                 "absolute_sigma": self.absolute_sigma,
                 "intervals": {k: list(v) for k, v in self.intervals.items()},
+                "profiles": {
+                    k: {"values": np.asarray(v).tolist(), "rise": np.asarray(r).tolist()}
+                    for k, (v, r) in self.profiles.items()
+                },
                 "aic": _information(self)[0],
                 "bic": _information(self)[1],
                 "multistart": None if self.multistart is None else self.multistart.to_dict(),
@@ -855,11 +865,11 @@ def _result(
     unreachable = data.theta_deg <= limit
     if problem.mode == "H":
         unreachable = unreachable | ~np.isfinite(model)
-    found = {}
+    found, curves = {}, {}
     if intervals:
         from ._profile import profile_intervals  # noqa: PLC0415 - it imports this module
 
-        found = profile_intervals(problem, d, e.sd, e.chi2 + e.prior_chi2, e.s2, tol)
+        found, curves = profile_intervals(problem, d, e.sd, e.chi2 + e.prior_chi2, e.s2, tol)
     return FitResult(
         params=params,
         free=free,
@@ -889,6 +899,7 @@ def _result(
         prior_chi2=e.prior_chi2,
         absolute_sigma=absolute_sigma,
         intervals=found,
+        profiles=curves,
     )
 
 

@@ -684,6 +684,8 @@ def cmd_fit(args):
     )
     plot.fit_figure(res, thetas, curve, start, os.path.join(out_dir, "fit.png"))
     plot.loss_figure(res.loss_history, os.path.join(out_dir, "loss.png"), res)
+    if res.profiles:
+        plot.profile_figure(res, os.path.join(out_dir, "profiles.png"))
     _sensitivity_outputs(
         jc, plot, res.params, thetas, out_dir, f"sensitivity at the fit to {stem}", free
     )
@@ -691,7 +693,8 @@ def cmd_fit(args):
         _print_json(summary)
     else:
         print(res)
-    _progress(f"wrote {out_dir}/fit.json, fit.png, loss.png, sensitivity.png")
+    figures = "fit.png, loss.png, sensitivity.png" + (", profiles.png" if res.profiles else "")
+    _progress(f"wrote {out_dir}/fit.json, {figures}")
     if not res.converged:
         raise _Failed(f"the fit did not converge: {res.message}")
     return 0

@@ -261,6 +261,34 @@ def fit_figure(fit, curve_theta, curve_H, start_H, path):
     plt.close(fig)
 
 
+def profile_figure(fit, path):
+    """The profile likelihood of each free parameter (`FitResult.profiles`): the rise of
+    chi2, minimised over the other parameters, against the parameter, beside the
+    Gauss-Newton parabola ((p - p_fit)/stderr)^2; the 68 % interval ends where it reaches 1."""
+    plt = _plt()
+    names = list(fit.profiles)
+    fig, axes = plt.subplots(1, len(names), figsize=(4.5 * len(names), 4), squeeze=False)
+    for a, name in zip(axes[0], names):
+        values, rise = fit.profiles[name]
+        best, sd = float(getattr(fit.params, name)), fit.stderr[name]
+        a.plot(values, rise, "o-", ms=4, label="profile (refits)")
+        x = np.linspace(np.min(values), np.max(values), 200)
+        a.plot(x, ((x - best) / sd) ** 2, "--", color="gray", label="Gauss-Newton parabola")
+        a.axhline(1.0, color="C3", lw=1, label="68 % (rise of 1)")
+        for end in fit.intervals.get(name, ()):
+            if np.isfinite(end) and np.min(values) <= end <= np.max(values):
+                a.axvline(end, color="C3", ls=":", lw=1)
+        a.set_xlabel(name)
+        a.set_ylabel("rise of chi2 (units of the interval)")
+        a.set_ylim(-0.1, max(2.0, min(float(np.nanmax(rise)), 6.0)))
+        a.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(f"profile likelihood: {fit.data.name}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def _residual_panel(a, fit):
     """model - data at each point, with the data's error bars where they carry some."""
     d = fit.data

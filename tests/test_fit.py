@@ -322,6 +322,23 @@ def test_profile_interval_is_where_chi2_rises_by_one(z0_fit):
         assert abs(rise - 1.0) < 2e-3, (edge, rise)
     # chi2 is nearly quadratic in z0 here: the interval is +- one Gauss-Newton error
     np.testing.assert_allclose([z0 - lo, hi - z0], r.stderr["z0"], rtol=0.05)
+    # the profile's points: ascending, the minimum among them, a point at each edge
+    values, rise = r.profiles["z0"]
+    assert np.all(np.diff(values) > 0) and rise[values == z0] == 0.0 and np.all(rise >= 0)
+    for edge in (lo, hi):
+        assert abs(rise[np.argmin(np.abs(values - edge))] - 1.0) < 1e-2
+    # and, nearly quadratic, the parabola of the error within the interval
+    inside = (values > lo) & (values < hi)
+    np.testing.assert_allclose(
+        rise[inside], ((values[inside] - z0) / r.stderr["z0"]) ** 2, atol=0.05
+    )
+
+
+def test_profile_figure_draws_every_free_parameter(z0_fit, tmp_path):
+    from jaxchute import plot
+
+    plot.profile_figure(z0_fit, tmp_path / "profiles.png")
+    assert (tmp_path / "profiles.png").stat().st_size > 10_000
 
 
 def test_a_prior_combines_with_the_data_as_gaussians(z0_fit, monkeypatch):
@@ -381,7 +398,10 @@ def test_edges_of_known_profiles(monkeypatch, profile, open_below):
     monkeypatch.setattr(_profile, "_refit", lambda problem, warm, k, z, tol: (profile(z), warm))
     tol = _Tolerances(1e-8, 1e-10, 1e-10)
     for sign in (-1.0, 1.0):
-        got = _profile._edge(None, Best(), 0, sign, 0.2, 0.0, 1.0, tol)
+        seen = []
+        got = _profile._edge(None, Best(), 0, sign, 0.2, 0.0, 1.0, tol, seen)
+        # every refit is a point of the profile, on the side searched
+        assert seen and all(np.sign(x) == sign and c == profile(x) for x, c in seen)
         if open_below and sign < 0:
             assert got == -np.inf
             continue
