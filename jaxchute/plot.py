@@ -271,7 +271,7 @@ def profile_figure(fit, path):
     for a, name in zip(axes[0], names):
         values, rise = fit.profiles[name]
         best, sd = float(getattr(fit.params, name)), fit.stderr[name]
-        a.plot(values, rise, "o-", ms=4, label="profile (refits)")
+        a.plot(values, rise, "o", ms=5, label="profile: refits of the edge search")
         x = np.linspace(np.min(values), np.max(values), 200)
         a.plot(x, ((x - best) / sd) ** 2, "--", color="gray", label="Gauss-Newton parabola")
         a.axhline(1.0, color="C3", lw=1, label="68 % (rise of 1)")
