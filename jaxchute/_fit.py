@@ -787,7 +787,9 @@ def fit(
       errors are). About ten warm-started fits of a few steps each per parameter.
     - `starts`: multi-start. An int N: `params0` and N - 1 points drawn around it (each
       free parameter up to `start_factor` times larger or smaller, in its optimiser
-      variable; `seed` fixes the draw), or a sequence of `Params`. All are descended
+      variable; `seed` fixes the draw), or a sequence of `Params` (their free fields; the
+      others are `params0`'s). A start where a fold cannot be found is reported as lost
+      (infinite loss), unless every start is. All are descended
       together by one batched program (the step under `vmap`); the fit is then refined
       from the best end as usual, and `FitResult.multistart` records where every start
       ended and how far from the best (the report says how many reached it).

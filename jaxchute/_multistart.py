@@ -133,16 +133,27 @@ def _lane(tree, i):
 
 
 def _initial_lanes(problem, data, zs, optimizer):
-    us, weights = [], []
-    for z in zs:  # the folds at each start: the unbatched program of `fit`
-        u, w = _start(dataclasses.replace(problem, base=problem.params(z)), data)
+    """The folds at each start (the unbatched program of `fit`). A start where a fold
+    cannot be found is a lane lost from the outset; if every start is, the error of the
+    first is raised."""
+    us, weights, lost, first_error = [], [], [], None
+    for z in zs:
+        try:
+            u, w = _start(dataclasses.replace(problem, base=problem.params(z)), data)
+            lost.append(False)
+        except RuntimeError as e:
+            first_error = first_error or e
+            u, w = jnp.zeros((len(data), 2)), jnp.zeros(len(data))
+            lost.append(True)
         us.append(u)
         weights.append(w)
+    lost = np.array(lost)
+    if lost.all():
+        raise first_error
     n = len(zs)
-    no = np.zeros(n, bool)
     return _Lanes(
         zs, _strong(jax.vmap(optimizer.init)(zs)), jnp.stack(us), jnp.stack(weights),
-        np.ones(n, bool), no.copy(), no.copy(), no.copy(), np.full(n, np.inf),
+        ~lost, np.zeros(n, bool), np.zeros(n, bool), lost, np.full(n, np.inf),
         np.full(n, np.nan),
     )  # fmt: skip
 

@@ -503,3 +503,44 @@ def test_multistart_descends_every_start_and_keeps_the_best():
     assert "[[Multi-start]] 4 starts in one batched program" in str(res)
     assert "4 reached the best minimum" in str(res)
     assert json.loads(json.dumps(res.to_dict()))["multistart"]["best"] == ms.best
+
+
+def test_multistart_draws_around_the_start_and_drops_starts_without_folds(monkeypatch):
+    """The starts: params0 first, the others within the factor in the free parameters
+    only. A start where no fold is found is a lane lost from the outset (the others go on);
+    if every start is, the first error is raised. (`_start` stubbed: no compilation.)"""
+    from jaxchute import _multistart
+    from jaxchute._inputs import prepare_params
+
+    free = ("b", "z0")
+    z0 = _multistart._z_of(prepare_params(jc.Params()), free)
+    zs = np.asarray(_multistart.draw_starts(z0, free, 5, 3.0, seed=1))
+    np.testing.assert_array_equal(zs[0], z0)
+    moved = np.abs(zs[1:] - zs[0])
+    b, z = _fit.FITTABLE.index("b"), _fit.FITTABLE.index("z0")
+    others = [i for i in range(len(_fit.FITTABLE)) if i not in (b, z)]
+    assert np.all(moved[:, [b, z]] <= np.log(3.0)) and np.all(moved[:, others] == 0)
+    assert np.all(moved[:, [b, z]] > 0)
+
+    d = jc.HstopData([22.0, 25.0], [10.0, 4.0])
+    base = prepare_params(jc.Params())
+    problem, _ = _fit._problem_of(d, free, "theta", {}, base, _fit._wrapped(None), Options())
+    calls = []
+
+    def start(problem, data):
+        calls.append(None)
+        if len(calls) == 2:
+            raise RuntimeError("fit: theta_stop failed at the starting parameters")
+        return jnp.zeros((len(data), 2)), jnp.ones(len(data))
+
+    monkeypatch.setattr(_multistart, "_start", start)
+    lanes = _multistart._initial_lanes(problem, d, jnp.asarray(zs[:3]), problem.optimizer)
+    assert lanes.lost.tolist() == [False, True, False]
+    assert lanes.active.tolist() == [True, False, True]
+
+    def never(problem, data):
+        raise RuntimeError("fit: theta_stop failed at the starting parameters")
+
+    monkeypatch.setattr(_multistart, "_start", never)
+    with pytest.raises(RuntimeError, match="theta_stop failed at the starting"):
+        _multistart._initial_lanes(problem, d, jnp.asarray(zs[:3]), problem.optimizer)
