@@ -784,7 +784,9 @@ def fit(
       combination of parameters was still moving.
     - `intervals`: also compute profile-likelihood intervals (`FitResult.intervals`): for
       each free parameter, where chi2 minimised over the others rises by 1 (scaled as the
-      errors are). About ten warm-started fits of a few steps each per parameter.
+      errors are). About ten warm-started fits of a few steps each per parameter. A refit
+      whose chi2 is below the minimum found means the descent stopped short in a flat
+      valley: the fit restarts from that refit (at most twice) and its message says so.
     - `starts`: multi-start. An int N: `params0` and N - 1 points drawn around it (each
       free parameter up to `start_factor` times larger or smaller, in its optimiser
       variable; `seed` fixes the draw), or a sequence of `Params` (their free fields; the
@@ -823,10 +825,36 @@ def fit(
     t_start = time.perf_counter()
 
     problem, absolute_sigma = _problem_of(data, free, residual, prior, base, optimizer, options)
-    us, weight = _start(problem, data)
-    problem = dataclasses.replace(problem, weight=weight)
     z = jnp.stack([_TRANSFORMS[n][0](getattr(base, n)) if n in free else 0.0 for n in FITTABLE])
-    d = _Descent(z, _strong(optimizer.init(z)), us, [])
+    args = (data, absolute_sigma, prior, intervals, tol, report, max_steps)
+    res, lower = _fit_from(problem, z, t_start, *args)
+    for _ in range(_PROFILE_RESTARTS):
+        if lower is None:
+            break
+        first_chi2, first_steps = res.chi2, res.n_steps
+        res, lower = _fit_from(problem, lower, t_start, *args)
+        res = dataclasses.replace(
+            res,
+            n_steps=first_steps + res.n_steps,
+            message=f"{res.message}; restarted from a profile refit below the minimum first"
+            f" found (chi2 {first_chi2:.6g} -> {res.chi2:.6g})",
+        )
+    if isinstance(report, _StepBar):
+        report.close()
+    return res
+
+
+_PROFILE_RESTARTS = 2  # a fit whose profiles keep finding lower points says so (its message)
+
+
+def _fit_from(problem, z, t_start, data, absolute_sigma, prior, intervals, tol, report,
+              max_steps):  # fmt: skip
+    """The descent from z (folds solved there first), the final check of the branch and
+    the result; and the optimiser variables of a profile refit whose chi2 is below the
+    minimum found (a flat valley where the descent stopped short), or None."""
+    us, weight = _start(dataclasses.replace(problem, base=problem.params(z)), data)
+    problem = dataclasses.replace(problem, weight=weight)
+    d = _Descent(z, _strong(problem.optimizer.init(z)), us, [])
     compile_time = None
     while True:
         d = _descend(problem, d, None, max_steps, tol, report)
@@ -837,9 +865,7 @@ def fit(
         if joined is None:
             break
         problem = joined
-        d.opt_state = _strong(optimizer.init(d.z))
-    if isinstance(report, _StepBar):
-        report.close()
+        d.opt_state = _strong(problem.optimizer.init(d.z))
     out, (theta_c_deg, theta_c_err) = _check_branch(problem, d)
     return _result(
         problem, d, out, data, absolute_sigma, theta_c_deg, theta_c_err, prior, intervals,
@@ -852,7 +878,8 @@ def _result(
     t_start, compile_time,
 ):  # fmt: skip
     """The FitResult at the answer: errors from the Gauss-Newton matrix (priors included),
-    residuals, the thick-layer limit, and, if asked, profile intervals."""
+    residuals, the thick-layer limit, and, if asked, profile intervals; and the lower
+    point a profile found, if any (see `_fit_from`)."""
     free, params = problem.free, problem.params(d.z)
     all_ok = bool(out[5])
     e = _errors(problem, d, out, len(data), absolute_sigma)
@@ -867,12 +894,14 @@ def _result(
     unreachable = data.theta_deg <= limit
     if problem.mode == "H":
         unreachable = unreachable | ~np.isfinite(model)
-    found, curves = {}, {}
+    found, curves, lower = {}, {}, None
     if intervals:
         from ._profile import profile_intervals  # noqa: PLC0415 - it imports this module
 
-        found, curves = profile_intervals(problem, d, e.sd, e.chi2 + e.prior_chi2, e.s2, tol)
-    return FitResult(
+        found, curves, lower = profile_intervals(
+            problem, d, e.sd, e.chi2 + e.prior_chi2, e.s2, tol
+        )
+    result = FitResult(
         params=params,
         free=free,
         residual=problem.mode,
@@ -903,6 +932,7 @@ def _result(
         intervals=found,
         profiles=curves,
     )
+    return result, lower
 
 
 @dataclasses.dataclass(frozen=True)

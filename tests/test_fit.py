@@ -401,7 +401,7 @@ def test_edges_of_known_profiles(monkeypatch, profile, open_below):
         seen = []
         got = _profile._edge(None, Best(), 0, sign, 0.2, 0.0, 1.0, tol, seen)
         # every refit is a point of the profile, on the side searched
-        assert seen and all(np.sign(x) == sign and c == profile(x) for x, c in seen)
+        assert seen and all(np.sign(x) == sign and c == profile(x) for x, c, _ in seen)
         if open_below and sign < 0:
             assert got == -np.inf
             continue
@@ -544,3 +544,15 @@ def test_multistart_draws_around_the_start_and_drops_starts_without_folds(monkey
     monkeypatch.setattr(_multistart, "_start", never)
     with pytest.raises(RuntimeError, match="theta_stop failed at the starting"):
         _multistart._initial_lanes(problem, d, jnp.asarray(zs[:3]), problem.optimizer)
+
+
+@pytest.mark.slow  # a four-parameter fit with its profiles, twice (about 2 minutes)
+def test_a_profile_below_the_minimum_restarts_the_fit():
+    """The shipped synthetic set, a, b, beta, z0 free: the descent stops (its gradient
+    test) in the flat a-beta valley, and a profile refit finds chi2 lower; the fit restarts
+    from it and says so, and then no point of any profile lies below the minimum reported."""
+    res = jc.fit(NOISY, jc.Params(), ("a", "b", "beta", "z0"), intervals=True)
+    assert res.converged and "restarted from a profile refit" in res.message
+    for name, (values, rise) in res.profiles.items():
+        assert np.min(rise) >= -1e-3, name
+    assert res.chi2 < 9.0  # 9.0096 where the first descent stopped
