@@ -201,6 +201,14 @@ def _set(base, names, values):
     return eqx.tree_at(lambda p: [getattr(p, n) for n in names], base, list(values))
 
 
+def z_of(params, free):
+    """The optimiser's variables of `params`: the free ones transformed, the others 0
+    (unused: `_unpack` takes them from the base)."""
+    return jnp.stack(
+        [_TRANSFORMS[n][0](getattr(params, n)) if n in free else 0.0 for n in FITTABLE]
+    )
+
+
 def _unpack(z, base, free_mask):
     """Params with the free ones (`free_mask` 1) from z and the others exactly as in base.
 
@@ -610,6 +618,26 @@ def _lm_verdict(state: _LMState, tol: _Tolerances):
     return False, ""
 
 
+def _step_verdict(opt_state, loss, gnorm, g0, tol: _Tolerances):
+    """After a step: None to go on, else (converged, why it stops). The gradient test (and
+    a vanishing loss) for every optimiser; with Levenberg-Marquardt also MINPACK's tests,
+    and a stop when no damping gives a downhill step (converged only if the gradient fell
+    by 1e3 gtol). Shared by `fit`'s descent and the multi-start lanes."""
+    if gnorm <= tol.gtol * max(g0, 1.0) or loss < 1e-24:
+        why = f"gradient norm {gnorm:.1e} <= gtol x initial" if loss >= 1e-24 else "loss < 1e-24"
+        return True, why
+    if not isinstance(opt_state, _LMState):
+        return None
+    converged, why = _lm_verdict(opt_state, tol)
+    if converged:
+        return True, why
+    if not bool(opt_state.accepted):
+        return gnorm <= 1e3 * tol.gtol * max(g0, 1.0), (
+            f"no downhill step at any damping; gradient norm {gnorm:.1e} ({g0:.1e} at the start)"
+        )
+    return None
+
+
 def _descend(problem: _Problem, d: _Descent, frozen, max_steps, tol: _Tolerances, report):
     """Optimiser steps from `d` until a convergence test holds or `max_steps` in all;
     `frozen` (None: the parameters that are not free) stay put.
@@ -635,24 +663,11 @@ def _descend(problem: _Problem, d: _Descent, frozen, max_steps, tol: _Tolerances
         g0 = gnorm if g0 is None else g0
         d.history.append(loss)
         report(step, loss, gnorm)
-        if gnorm <= tol.gtol * max(g0, 1.0) or loss < 1e-24:
-            d.converged = True
-            d.message = (
-                f"gradient norm {gnorm:.1e} <= gtol x initial" if loss >= 1e-24 else "loss < 1e-24"
-            )
+        verdict = _step_verdict(d.opt_state, loss, gnorm, g0, tol)
+        if verdict is not None:
+            d.converged, d.message = verdict
             break
         if isinstance(d.opt_state, _LMState):
-            d.converged, message = _lm_verdict(d.opt_state, tol)
-            if d.converged:
-                d.message = message
-                break
-            if not bool(d.opt_state.accepted):
-                d.converged = gnorm <= 1e3 * tol.gtol * max(g0, 1.0)
-                d.message = (
-                    f"no downhill step at any damping; gradient norm {gnorm:.1e}"
-                    f" ({g0:.1e} at the start)"
-                )
-                break
             continue
         # other optimisers: a loss that stops moving with a large gradient means a failing
         # line search (curvature pairs spoilt by a jump): restart the optimiser's memory
@@ -825,7 +840,7 @@ def fit(
     t_start = time.perf_counter()
 
     problem, absolute_sigma = _problem_of(data, free, residual, prior, base, optimizer, options)
-    z = jnp.stack([_TRANSFORMS[n][0](getattr(base, n)) if n in free else 0.0 for n in FITTABLE])
+    z = z_of(base, free)
     args = (data, absolute_sigma, prior, intervals, tol, report, max_steps)
     res, lower = _fit_from(problem, z, t_start, *args)
     for _ in range(_PROFILE_RESTARTS):

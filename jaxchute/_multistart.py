@@ -23,16 +23,16 @@ from . import _programs as programs
 from ._fit import (
     _TRANSFORMS,
     FITTABLE,
-    _lm_verdict,
-    _LMState,
     _problem_of,
     _solve_all,
     _start,
     _step_of,
+    _step_verdict,
     _strong,
     _Tolerances,
     _wrapped,
     fit,
+    z_of,
 )
 from ._inputs import prepare_params
 
@@ -158,17 +158,10 @@ def _initial_lanes(problem, data, zs, optimizer):
     )  # fmt: skip
 
 
-def _verdict(lanes, i, gnorm, tol):
-    """(stop, converged) for lane i after an accepted step, as `fit`'s descent decides."""
-    small = gnorm <= tol.gtol * max(lanes.g0[i], 1.0)
-    state = _lane(lanes.opt_state, i)
-    if small or not isinstance(state, _LMState):
-        return small, small
-    if _lm_verdict(state, tol)[0]:
-        return True, True
-    if not bool(state.accepted):  # no downhill step at any damping
-        return True, gnorm <= 1e3 * tol.gtol * max(lanes.g0[i], 1.0)
-    return False, False
+def _verdict(lanes, i, loss, gnorm, tol):
+    """(stop, converged) for lane i after a step, as `fit`'s descent decides."""
+    verdict = _step_verdict(_lane(lanes.opt_state, i), loss, gnorm, lanes.g0[i], tol)
+    return (False, False) if verdict is None else (True, verdict[0])
 
 
 def _update(lanes, out, tol):
@@ -189,7 +182,7 @@ def _update(lanes, out, tol):
     for i in np.flatnonzero(moved):
         lanes.loss[i] = loss[i]
         lanes.g0[i] = gnorm[i] if np.isnan(lanes.g0[i]) else lanes.g0[i]
-        stop, converged = _verdict(lanes, i, gnorm[i], tol)
+        stop, converged = _verdict(lanes, i, loss[i], gnorm[i], tol)
         lanes.active[i], lanes.converged[i] = not stop, converged
     return np.flatnonzero(lanes.active & ~tracked)
 
@@ -241,23 +234,17 @@ def summary(problem, zs, lanes, wall_time):
                       distance, (distance <= SAME) & close, wall_time)  # fmt: skip
 
 
-def _z_of(params, free):
-    return jnp.stack(
-        [_TRANSFORMS[n][0](getattr(params, n)) if n in free else 0.0 for n in FITTABLE]
-    )
-
-
 def _starting_points(base, free, starts, factor, seed):
     if isinstance(starts, int):
         if starts < 2:
             raise ValueError(f"Argument `starts` = {starts} must be >= 2 (or a list of Params)")
         if not factor > 1.0:
             raise ValueError(f"Argument `start_factor` = {factor} must be > 1")
-        return draw_starts(_z_of(base, free), free, starts, factor, seed)
+        return draw_starts(z_of(base, free), free, starts, factor, seed)
     starts = [prepare_params(p) for p in starts]
     if not starts:
         raise ValueError("Argument `starts` is empty: give at least one Params")
-    return jnp.stack([_z_of(p, free) for p in starts])
+    return jnp.stack([z_of(p, free) for p in starts])
 
 
 def fit_from_starts(data, base, free, starts, factor, seed, kwargs):

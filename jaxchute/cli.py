@@ -205,8 +205,8 @@ def cmd_state(args):
 
     params = args.params
     t0 = time.perf_counter()
-    states = jc.flowing_states(args.H, args.theta, params, throw=False)
     sol = jc.solve(args.H, args.theta, params, throw=False)
+    states = sol.states  # every root, found once by the solve
     rows = _state_rows(jc, states, sol, args.H, args.theta, params)
     status = jc.result_names(states.result)[0]
     if args.format == "json":

@@ -513,7 +513,7 @@ def test_multistart_draws_around_the_start_and_drops_starts_without_folds(monkey
     from jaxchute._inputs import prepare_params
 
     free = ("b", "z0")
-    z0 = _multistart._z_of(prepare_params(jc.Params()), free)
+    z0 = _fit.z_of(prepare_params(jc.Params()), free)
     zs = np.asarray(_multistart.draw_starts(z0, free, 5, 3.0, seed=1))
     np.testing.assert_array_equal(zs[0], z0)
     moved = np.abs(zs[1:] - zs[0])
