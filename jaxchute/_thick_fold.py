@@ -182,31 +182,26 @@ _MAX_D_X = 0.1
 
 
 class _FoldPath(eqx.Module):
-    """What `continue_fold` carries besides the fold w: the oriented left null vector,
-    and the last accepted point (x, theta at log H = s) with the slopes d(x, theta)/ds
-    of the last accepted step (zero at the start): the secant predictor."""
+    """What `continue_fold` carries besides the fold w: the oriented left null vector and
+    theta_stop at the last accepted point."""
 
     left: jax.Array
-    x: jax.Array
     theta: jax.Array
-    s: jax.Array
-    slope: jax.Array  # (dx/ds, dtheta/ds)
 
 
 def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left_a=None):
     """Continue the fold from thickness H_a to H >= H_a (first step: a thickness ratio
     `first_growth`, see `_multiple_shooting.continuation`). `left_a` orients the left null
     vector at H_a (see `is_birth`; default `bottom_orientation`, right for a thin layer).
-    Each step starts from the bulk-similarity rescaling of the nodes, with log tH and theta
-    extrapolated along the last accepted step (a secant: between H = 40 and 80 log tH
-    changes by 0.5 at the paper's parameters, and without it the caps below halved every
-    other step). Returns (w, converged, left), left the oriented left null vector at H."""
+    Each step starts from the bulk-similarity rescaling of the nodes plus the secant of
+    `_multiple_shooting.continuation` on every unknown (without one on log tH and theta,
+    which move by 0.5 and 0.3 deg between H = 40 and 80 at the paper's parameters, the caps
+    below halved every other step). Returns (w, converged, left), left the oriented left
+    null vector at H."""
     m = ms.n_unknowns(options)
     n = w_a.shape[0]
     left_a = bottom_orientation(options) if left_a is None else left_a
-    flat0, unflatten = jax.flatten_util.ravel_pytree(
-        _FoldPath(left_a, w_a[0], w_a[2 * m], jnp.log(H_a), jnp.zeros(2))
-    )
+    flat0, unflatten = jax.flatten_util.ravel_pytree(_FoldPath(left_a, w_a[2 * m]))
 
     def step(state, H_, _):  # state: the fold's unknowns w (a guess), then the _FoldPath
         w_guess, path = state[:n], unflatten(state[n:])
@@ -225,27 +220,22 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
         )
         birth, left = is_birth(w_new, JG, path.left, options)
         ok = ok & falls & near & birth
-        s_new = jnp.log(H_)
-        slope = jnp.stack([w_new[0] - path.x, theta_new - path.theta]) / (s_new - path.s)
-        new_path = _FoldPath(left, w_new[0], theta_new, s_new, slope)
+        new_path = _FoldPath(left, theta_new)
         return jnp.concatenate([w_new, jax.flatten_util.ravel_pytree(new_path)[0]]), ok
 
-    def predict(state, h0, h1):
-        path = unflatten(state[n:])
-        w = _rescale(state[:n], h0, h1, params, options)
-        ds = jnp.log(h1) - jnp.log(h0)
-        w = w.at[0].add(path.slope[0] * ds).at[2 * m].add(path.slope[1] * ds)
-        return jnp.concatenate([w, state[n:]])
+    def rescale(state, h0, h1):
+        return jnp.concatenate([_rescale(state[:n], h0, h1, params, options), state[n:]])
 
     zero = jnp.zeros(())
     state, ok = ms.continuation(
         step,
-        predict,
+        rescale,
         jnp.concatenate([w_a, flat0]),
         (H_a, zero),
         (jnp.maximum(H, H_a), zero),
         options,
         first_growth,
+        n_secant=n,
     )
     return state[:n], ok, unflatten(state[n:]).left
 
