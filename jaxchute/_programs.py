@@ -195,34 +195,51 @@ def _with_jacobian(fn):
 _JACOBIANS: dict = {}
 
 
-def run_differentiable(name: str, fn, jitted, args: tuple, static_of):
-    """`run`, with derivatives that come from a stored program too. `static_of(args)` gives
-    the static configuration; it is called with the concrete values where there are some
-    (inside the derivative rule of an eager `jax.grad`, say), so that a flag decided from
-    the values (a thin layer needs no multiple shooting) holds under differentiation too.
+def run_first(name: str, fn, jitted, args: tuple, statics: tuple, accept):
+    """`run` with each static configuration of `statics` in turn until one's output
+    passes `accept` (concrete values), the last one's output otherwise: a thin layer's
+    small program first, the one that also follows the fold curve only where the answer
+    needs it."""
+    for static in statics[:-1]:
+        out = run(name, fn, jitted, args, static)
+        if accept(out):
+            return out
+    return run(name, fn, jitted, args, statics[-1])
+
+
+def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept):
+    """`run_first`, with derivatives that come from stored programs too.
+    `statics_of(args)` gives the static configurations to try in turn; it is called with
+    the concrete values where there are some (inside the derivative rule of an eager
+    `jax.grad`, say), so that a choice made from the values (a thin layer needs no multiple
+    shooting) holds under differentiation too; under a trace it should give one
+    configuration that serves every value.
 
     Under a user's own `jax.grad` or `jax.jvp` (eager, not inside their `jit`) the
     arguments are tracers and `run` would trace the entry point in every process. Here the
     output is a `jax.custom_jvp` whose rule, called with the concrete primal values, runs the
     stored program `name + "-jacobian"` (the output and the Jacobian of its inexact leaves,
-    by forward mode) and contracts it with the tangents. Under `jit` or `vmap` the same
-    functions are traced as usual."""
+    by forward mode; the first configuration whose output passes `accept`) and contracts it
+    with the tangents: no separate program for the value alone. Under `jit` or `vmap` the
+    same functions are traced as usual."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     if name not in _JACOBIANS:
         jac = _with_jacobian(fn)
-        n_static = len(static_of(args))  # the same for every call of one entry point
+        n_static = len(statics_of(args)[0])  # the same for every call of one entry point
         _JACOBIANS[name] = (jac, jax.jit(jac, static_argnums=tuple(range(1, 1 + n_static))))
     jac, jac_jit = _JACOBIANS[name]
 
     @jax.custom_jvp
     def f(*xs):
         xs = jax.tree_util.tree_unflatten(treedef, xs)
-        return run(name, fn, jitted, xs, static_of(xs))
+        return run_first(name, fn, jitted, xs, statics_of(xs), accept)
 
     @f.defjvp
     def f_jvp(primals, tangents):
         xs = jax.tree_util.tree_unflatten(treedef, primals)
-        value, J = run(name + "-jacobian", jac, jac_jit, (xs,), static_of(xs))
+        value, J = run_first(
+            name + "-jacobian", jac, jac_jit, (xs,), statics_of(xs), lambda out: accept(out[0])
+        )
         out_leaves, out_tree = jax.tree_util.tree_flatten(value)
         t_out, k = [], 0
         for y in out_leaves:

@@ -252,22 +252,22 @@ def h_stop(
     theta_deg = as_float64(theta_deg)
     check_theta(theta_deg)
     args = (theta_deg, params)
+
+    def statics_of(args):  # single shooting's program first, where the values are known
+        thick = ((options, True),) if options.fold_H_switch < options.H_max else ()
+        if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+            return thick or ((options, False),)
+        return ((options, False),) + thick
+
+    def accept(out):
+        return not _needs_thick(out, options)
+
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        out = _thin_h_stop(args, options)
-        if _needs_thick(out, options):
-            out = programs.run("h_stop", _h_stop, _h_stop_jit, args, (options, True))
+        out = programs.run_first("h_stop", _h_stop, _h_stop_jit, args, statics_of(args), accept)
     else:
-
-        def static_of(args):
-            return (options, _may_need_thick(args, options))
-
-        out = programs.run_differentiable("h_stop", _h_stop, _h_stop_jit, args, static_of)
+        out = programs.run_differentiable("h_stop", _h_stop, _h_stop_jit, args, statics_of, accept)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
     return out if full_output else out.H_stop
-
-
-def _thin_h_stop(args, options):
-    return programs.run("h_stop", _h_stop, _h_stop_jit, args, (options, False))
 
 
 def _needs_thick(out: Threshold, options) -> bool:
@@ -279,14 +279,6 @@ def _needs_thick(out: Threshold, options) -> bool:
     unresolved = (out.result == RESULTS.beyond_range) | (out.result == RESULTS.not_converged)
     thick = (out.result == RESULTS.successful) & (out.H_stop > options.fold_H_switch)
     return bool(unresolved | thick)
-
-
-def _may_need_thick(args, options) -> bool:
-    """Static, for the derivative programs: as `_needs_thick`, from a single-shooting
-    solve at concrete arguments; True under a trace (one program with both paths)."""
-    if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        return options.fold_H_switch < options.H_max
-    return _needs_thick(_thin_h_stop(args, options), options)
 
 
 def theta_stop(
@@ -307,19 +299,23 @@ def theta_stop(
     H = as_float64(H)
     check_H(H)
 
-    def static_of(args):  # no multiple shooting compiled for a known thin layer
-        return (options, may_be_thick(args[0], options, options.fold_H_switch))
+    def statics_of(args):  # no multiple shooting compiled for a known thin layer
+        thick = may_be_thick(args[0], options, options.fold_H_switch)
+        # single shooting failed at a thin layer: the fold followed from a thinner one
+        rescue = options.fold_H_switch != float("inf") and not thick
+        return ((options, thick),) + (((options, True),) if rescue else ())
+
+    def accept(out):
+        return bool(out.result != RESULTS.not_converged)
 
     args = (H, params)
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static_of(args))
-        rescue = options.fold_H_switch != float("inf") and not static_of(args)[1]
-        if rescue and out.result == RESULTS.not_converged:
-            # single shooting failed at a thin layer: the fold followed from a thinner one
-            out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, (options, True))
+        out = programs.run_first(
+            "theta_stop", _theta_stop, _theta_stop_jit, args, statics_of(args), accept
+        )
     else:
         out = programs.run_differentiable(
-            "theta_stop", _theta_stop, _theta_stop_jit, args, static_of
+            "theta_stop", _theta_stop, _theta_stop_jit, args, statics_of, accept
         )
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))
     return out if full_output else out.theta_stop_deg
