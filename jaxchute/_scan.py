@@ -15,7 +15,7 @@ from ._inputs import prepare
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
-from ._states import all_states, may_be_thick, stable_state
+from ._states import may_be_thick, stable_state
 from ._typing import Points
 
 
@@ -37,24 +37,11 @@ class PhaseDiagram(eqx.Module):
 
 
 def classify(H, theta_deg, params, options, max_roots, thick_path):
-    if not thick_path:  # static: every H <= H_switch, only the stable state is needed
-        flowing, tH, n_roots, result = stable_state(H, theta_deg, params, options, max_roots)
-        return PhaseDiagram(
-            flowing=flowing,
-            tH=tH,
-            n_roots=n_roots,
-            result=result,
-            every_root_sought=jnp.asarray(True),
-        )
-    st = all_states(H, theta_deg, params, options, max_roots, thick_path)
-    flowing = jnp.any(st.stable)
-    tH = jnp.max(jnp.where(st.stable, st.tH, -jnp.inf))
+    flowing, tH, n_roots, result, every = stable_state(
+        H, theta_deg, params, options, max_roots, thick_path
+    )
     return PhaseDiagram(
-        flowing=flowing,
-        tH=jnp.where(flowing, tH, jnp.nan),
-        n_roots=st.n_roots,
-        result=st.result,
-        every_root_sought=st.every_root_sought,
+        flowing=flowing, tH=tH, n_roots=n_roots, result=result, every_root_sought=every
     )
 
 

@@ -87,6 +87,18 @@ def _largest_sign_changes(change, max_roots):
     return (n - 1) - ridx, jnp.sum(change)
 
 
+def _single_shooting_start(H, theta, options: Options, switch=None):
+    """Where single shooting solves a layer: at (H, theta) up to `switch` (default
+    `Options.H_switch`); a thicker layer at (switch, theta + `Options.ms_theta_lift`),
+    whose stable state is continued along a path in (H, theta) to the layer (theta_stop
+    falls with H, so a thick layer can flow at angles where the layer of H_switch cannot).
+    Returns (thick, H_a, theta_a), angles in radians."""
+    switch = options.H_switch if switch is None else switch
+    thick = H > switch
+    lifted = jnp.minimum(theta + jnp.deg2rad(options.ms_theta_lift), jnp.deg2rad(89.0))
+    return thick, jnp.minimum(H, switch), jnp.where(thick, lifted, theta)
+
+
 def _states_and_nodes(
     H,
     theta_deg,
@@ -114,15 +126,7 @@ def _states_and_nodes(
     diff = (H, jnp.deg2rad(theta_deg), params)  # the inputs with their derivatives
     H, theta_deg, params = jax.lax.stop_gradient((H, theta_deg, params))
     theta = jnp.deg2rad(theta_deg)
-    # Single shooting at min(H, H_switch). Thicker layers continue its stable root along a path
-    # in (H, theta) that starts `Options.ms_theta_lift` degrees steeper: theta_stop falls
-    # with H, so a thick layer can flow at angles where the layer of H_switch cannot.
-    switch = options.H_switch if switch is None else switch
-    thick = H > switch
-    H_a = jnp.minimum(H, switch)
-    theta_a = jnp.where(
-        thick, jnp.minimum(theta + jnp.deg2rad(options.ms_theta_lift), jnp.deg2rad(89.0)), theta
-    )
+    thick, H_a, theta_a = _single_shooting_start(H, theta, options, switch)
     scan = scan_residual(H_a, theta_a, params, options)
     xs, f, usable = scan.x, scan.value, scan.usable
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
@@ -170,24 +174,11 @@ def _states_and_nodes(
     m = ms.n_unknowns(options)
     if not thick_path:  # static: every H is known to be <= H_switch (no MS compiled)
         return thin_states, jnp.zeros((max_roots, m)), jnp.asarray(False)
-    m = ms.n_unknowns(options)
 
-    def continued():
-        # only the stable state is continued (the largest stable root at the start)
-        has = jnp.any(stable)
-        x = jax.lax.stop_gradient(roots.x[jnp.argmax(jnp.where(stable, roots.x, -jnp.inf))])
-        u_a = ms.nodes_from_top(x, H_a, theta_a, params, options)
-        u_a = jnp.where(has, u_a, jnp.nan)
-        u, ok = ms.continue_states(u_a, (H_a, theta_a), (H, theta), params, options)
-        lam_u = leading_eigenvalue_on_cells(
-            _ms_cells(u, H, theta, params, options), H, theta, params
-        )
-        return u, ok & has, lam_u
-
-    def skipped():
-        return jnp.zeros(m), jnp.asarray(False), jnp.asarray(nan)
-
-    u, ok, lam_u = jax.lax.cond(thick & valid & ~fail, continued, skipped)
+    # only the stable state is continued (the largest stable root at the start)
+    x = roots.x[jnp.argmax(jnp.where(stable, roots.x, -jnp.inf))]
+    active = thick & valid & ~fail & jnp.any(stable)
+    u, ok, lam_u = _continued(x, (H_a, theta_a), (H, theta), params, options, active)
     u = implicit_nodes(u, *diff, options, ok & thick)
     first = jnp.arange(max_roots) == 0
     one = first & ok
@@ -210,6 +201,26 @@ def _states_and_nodes(
     return states, us, thick
 
 
+def _continued(x, start, end, params, options: Options, active):
+    """The single-shooting state log tH = x at `start` = (H_a, theta_a) continued by
+    multiple shooting to `end` = (H, theta), and its leading eigenvalue there. Returns
+    (u, converged, eigenvalue); nothing is solved where not `active` (a `lax.cond`; under
+    `vmap` an inactive lane's continuation stops at once)."""
+    (H_a, theta_a), (H, theta) = start, end
+
+    def continued():
+        u_a = ms.nodes_from_top(jax.lax.stop_gradient(x), H_a, theta_a, params, options)
+        u_a = jnp.where(active, u_a, jnp.nan)
+        u, ok = ms.continue_states(u_a, start, end, params, options)
+        cells = _ms_cells(u, H, theta, params, options)
+        return u, ok & active, leading_eigenvalue_on_cells(cells, H, theta, params)
+
+    def skipped():
+        return jnp.zeros(ms.n_unknowns(options)), jnp.asarray(False), jnp.asarray(jnp.nan)
+
+    return jax.lax.cond(active, continued, skipped)
+
+
 class _Visit(eqx.Module):
     """`stable_state`'s walk down the roots: the next root's index `j`, and the last root
     refined (`x` = log tH, its `slope`), whether it is `stable`, whether any Newton `failed`."""
@@ -221,9 +232,9 @@ class _Visit(eqx.Module):
     failed: jax.Array
 
 
-def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int):
-    """Only what a phase-diagram point needs (single shooting, H <= H_switch): whether a
-    stable state exists, its tH, the number of steady states and the status.
+def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int, thick_path):
+    """Only what a phase-diagram point needs: whether a stable state exists, its tH, the
+    number of steady states, the status and whether every root was sought.
 
     The roots are bracketed by the same residual scan as `flowing_states`, but only the
     largest root is refined and its stability computed; smaller roots are visited (in
@@ -231,10 +242,63 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int)
     stable state is the largest root almost everywhere, so a flowing point costs one Newton
     solve and one eigenvalue problem instead of `max_roots` of each. `n_roots` counts the
     sign changes of the (continuous) residual.
+
+    With `thick_path` (static), a layer thicker than `Options.H_switch` is solved as in
+    `flowing_states`: the stable state found so at the single-shooting start is continued by
+    multiple shooting; `n_roots` is then 1 (flowing) or 0 and its unstable states are not
+    sought.
     """
     valid = inputs_valid(H, theta_deg, params)
     H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
+    if thick_path:
+        thick, H_a, theta_a = _single_shooting_start(H, theta, options)
+    else:
+        thick, H_a, theta_a = jnp.asarray(False), H, theta
+    top = _largest_stable_root(H_a, theta_a, params, options, max_roots, valid)
+    result = _status(
+        valid,
+        top.failed,
+        top.all_usable,
+        top.stable & (jnp.abs(top.slope) > options.max_slope),
+        (top.n_change > max_roots) & ~top.stable,  # a stable state among the largest is the answer
+        top.stable,
+    )
+    flowing = top.stable & valid
+    tH = jnp.where(flowing, jnp.exp(top.x), jnp.nan)
+    n_roots = jnp.where(valid, top.n_change, 0)
+    if not thick_path:
+        return flowing, tH, n_roots, result, jnp.asarray(True)
+    active = thick & flowing & ~top.failed
+    u, ok, lam = _continued(top.x, (H_a, theta_a), (H, theta), params, options, active)
+    thick_flowing = ok & (lam < 0)
+    thick_result = RESULTS.where(
+        ~valid | top.failed,
+        result,
+        RESULTS.where(thick_flowing, RESULTS.successful, RESULTS.jammed),
+    )
+    return (
+        jnp.where(thick, thick_flowing, flowing),
+        jnp.where(thick, jnp.where(thick_flowing, jnp.exp(u[0]), jnp.nan), tH),
+        jnp.where(thick, ok.astype(int), n_roots),
+        RESULTS.where(thick, thick_result, result),
+        ~thick,
+    )
+
+
+class _TopRoot(eqx.Module):
+    """The largest stable root of a layer (`_largest_stable_root`), if any."""
+
+    stable: jax.Array
+    x: jax.Array  # log tH of the last root visited
+    slope: jax.Array
+    failed: jax.Array  # a Newton failed, or the scan could not be evaluated everywhere
+    all_usable: jax.Array
+    n_change: jax.Array
+
+
+def _largest_stable_root(H, theta, params, options, max_roots, valid) -> _TopRoot:
+    """The roots of the scan visited from the largest down until a stable one is found."""
     scan = scan_residual(H, theta, params, options)
     xs, f, usable = scan.x, scan.value, scan.usable
     change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
@@ -260,18 +324,8 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int)
 
     zero, no = jnp.asarray(0.0), jnp.asarray(False)
     v = jax.lax.while_loop(cond, body, _Visit(jnp.asarray(0), no, zero, zero, no))
-    stable, x, slope, failed = v.stable, v.x, v.slope, v.failed
     all_usable = jnp.all(usable)
-    result = _status(
-        valid,
-        failed | ~all_usable,
-        all_usable,
-        stable & (jnp.abs(slope) > options.max_slope),
-        (n_change > max_roots) & ~stable,  # a stable state among the largest is the answer
-        stable,
-    )
-    flowing = stable & valid
-    return flowing, jnp.where(flowing, jnp.exp(x), jnp.nan), jnp.where(valid, n_change, 0), result
+    return _TopRoot(v.stable, v.x, v.slope, v.failed | ~all_usable, all_usable, n_change)
 
 
 def all_states(H, theta_deg, params, options, max_roots, thick_path=True):
