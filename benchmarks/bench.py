@@ -84,7 +84,7 @@ def _mixed_points(jc, n_scipy, quick, seed=1):
     threshold (theta_stop(H) +- 0.02 and 0.2 deg at H = 5 ... 400, from jaxchute's own
     theta_stop: they are inputs here, and the verdict at each is checked against the
     reference). The first `n_scipy` points are a mix of the three kinds (scipy's loop is
-    timed on those)."""
+    timed on those). Returns (H, theta_deg, kind), kind one of `MIXED_KINDS` per point."""
     rng = np.random.default_rng(seed)
     n_rand = 4 if quick else 24
     thin = [rng.uniform(2.0, 40.0, n_rand), rng.uniform(19.5, 32.0, n_rand)]
@@ -99,16 +99,52 @@ def _mixed_points(jc, n_scipy, quick, seed=1):
     near_order = rng.permutation(len(near[0]))
     near = [near[0][near_order], near[1][near_order]]
     kinds = [thin, thick, near]
-    first = [[], []]
+    for k, kd in enumerate(kinds):
+        kd.append(np.full(len(kd[0]), MIXED_KINDS[k]))
+    first = [[], [], []]
     for i in range(n_scipy):  # round robin over the kinds
         kind = kinds[i % 3]
         j = i // 3
-        first[0].append(kind[0][j])
-        first[1].append(kind[1][j])
+        for c in range(3):
+            first[c].append(kind[c][j])
     taken = [(n_scipy - k + 2) // 3 for k in range(3)]
-    rest_H = np.concatenate([kd[0][t:] for kd, t in zip(kinds, taken)])
-    rest_th = np.concatenate([kd[1][t:] for kd, t in zip(kinds, taken)])
-    return np.concatenate([first[0], rest_H]), np.concatenate([first[1], rest_th])
+    rest = [np.concatenate([kd[c][t:] for kd, t in zip(kinds, taken)]) for c in range(3)]
+    return tuple(np.concatenate([np.asarray(first[c]), rest[c]]) for c in range(3))
+
+
+MIXED_KINDS = ("thin", "thick", "near threshold")
+
+
+def _mixed_per_kind(jc, quick, n_rep):
+    """Default options, per kind of point of the mixed batch: each kind alone (its own
+    batch, so its own program: a thin-only batch compiles no multiple shooting), the
+    batched solve alone and with the second look (which runs at jammed points only)."""
+    H, th, kind = _mixed_points(jc, _n_scipy_points("phase_diagram_mixed", quick), quick)
+    out = {}
+    for name in MIXED_KINDS:
+        sel = kind == name
+        n = int(sel.sum())
+
+        def solve(look, sel=sel, n=n):
+            pd = jc.phase_diagram(H[sel], th[sel], jc.Params(), chunk_size=n, second_look=look)
+            return np.asarray(pd.flowing), np.asarray(pd.tH)
+
+        solve(False)  # compile
+        t_solve, (flowing, _) = _median_time(lambda: solve(False), n_rep)
+        solve(True)  # compile the second look's programs
+        t_look, _ = _median_time(lambda: solve(True), n_rep)
+        out[name] = {
+            "points": n,
+            "jammed": int(n - flowing.sum()),
+            "solve_per_point_s": t_solve / n,
+            "with_second_look_per_point_s": t_look / n,
+        }
+        _progress(
+            f"phase_diagram_mixed, {name} alone ({n} points, {n - int(flowing.sum())} "
+            f"jammed): {t_solve / n * 1e3:.1f} ms per point, "
+            f"{t_look / n * 1e3:.1f} ms with the second look"
+        )
+    return out
 
 
 def _n_scipy_points(task, quick):
@@ -157,7 +193,7 @@ def _task_fns(jc, task, quick):
             return np.asarray(pd.tH)
 
     elif task == "phase_diagram_mixed":
-        H, th = _mixed_points(jc, _n_scipy_points(task, quick), quick)
+        H, th, _ = _mixed_points(jc, _n_scipy_points(task, quick), quick)
 
         def run(opts):
             # default options but the solver: the second look is on
@@ -227,7 +263,7 @@ def _scipy_fns(task, quick):
         else:
             import jaxchute as jc
 
-            H, th = _mixed_points(jc, _n_scipy_points(task, quick), quick)
+            H, th, _ = _mixed_points(jc, _n_scipy_points(task, quick), quick)
         n = _n_scipy_points(task, quick)  # scipy is timed on the first n points (sequential)
         return lambda r: np.array(
             [sb.stable_state(h, t, rtol=r) for h, t in zip(H[:n], th[:n])]
@@ -314,6 +350,8 @@ def work_precision(jc, quick, tasks, rows_out):
                 )
             )
             _progress(f"{task} {solver:8s} rtol {rtol:.0e}: {t * 1e3:9.2f} ms  error {err:.2e}")
+        if task == "phase_diagram_mixed":
+            summary[task]["per_kind"] = _mixed_per_kind(jc, quick, n_rep)
         # scipy baseline
         f, n_per = _scipy_fns(task, quick)
         scipy_rtols = (1e-8,) if quick else (1e-6, 1e-8, 1e-10, 1e-12)

@@ -181,7 +181,12 @@ def ms_newton(u0, H, theta, params, options: Options, tol=1e-10):
     """Damped Newton on the multiple-shooting system (steps scaled by `node_step_scale`).
     Converged when the residual is below `tol` and the step below 1e-9 relative to each
     node's scale. A trial that cannot be integrated (a segment reached t = 0) ends the
-    iteration. Returns (u, converged)."""
+    iteration, and so does a Newton step larger than the one before it: from a
+    continuation's guess Newton contracts (4-7 iterations) unless the state does not exist
+    there, and a continuation step past the fold of a jammed layer ran all `ms_iters`
+    iterations before it was halved (12 such tries at H = 250, 0.02 deg below theta_stop:
+    6.5 s for the point, and a vmapped batch waits for its slowest lane). The continuation
+    halves a rejected step as it halves an unconverged one. Returns (u, converged)."""
     M = options.n_segments
 
     def system(u):
@@ -195,7 +200,8 @@ def ms_newton(u0, H, theta, params, options: Options, tol=1e-10):
         rel = jnp.concatenate([d[:1], (s / node_scale).ravel()])
         size = jnp.max(jnp.abs(rel))
         converged = (jnp.max(jnp.abs(r)) < tol) & (size < 1e-9)
-        return Step(node_step_scale(u, d, M), size, converged, jnp.asarray(False))
+        diverging = (state.k > 0) & (size > state.size) & ~converged
+        return Step(node_step_scale(u, d, M), size, converged, diverging)
 
     out = newton(system, scaled, u0, options.ms_iters, None, solve=solve_linear)
     return out.u, out.converged
