@@ -78,10 +78,12 @@ def phase_diagram(
 ) -> PhaseDiagram:
     """Jammed or flowing at every point of broadcast arrays `H` and `theta_deg`.
 
-    No velocity and no profile is integrated. For H <= `Options.H_switch` each point's roots
-    are bracketed as in `flowing_states`, but only the largest is refined and its stability
-    computed (smaller ones only while no stable root is found); thicker layers use the
-    multiple-shooting path of `flowing_states`. `n_roots` is the number of steady states.
+    No velocity and no profile is integrated. Each point's roots are bracketed as in
+    `flowing_states`, but only the largest is refined and its stability computed (smaller
+    ones only while no stable root is found). A layer thicker than `Options.H_switch` does
+    so at its single-shooting start and continues the stable state by multiple shooting, as
+    `flowing_states` does. `n_roots` is the number of steady states (for a thick layer 1 or
+    0: its unstable states are not sought, `every_root_sought` is False).
     The flattened batch runs in chunks of `chunk_size` points through one compiled program
     (the last chunk is padded, so no chunk recompiles). With several devices the chunks are
     sharded across them round-robin: each chunk is placed on its device
