@@ -590,13 +590,16 @@ def _solution(prof, **rest) -> Solution:
 
 
 def _solve(H, theta_deg, params, switch, options, max_roots, n_points, velocity, thick_path=True):
+    # the census sees the inputs as given: it substitutes safe ones itself and reports an
+    # invalid lane as `invalid_input`, with no state (given the safe inputs, it would find
+    # their states and call them successful)
+    states, us, thick = _states_and_nodes(
+        H, theta_deg, params, options, max_roots, thick_path, switch
+    )
     valid = inputs_valid(H, theta_deg, params)
     # an invalid lane integrates harmless inputs (its loops would otherwise run to their
     # limits and hold a vmapped batch back); its profiles are NaN below
     H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
-    states, us, thick = _states_and_nodes(
-        H, theta_deg, params, options, max_roots, thick_path, switch
-    )
     theta = jnp.deg2rad(theta_deg)
     flowing = jnp.any(states.stable)
     i = jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf))

@@ -2,7 +2,6 @@
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 import jaxchute as jc
@@ -60,26 +59,9 @@ def test_float32_is_refused():
         jax.config.update("jax_enable_x64", True)
 
 
-def test_inside_jit_bad_values_give_status_not_exception():
-    """Under jit and vmap, bad lanes get `invalid_input` and do not poison the good lane."""
-
-    @jax.jit
-    @jax.vmap
-    def run(H, theta, a):
-        # single shooting only (H_switch = inf): traced H would compile multiple shooting too
-        options = jc.Options(H_switch=float("inf"))
-        return jc.flowing_states(H, theta, jc.Params(a=a), options=options, throw=False)
-
-    out = run(
-        jnp.array([-1.0, 40.0, 40.0, jnp.nan, 40.0]),
-        jnp.array([22.0, 95.0, 22.5, 22.5, 22.5]),
-        jnp.array([1.3, 1.3, -1.3, 1.3, 1.3]),
-    )
-    res = jc.result_messages(out.result)
-    assert all(r == jc.RESULTS[jc.RESULTS.invalid_input] for r in res[:4])
-    assert np.all(np.asarray(out.n_roots[:4]) == 0) and np.all(np.isnan(np.asarray(out.tH[:4])))
-    assert res[4] == jc.RESULTS[jc.RESULTS.successful]
-    assert int(out.n_roots[4]) == 4  # as the unbatched solve finds (test_states)
+# Under the user's jit and vmap, bad lanes get `invalid_input` and poison nothing: checked
+# in test_states.py's `test_vmap_equals_single_calls_and_traces_once` (one compiled batch
+# for both checks), and for the internal batched census in test_hard_cases.py.
 
 
 def test_public_signatures_are_checked_at_run_time():

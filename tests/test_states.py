@@ -142,8 +142,14 @@ def test_gradients_match_finite_differences(paper):
 
 
 def test_vmap_equals_single_calls_and_traces_once(paper):
-    Hs = jnp.array([40.0, 5.0, 30.0])
-    thetas = jnp.array([22.5, 21.0, 24.0])
+    """Under the user's jit and vmap: good lanes equal the single calls, bad lanes (H < 0,
+    theta = 95 deg, a < 0, H = NaN) get `invalid_input` and poison nothing, and new values
+    do not retrace. (One program for both checks: each user-jitted batch is a compilation
+    of its own, 15-20 s.)"""
+    Hs = jnp.array([40.0, 5.0, 30.0, -1.0, 40.0, 40.0, jnp.nan])
+    thetas = jnp.array([22.5, 21.0, 24.0, 22.0, 95.0, 22.5, 22.5])
+    a = jnp.array([1.3, 1.3, 1.3, 1.3, 1.3, -1.3, 1.3])
+    good = 3
 
     # every H here is single-shooting: H_switch = inf keeps multiple shooting out (under
     # vmap its lax.cond would run on every lane only to be discarded)
@@ -151,15 +157,16 @@ def test_vmap_equals_single_calls_and_traces_once(paper):
 
     @eqx.filter_jit
     @eqx.debug.assert_max_traces(max_traces=1)
-    def batch(Hs, thetas):
-        def one(H, th):
-            return jc.solve(H, th, paper, options=thin, throw=False)
+    def batch(Hs, thetas, a):
+        def one(H, th, a):
+            return jc.solve(H, th, eqx.tree_at(lambda p: p.a, paper, a), options=thin, throw=False)
 
-        return jax.vmap(one)(Hs, thetas)
+        return jax.vmap(one)(Hs, thetas, a)
 
-    out = batch(Hs, thetas)
-    batch(Hs + 1.0, thetas + 0.5)  # new values: no retrace (the decorator would raise)
-    for i in range(3):
+    assert float(paper.a) == 1.3
+    out = batch(Hs, thetas, a)
+    batch(Hs + 1.0, thetas + 0.5, a)  # new values: no retrace (the decorator would raise)
+    for i in range(good):
         # default options: for a concrete H <= H_switch the same single shooting, by the
         # program of `fig2_solutions` (compiled already)
         single = jc.solve(Hs[i], thetas[i], paper)
@@ -170,6 +177,11 @@ def test_vmap_equals_single_calls_and_traces_once(paper):
         np.testing.assert_allclose(
             np.asarray(out.states.tH[i]), np.asarray(single.states.tH), rtol=1e-11
         )
+    assert int(out.states.n_roots[0]) == 4  # as the unbatched solve finds (Fig. 2's landscape)
+    bad = jc.result_names(out.result)[good:]
+    assert bad == ["invalid_input"] * 4 and not np.any(np.asarray(out.flowing[good:]))
+    assert np.all(np.asarray(out.states.n_roots[good:]) == 0)
+    assert np.all(np.isnan(np.asarray(out.states.tH[good:])))
 
 
 def test_new_values_do_not_recompile(paper):

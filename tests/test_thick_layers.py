@@ -55,7 +55,8 @@ def test_a_narrow_stable_pair_that_coarse_scans_step_over(paper):
     local scan of the oracle brackets the pair, and its spectrum says that the upper root is
     the stable one. jaxchute's thick path (continued from H_switch) must land on that root."""
     H, theta_deg = 120.0, 20.20155743467439  # theta_stop(120) + 0.2 deg, paper's parameters
-    sol = jc.solve(H, theta_deg, paper, n_points=2, throw=False)
+    # n_points = 401: the program of `thick_states` (another count would compile another)
+    sol = jc.solve(H, theta_deg, paper, n_points=401, throw=False)
     th = np.deg2rad(theta_deg)
     xs = np.linspace(0.80, 0.85, 101)
     F = np.array([oracle.residual(x, H, th, rtol=1e-13) for x in xs])
