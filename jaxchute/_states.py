@@ -535,7 +535,13 @@ def _jammed_profiles(H, theta, params, n_points, velocity):
 
 
 def _profiles_of(tH, H, theta_deg, params, options, n_points, velocity):
-    return _profiles(jnp.log(tH), H, jnp.deg2rad(theta_deg), params, options, n_points, velocity)
+    """Profiles from tH; NaN where an input is invalid (traced: `profiles` checks concrete
+    values before), integrated at harmless inputs there, as `_solve` does."""
+    valid = inputs_valid(H, theta_deg, params) & (tH > 0) & jnp.isfinite(tH)
+    H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
+    x = jnp.log(jnp.where(valid, tH, 1.0))
+    prof = _profiles(x, H, jnp.deg2rad(theta_deg), params, options, n_points, velocity)
+    return jax.tree_util.tree_map(lambda a: jnp.where(valid, a, jnp.nan), prof)
 
 
 _profiles_jit = eqx.filter_jit(_profiles_of)
@@ -557,8 +563,9 @@ def profiles(
     **Arguments:** `tH` (> 0), `H`, `theta_deg`, `params` as in `solve`; `n_points` profile
     points from z = 0 to z = H (static); `velocity` (static) integrates v with v(0) = 0.
 
-    **Returns:** a `Profiles` with `z`, `t`, `phi`, `p`, `sigma`, `v`. The bottom boundary
-    condition is only satisfied when `tH` is a root. This is single shooting from the top:
+    **Returns:** a `Profiles` with `z`, `t`, `phi`, `p`, `sigma`, `v`; NaN for invalid
+    traced inputs (under `jax.vmap`, say). The bottom boundary condition is only satisfied
+    when `tH` is a root. This is single shooting from the top:
     for layers thicker than `Options.H_switch` it is ill-conditioned (the trajectory blows
     off before the bottom); take thick-layer profiles from `solve`, which uses multiple
     shooting there.

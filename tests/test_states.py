@@ -192,3 +192,22 @@ def test_new_values_do_not_recompile(paper):
     jc.flowing_states(34.0, 23.7, jc.Params(a=1.2))
     jc.flowing_states(np.float32(35.0), 24, paper)
     assert _states._flowing_states_jit._cached._cache_size() == size
+
+
+def test_profiles_of_invalid_lanes_are_nan(paper):
+    """Under vmap, `profiles` at invalid inputs (H < 0, theta = 95 deg, a < 0, tH < 0) is
+    NaN, and the valid lane equals the unbatched call. (Once, an invalid lane returned
+    numbers integrated at its invalid inputs.)"""
+    tH, H, theta = 1.7, jnp.array([40.0, -1.0, 40.0, 40.0, 40.0]), 22.5
+    thetas = jnp.array([theta, theta, 95.0, theta, theta])
+    a = jnp.array([1.3, 1.3, 1.3, -1.3, 1.3])
+    tHs = jnp.array([tH, tH, tH, tH, -tH])
+
+    def one(t, h, th, a):
+        return jc.profiles(t, h, th, eqx.tree_at(lambda p: p.a, paper, a), n_points=11)
+
+    out = jax.vmap(one)(tHs, H, thetas, a)
+    single = jc.profiles(tH, 40.0, theta, paper, n_points=11)
+    for f in ("t", "phi", "p", "sigma", "v"):
+        np.testing.assert_allclose(np.asarray(getattr(out, f)[0]), getattr(single, f), rtol=1e-9)
+        assert np.all(np.isnan(np.asarray(getattr(out, f)[1:]))), f
