@@ -84,11 +84,11 @@ def _continued(H, theta_deg, params, options):
     """(tH, max_eigenvalue, found) of the stable state continued by multiple shooting from
     (fold_H_switch, theta + ms_theta_lift): the program that solves layers thicker than
     H_switch, with fold_H_switch in its place."""
-    from ._states import _flowing_states_jit, states_from  # noqa: PLC0415 - _states calls this
+    from ._states import _census, _census_jit  # noqa: PLC0415 - _states calls this
 
     args = (as_float64(H), as_float64(theta_deg), params, as_float64(options.fold_H_switch))
     static = (options, _MAX_ROOTS, True)
-    states = programs.run("flowing_states", states_from, _flowing_states_jit, args, static)
+    states = programs.run("flowing_states", _census, _census_jit, args, static)[0]
     stable = np.asarray(states.stable)
     if not stable.any():
         return np.nan, np.nan, False

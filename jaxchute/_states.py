@@ -1,5 +1,7 @@
 """Every flowing state at one (H, theta), their stability, and the stable state's profiles."""
 
+import functools as ft
+
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -332,10 +334,14 @@ def all_states(H, theta_deg, params, options, max_roots, thick_path=True):
     return _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path)[0]
 
 
-def states_from(H, theta_deg, params, switch, options, max_roots, thick_path):
-    """`all_states` with a traced `switch` (see `_states_and_nodes`): the program of
-    `flowing_states`."""
-    return _states_and_nodes(H, theta_deg, params, options, max_roots, thick_path, switch)[0]
+def _census(H, theta_deg, params, switch, options, max_roots, thick_path):
+    """The stored program of `flowing_states`, and the first of concrete `solve`'s two:
+    the states, the stable state's multiple-shooting unknowns and whether they were used
+    (`_states_and_nodes`, row 0 of the nodes)."""
+    states, us, thick = _states_and_nodes(
+        H, theta_deg, params, options, max_roots, thick_path, switch
+    )
+    return states, us[0], thick
 
 
 def may_be_thick(H, options: Options, switch=None) -> bool:
@@ -349,7 +355,7 @@ def may_be_thick(H, options: Options, switch=None) -> bool:
     return True
 
 
-_flowing_states_jit = eqx.filter_jit(states_from)
+_census_jit = eqx.filter_jit(_census)
 
 
 _FAILED = (
@@ -406,7 +412,7 @@ def flowing_states(
     H, theta_deg, params = prepare(H, theta_deg, params)
     static = (options, max_roots, may_be_thick(H, options))
     args = (H, theta_deg, params, as_float64(options.H_switch))
-    states = programs.run("flowing_states", states_from, _flowing_states_jit, args, static)
+    states = programs.run("flowing_states", _census, _census_jit, args, static)[0]
     states = _second_look(states, H, theta_deg, params, options)[0]
     return eqx.tree_at(
         lambda s: s.result, states, _throw_if_failed(states.result, throw, "flowing_states")
@@ -547,6 +553,22 @@ def _profiles_of(tH, H, theta_deg, params, options, n_points, velocity):
 _profiles_jit = eqx.filter_jit(_profiles_of)
 
 
+def _ms_profiles_of(u, H, theta_deg, params, options, n_points, velocity):
+    """Profiles of the multiple-shooting solution with unknowns `u` (valid inputs)."""
+    return _ms_profiles(u, H, jnp.deg2rad(theta_deg), params, options, n_points, velocity)
+
+
+_ms_profiles_jit = eqx.filter_jit(_ms_profiles_of)
+
+
+@ft.partial(jax.jit, static_argnums=(3, 4))
+def _jammed_profiles_jit(H, theta_deg, params, n_points, velocity, valid):
+    """`_solve`'s profiles of a jammed (or, NaN, invalid) point, for concrete `solve`."""
+    H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
+    prof = _jammed_profiles(H, jnp.deg2rad(theta_deg), params, n_points, velocity)
+    return jax.tree_util.tree_map(lambda a: jnp.where(valid, a, jnp.nan), prof)
+
+
 def profiles(
     tH: Scalar,
     H: Scalar,
@@ -638,8 +660,41 @@ _solve_jit = eqx.filter_jit(_solve)
 
 
 def _solve_program(H, theta_deg, params, switch, static):
+    """`_solve`. With concrete inputs, two programs (stored ones, see `_programs`, where the
+    store is on): the census of `flowing_states` and the profiles of the stable state (by
+    single shooting as `profiles` does, or by multiple shooting from its nodes). Each is
+    shared with the other entry points; one fused program cost 18-33 s more of compilation
+    in a process that also called `flowing_states` (it inlines the census again). Under a
+    trace (the user's jit, vmap or grad) `_solve` itself is traced: one program, with the
+    implicit-function-theorem derivatives of the profiles."""
+    options, max_roots, n_points, velocity, thick_path = static
     args = (H, theta_deg, params, as_float64(switch))
-    return programs.run("solve", _solve, _solve_jit, args, static)
+    leaves = jax.tree_util.tree_leaves(args)
+    if not all(is_concrete(x) for x in leaves):
+        return _solve_jit(*args, *static)
+    states, u, thick = programs.run(
+        "flowing_states", _census, _census_jit, args, (options, max_roots, thick_path)
+    )
+    flowing = bool(jnp.any(states.stable))
+    valid = bool(inputs_valid(H, theta_deg, params))
+    i = int(jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf)))
+    if not (flowing and valid):
+        prof = _jammed_profiles_jit(H, theta_deg, params, n_points, velocity, valid)
+    elif bool(thick):
+        args, static = (u, H, theta_deg, params), (options, n_points, velocity)
+        prof = programs.run("ms_profiles", _ms_profiles_of, _ms_profiles_jit, args, static)
+    else:
+        args, static = (states.tH[i], H, theta_deg, params), (options, n_points, velocity)
+        prof = programs.run("profiles", _profiles_of, _profiles_jit, args, static)
+    nan = jnp.asarray(jnp.nan)
+    return _solution(
+        prof,
+        flowing=jnp.asarray(flowing),
+        tH=states.tH[i] if flowing else nan,
+        max_eigenvalue=states.max_eigenvalue[i] if flowing else nan,
+        states=states,
+        result=states.result,
+    )
 
 
 def solve(

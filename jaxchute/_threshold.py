@@ -167,27 +167,50 @@ def _h_stop(theta_deg, params, options, thick_path=True):
     return _finish(u, ok, found, result, jnp.exp(u[1]), theta, below_inf, valid)
 
 
-def _thick_fold(u_a, H_a, H, params, options):
-    """The single-shooting fold u_a = (x, theta) at H_a continued to H > H_a by multiple
-    shooting (`_thick_fold`). Returns ((x, theta), converged, w) with IFT derivatives."""
+def _fold_chain(u_a, H_a, H, params, options):
+    """The single-shooting fold u_a = (x, theta) at H_a continued by multiple shooting
+    through each of the ascending thicknesses H >= H_a in turn, each link starting from the
+    previous one's fold (`continue_fold`; a link of zero length costs nothing). Returns
+    ((x, theta) per thickness, converged per thickness), with the implicit function
+    theorem's derivatives at each fold."""
     u_a, H_a, H_, params_ = jax.lax.stop_gradient((u_a, H_a, H, params))
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
-    w, ok, _ = continue_fold(w_a, H_a, H_, params_, options)
-    w = implicit_extended(w, H, params, options)  # the derivatives
+
+    def link(carry, H_next):
+        w, left, H_prev, ok_prev = carry
+        # from a thick layer's fold the bulk rescaling predicts well: start with long steps
+        growth = jnp.where(H_prev > H_a, options.ms_growth, options.ms_first_growth)
+        w_new, ok_new, left = continue_fold(w, H_prev, H_next, params_, options, growth, left)
+        ok_new = ok_prev & ok_new
+        return (w_new, left, H_next, ok_new), (w_new, ok_new)
+
+    init = (w_a, bottom_orientation(options), H_a, jnp.asarray(True))
+    _, (ws, oks) = jax.lax.scan(link, init, H_)
+    ws = jax.vmap(lambda w, h: implicit_extended(w, h, params, options))(ws, H)
     m = n_unknowns(options)
-    return jnp.stack([w[0], w[2 * m]]), ok, w
+    return jnp.stack([ws[:, 0], ws[:, 2 * m]], axis=1), oks
+
+
+# theta_stop is solved on a chain of this many ascending thicknesses (theta_c's default
+# chain, `THETA_C_H`); theta_stop(H) alone is the chain (H, H, H), so that it and theta_c
+# share one stored program (each cost ~50 s of compilation).
+_CHAIN = 3
 
 
 def _theta_stop(H, params, options, thick_path=True):
-    valid = inputs_valid(H, jnp.asarray(45.0), params)
+    """theta_stop at each of the ascending thicknesses H (shape (n,)): the Threshold of
+    each, stacked. Single shooting at min(H[0], fold_H_switch) (or at a thinner layer where
+    it fails there, `_anchor_fold`), then continuation in H along the fold curve by
+    multiple shooting through the thicker H in turn (`_fold_chain`)."""
+    valid = jnp.all(inputs_valid(H, jnp.asarray(45.0), params))
     H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
-    # single shooting up to Options.fold_H_switch, then continuation in H along the fold
-    # curve by multiple shooting (also from a thinner layer where single shooting fails)
-    if not thick_path:  # static: H <= fold_H_switch is known (no MS compiled)
-        H_a = H
+    n = H.shape[0]
+    if not thick_path:  # static: H <= fold_H_switch is known (no MS compiled); H[0] alone
+        H_a = H[0]
         u, ok, found, result = solve_fold(H_a, params, options, "theta")
+        u_ms, ok_ms, thick = jnp.broadcast_to(u, (n, 2)), jnp.full(n, True), jnp.full(n, False)
     else:
-        H0 = jnp.minimum(H, options.fold_H_switch)
+        H0 = jnp.minimum(H[0], options.fold_H_switch)
         a = _anchor_fold(H0, params, options)
         # H0 itself where the first try held (the loop carries no derivative w.r.t. H)
         H_a = jnp.where(a.k == 1, H0, a.H)
@@ -195,14 +218,17 @@ def _theta_stop(H, params, options, thick_path=True):
         u = implicit_fold(a.u, H_a, params, options, "theta", ok)  # the derivatives
         thick = H > H_a
         u_ms, ok_ms = jax.lax.cond(
-            thick & ok,
-            lambda: _thick_fold(u, H_a, H, params, options)[:2],
-            lambda: (u, ok),
+            jnp.any(thick) & ok,
+            lambda: _fold_chain(u, H_a, H, params, options),
+            lambda: (jnp.broadcast_to(u, (n, 2)), jnp.full(n, True)),
         )
-        u = jnp.where(thick, u_ms, u)
-        result = RESULTS.where(thick & ok & ~ok_ms, RESULTS.not_converged, result)
-        ok = ok & ok_ms
-    out = _finish(u, ok, found, result, H, u[1], jnp.asarray(False), valid)
+
+    def finish(u_ms_, ok_ms_, thick_, H_):  # one thickness
+        u_ = jnp.where(thick_, u_ms_, u)
+        result_ = RESULTS.where(thick_ & ok & ~ok_ms_, RESULTS.not_converged, result)
+        return _finish(u_, ok & ok_ms_, found, result_, H_, u_[1], jnp.asarray(False), valid)
+
+    out = jax.vmap(finish)(u_ms, ok_ms, thick, H)
     return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
 
 
@@ -306,9 +332,9 @@ def theta_stop(
         return ((options, thick),) + (((options, True),) if rescue else ())
 
     def accept(out):
-        return bool(out.result != RESULTS.not_converged)
+        return bool(out.result._value[0] != RESULTS.not_converged._value)
 
-    args = (H, params)
+    args = (jnp.full(_CHAIN, H), params)  # the chain (H, H, H): theta_c's program
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
         out = programs.run_first(
             "theta_stop", _theta_stop, _theta_stop_jit, args, statics_of(args), accept
@@ -317,6 +343,7 @@ def theta_stop(
         out = programs.run_differentiable(
             "theta_stop", _theta_stop, _theta_stop_jit, args, statics_of, accept
         )
+    out = jax.tree_util.tree_map(lambda a: a[0], out)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))
     return out if full_output else out.theta_stop_deg
 
@@ -395,37 +422,6 @@ class ThickLayerLimit(eqx.Module):
     result: RESULTS
 
 
-def _theta_c(H, params, options):
-    """theta_stop (degrees) at each of the ascending thicknesses H > fold_H_switch, and
-    whether it converged: the single-shooting fold at fold_H_switch continued by multiple
-    shooting through every H in turn (one chain, each thickness starting from the previous
-    one)."""
-    valid = params_valid(params)
-    H0 = jnp.asarray(options.fold_H_switch, dtype=H.dtype)
-    _, _, params = safe_inputs(valid, H0, jnp.asarray(45.0), params)
-    a = _anchor_fold(H0, params, options)
-    H_a, u, ok = a.H, a.u, a.ok
-    params_ = jax.lax.stop_gradient(params)  # derivatives: `implicit_extended`
-    w_a = fold_start(u[0], u[1], H_a, params_, options)
-
-    def step(carry, H_next):
-        w, left, H_prev, ok_prev = carry
-        # from a thick layer's fold the bulk rescaling predicts well: start with long steps
-        growth = jnp.where(H_prev > H_a, options.ms_growth, options.ms_first_growth)
-        w_new, ok_new, left = continue_fold(w, H_prev, H_next, params_, options, growth, left)
-        ok_new = ok_prev & ok_new
-        return (jax.lax.stop_gradient(w_new), left, H_next, ok_new), (w_new, ok_new)
-
-    init = (w_a, bottom_orientation(options), H_a, ok & valid)
-    _, (ws, oks) = jax.lax.scan(step, init, H)
-    ws = jax.vmap(lambda w, h: implicit_extended(w, h, params, options))(ws, H)
-    theta = ws[:, 2 * n_unknowns(options)]
-    return jnp.where(oks, jnp.rad2deg(theta), jnp.nan), oks
-
-
-_theta_c_jit = eqx.filter_jit(_theta_c)
-
-
 # thicknesses at which theta_stop is solved for theta_c by default
 THETA_C_H = (250.0, 500.0, 1000.0)
 
@@ -460,7 +456,10 @@ def theta_c(
             f"Options.fold_H_switch = {options.fold_H_switch}"
         )
     check_H(H)
-    th, good = programs.run("theta_c", _theta_c, _theta_c_jit, (H, params), (options,))
+    args, static = (H, params), (options, True)
+    out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
+    good = out.result == RESULTS.successful
+    th = jnp.where(good, out.theta_stop_deg, jnp.nan)
     ok = jnp.all(good)
     valid = params_valid(params)
     nan = jnp.nan

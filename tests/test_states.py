@@ -188,10 +188,10 @@ def test_new_values_do_not_recompile(paper):
     from jaxchute import _states
 
     jc.flowing_states(33.0, 23.0, paper)
-    size = _states._flowing_states_jit._cached._cache_size()
+    size = _states._census_jit._cached._cache_size()
     jc.flowing_states(34.0, 23.7, jc.Params(a=1.2))
     jc.flowing_states(np.float32(35.0), 24, paper)
-    assert _states._flowing_states_jit._cached._cache_size() == size
+    assert _states._census_jit._cached._cache_size() == size
 
 
 def test_profiles_of_invalid_lanes_are_nan(paper):
