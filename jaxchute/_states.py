@@ -675,23 +675,25 @@ def _solve_program(H, theta_deg, params, switch, static):
     states, u, thick = programs.run(
         "flowing_states", _census, _census_jit, args, (options, max_roots, thick_path)
     )
-    flowing = bool(jnp.any(states.stable))
-    valid = bool(inputs_valid(H, theta_deg, params))
-    i = int(jnp.argmax(jnp.where(states.stable, states.tH, -jnp.inf)))
+    # the choice in numpy: eager jnp operations would each compile a small program
+    stable, tH = np.asarray(states.stable), np.asarray(states.tH)
+    flowing = bool(stable.any())
+    valid = int(states.result._value) != int(RESULTS.invalid_input._value)
+    i = int(np.argmax(np.where(stable, tH, -np.inf)))
     if not (flowing and valid):
         prof = _jammed_profiles_jit(H, theta_deg, params, n_points, velocity, valid)
     elif bool(thick):
         args, static = (u, H, theta_deg, params), (options, n_points, velocity)
         prof = programs.run("ms_profiles", _ms_profiles_of, _ms_profiles_jit, args, static)
     else:
-        args, static = (states.tH[i], H, theta_deg, params), (options, n_points, velocity)
+        args, static = (jnp.asarray(tH[i]), H, theta_deg, params), (options, n_points, velocity)
         prof = programs.run("profiles", _profiles_of, _profiles_jit, args, static)
-    nan = jnp.asarray(jnp.nan)
+    lam = float(np.asarray(states.max_eigenvalue)[i]) if flowing else np.nan
     return _solution(
         prof,
         flowing=jnp.asarray(flowing),
-        tH=states.tH[i] if flowing else nan,
-        max_eigenvalue=states.max_eigenvalue[i] if flowing else nan,
+        tH=jnp.asarray(tH[i] if flowing else np.nan),
+        max_eigenvalue=jnp.asarray(lam),
         states=states,
         result=states.result,
     )
