@@ -191,10 +191,12 @@ def _fold_chain(u_a, H_a, H, params, options):
     return jnp.stack([ws[:, 0], ws[:, 2 * m]], axis=1), oks
 
 
-# theta_stop is solved on a chain of this many ascending thicknesses (theta_c's default
-# chain, `THETA_C_H`); theta_stop(H) alone is the chain (H, H, H), so that it and theta_c
-# share one stored program (each cost ~50 s of compilation).
-_CHAIN = 3
+# thicknesses at which theta_stop is solved for theta_c by default
+THETA_C_H = (250.0, 500.0, 1000.0)
+# theta_stop is solved on a chain of ascending thicknesses; theta_stop(H) alone is the chain
+# (H, H, H) of theta_c's default length, so that it and theta_c share one stored program
+# (each cost ~50 s of compilation)
+_CHAIN = len(THETA_C_H)
 
 
 def _theta_stop(H, params, options, thick_path=True):
@@ -420,10 +422,6 @@ class ThickLayerLimit(eqx.Module):
     H: Float[Array, " n"]
     theta_stop_deg: Float[Array, " n"]
     result: RESULTS
-
-
-# thicknesses at which theta_stop is solved for theta_c by default
-THETA_C_H = (250.0, 500.0, 1000.0)
 
 
 def theta_c(
