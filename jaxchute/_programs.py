@@ -16,6 +16,7 @@ used. Where a program cannot be exported (a custom call outside JAX's stable set
 read back, the entry point is traced as usual.
 """
 
+import contextlib
 import hashlib
 import importlib.metadata
 import pathlib
@@ -164,11 +165,35 @@ def _stored(name: str, fn, args: tuple, static: tuple):
         _loaded[key] = (program, out_tree)
     program, out_tree = _loaded[key]
     try:
-        return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
+        with _outside_transformations():
+            return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
     except Exception:  # noqa: BLE001 - a stored program that cannot run here: trace instead
         _failed.add(key)
         _loaded.pop(key, None)
         return None
+
+
+@contextlib.contextmanager
+def _outside_transformations():
+    """A context in which a stored program runs as in a plain call. Inside the derivative
+    rule of `run_differentiable`, under the user's `jax.grad`, JAX's linearisation is the
+    current trace: a call of a jitted program there, even with concrete arguments, is split
+    into known and unknown parts, and the known part is lowered and compiled as a new
+    program (another module, another persistent-cache key: 9-12 s for h_stop's). Under
+    JAX's evaluation trace it runs as it is, the program already compiled. JAX's name stack
+    ("jvp(...)"), which enters the op names of the lowered module, is reset too. Both are
+    private to JAX (it has no public way to leave a transformation); where they are gone,
+    the program runs as before, compiled once more."""
+    try:
+        from jax._src import core, source_info_util
+
+        contexts = (core.eval_context(), source_info_util.reset_name_stack())
+    except (ImportError, AttributeError):
+        contexts = ()
+    with contextlib.ExitStack() as stack:
+        for c in contexts:
+            stack.enter_context(c)
+        yield
 
 
 def _inexact(x):
@@ -193,6 +218,17 @@ def _with_jacobian(fn):
 
 
 _JACOBIANS: dict = {}
+_TANGENTS: dict = {}
+
+
+def _run_accepted(name: str, fn, jitted, args: tuple, statics: tuple, accept):
+    """`run` with each static configuration of `statics` in turn until one's output
+    passes `accept`: (output, the configuration that gave it; the last one otherwise)."""
+    for static in statics[:-1]:
+        out = run(name, fn, jitted, args, static)
+        if accept(out):
+            return out, static
+    return run(name, fn, jitted, args, statics[-1]), statics[-1]
 
 
 def run_first(name: str, fn, jitted, args: tuple, statics: tuple, accept):
@@ -200,14 +236,44 @@ def run_first(name: str, fn, jitted, args: tuple, statics: tuple, accept):
     passes `accept` (concrete values), the last one's output otherwise: a thin layer's
     small program first, the one that also follows the fold curve only where the answer
     needs it."""
-    for static in statics[:-1]:
-        out = run(name, fn, jitted, args, static)
-        if accept(out):
-            return out
-    return run(name, fn, jitted, args, statics[-1])
+    return _run_accepted(name, fn, jitted, args, statics, accept)[0]
 
 
-def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept):
+def _with_jacobian_at(at):
+    """The Jacobian of the inexact output leaves of `at(*args, out, *static)` w.r.t. every
+    leaf of `args`, at a known output `out` (not differentiated)."""
+
+    def jac(args, out, *static):
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+
+        def g(*xs):
+            y = at(*jax.tree_util.tree_unflatten(treedef, xs), out, *static)
+            return [v for v in jax.tree_util.tree_leaves(y) if _inexact(v)]
+
+        return jax.jacfwd(g, argnums=tuple(range(len(leaves))))(*leaves)
+
+    return jac
+
+
+def _contract(J, value, primals, tangents):
+    """The output tangent: the Jacobian of each inexact leaf of `value` contracted with
+    the tangents of the argument leaves (float0 zeros for the other leaves)."""
+    out_leaves, out_tree = jax.tree_util.tree_flatten(value)
+    t_out, k = [], 0
+    for y in out_leaves:
+        if not _inexact(y):
+            t_out.append(np.zeros(np.shape(y), dtype=jax.dtypes.float0))
+            continue
+        t = sum(
+            jnp.tensordot(J[k][j], t_j, axes=np.ndim(x_j))
+            for j, (x_j, t_j) in enumerate(zip(primals, tangents))
+        )
+        t_out.append(t)
+        k += 1
+    return jax.tree_util.tree_unflatten(out_tree, t_out)
+
+
+def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept, tangent_at=None):
     """`run_first`, with derivatives that come from stored programs too.
     `statics_of(args)` gives the static configurations to try in turn; it is called with
     the concrete values where there are some (inside the derivative rule of an eager
@@ -217,12 +283,18 @@ def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept):
 
     Under a user's own `jax.grad` or `jax.jvp` (eager, not inside their `jit`) the
     arguments are tracers and `run` would trace the entry point in every process. Here the
-    output is a `jax.custom_jvp` whose rule, called with the concrete primal values, runs the
-    stored program `name + "-jacobian"` (the output and the Jacobian of its inexact leaves,
-    by forward mode; the first configuration whose output passes `accept`) and contracts it
-    with the tangents: no separate program for the value alone. Under `jit` or `vmap` the
-    same functions are traced as usual."""
+    output is a `jax.custom_jvp` whose rule, called with the concrete primal values, runs
+    the value's own stored program and then a small one for the Jacobian of its inexact
+    leaves, by forward mode, contracted with the tangents:
+    - `tangent_at[static]`, where the value came from a configuration listed there: a
+      function `(*args, out, *static)` with the derivatives of `fn` at its known output
+      `out` (the implicit function theorem at the solution found, no search), stored as
+      `name + "-tangent"`;
+    - otherwise the output and Jacobian of `fn` itself, stored as `name + "-jacobian"`
+      (the search traced again: a larger program).
+    Under `jit` or `vmap` the same functions are traced as usual."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
+    tangent_at = tangent_at or {}
     if name not in _JACOBIANS:
         jac = _with_jacobian(fn)
         n_static = len(statics_of(args)[0])  # the same for every call of one entry point
@@ -237,21 +309,19 @@ def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept):
     @f.defjvp
     def f_jvp(primals, tangents):
         xs = jax.tree_util.tree_unflatten(treedef, primals)
-        value, J = run_first(
-            name + "-jacobian", jac, jac_jit, (xs,), statics_of(xs), lambda out: accept(out[0])
-        )
-        out_leaves, out_tree = jax.tree_util.tree_flatten(value)
-        t_out, k = [], 0
-        for y in out_leaves:
-            if not _inexact(y):
-                t_out.append(np.zeros(np.shape(y), dtype=jax.dtypes.float0))
-                continue
-            t = sum(
-                jnp.tensordot(J[k][j], t_j, axes=np.ndim(x_j))
-                for j, (x_j, t_j) in enumerate(zip(primals, tangents))
+        statics = statics_of(xs)
+        value, static = _run_accepted(name, fn, jitted, xs, statics, accept)
+        if static in tangent_at:
+            key = (name, static)
+            if key not in _TANGENTS:
+                at = _with_jacobian_at(tangent_at[static])
+                _TANGENTS[key] = (at, jax.jit(at, static_argnums=tuple(range(2, 2 + len(static)))))
+            at, at_jit = _TANGENTS[key]
+            J = run(name + "-tangent", at, at_jit, (xs, value), static)
+        else:
+            value, J = run_first(
+                name + "-jacobian", jac, jac_jit, (xs,), statics, lambda out: accept(out[0])
             )
-            t_out.append(t)
-            k += 1
-        return value, jax.tree_util.tree_unflatten(out_tree, t_out)
+        return value, _contract(J, value, primals, tangents)
 
     return f(*leaves)

@@ -234,6 +234,48 @@ def _theta_stop(H, params, options, thick_path=True):
     return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
 
 
+def _fold_of(out: Threshold, y, ok):
+    """The fold's unknowns (x, y) as `_finish` wrote them into `out`, where `ok`."""
+    return jnp.where(ok, jnp.stack([jnp.log(out.tH), y]), 0.0)
+
+
+def _h_stop_at(theta_deg, params, out: Threshold, options, thick_path):
+    """`_h_stop` (single shooting's program, `thick_path` False) at its known output `out`:
+    the same values where the fold was found, and their derivatives by the implicit
+    function theorem at that fold, without the search (a small program; see
+    `programs.run_differentiable`). The flags are read back from `out`: `_finish` writes a
+    finite theta_stop_deg exactly where the fold converged."""
+    valid = inputs_valid(jnp.asarray(1.0), theta_deg, params)
+    _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
+    theta = jnp.deg2rad(theta_deg)
+    below_inf = theta <= theta_inf_rad(params)
+    ok = valid & jnp.isfinite(out.theta_stop_deg)
+    at_fold = ok & ~below_inf
+    u = implicit_fold(
+        _fold_of(out, jnp.log(out.H_stop), at_fold), theta, params, options, "H", at_fold
+    )
+    found = out.result != RESULTS.beyond_range
+    return _finish(u, ok, found, out.result, jnp.exp(u[1]), theta, below_inf, valid)
+
+
+def _theta_stop_at(H, params, out: Threshold, options, thick_path):
+    """`_theta_stop` (single shooting's program, `thick_path` False: the fold at H[0] in
+    every lane) at its known output `out`, as `_h_stop_at`."""
+    valid = jnp.all(inputs_valid(H, jnp.asarray(45.0), params))
+    H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
+    first = jax.tree_util.tree_map(lambda a: a[0], out)
+    ok = valid & jnp.isfinite(first.theta_stop_deg)
+    u = _fold_of(first, jnp.deg2rad(first.theta_stop_deg), ok)
+    u = implicit_fold(u, H[0], params, options, "theta", ok)
+    found = first.result != RESULTS.beyond_range
+
+    def finish(H_):
+        return _finish(u, ok, found, first.result, H_, u[1], jnp.asarray(False), valid)
+
+    out = jax.vmap(finish)(H)
+    return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
+
+
 _h_stop_jit = eqx.filter_jit(_h_stop)
 _theta_stop_jit = eqx.filter_jit(_theta_stop)
 
@@ -293,7 +335,15 @@ def h_stop(
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
         out = programs.run_first("h_stop", _h_stop, _h_stop_jit, args, statics_of(args), accept)
     else:
-        out = programs.run_differentiable("h_stop", _h_stop, _h_stop_jit, args, statics_of, accept)
+        out = programs.run_differentiable(
+            "h_stop",
+            _h_stop,
+            _h_stop_jit,
+            args,
+            statics_of,
+            accept,
+            {(options, False): _h_stop_at},
+        )
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
     return out if full_output else out.H_stop
 
@@ -343,7 +393,13 @@ def theta_stop(
         )
     else:
         out = programs.run_differentiable(
-            "theta_stop", _theta_stop, _theta_stop_jit, args, statics_of, accept
+            "theta_stop",
+            _theta_stop,
+            _theta_stop_jit,
+            args,
+            statics_of,
+            accept,
+            {(options, False): _theta_stop_at},
         )
     out = jax.tree_util.tree_map(lambda a: a[0], out)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))

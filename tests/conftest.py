@@ -75,15 +75,19 @@ def fig2_solutions():
 
 
 # The order in which xdist hands whole files (`--dist loadfile --no-loadscope-reorder`) to
-# whichever worker is free. The longest first (about 120, 100, 95, 95 and 85 s on the 2-core
-# CI machine, compilation included, by `pytest --durations=0`), so that the two workers
-# finish together; the fit before the thick layers, so that theta_c, which both need, is
-# compiled once and then loaded from the shared cache; the fresh-process compilation test
-# last, when the other tests have filled the cache and it compiles only the rest.
+# whichever worker is free. The longest first (about 180, 115, 90, 90 and 75 s on the 2-core
+# CI machine, compilation included, by `benchmarks/compile_times.py`), so that the two
+# workers finish together. The thick layers' theta_stop chain (theta_c's program, ~30 s to
+# compile) is needed by the fit (its theta_c, about 100 s into test_fit.py), by the thick
+# layers and by the random draws of test_hard_cases.py (the second look at a jammed draw):
+# test_states.py goes before test_hard_cases.py, so that the other worker has stored the
+# chain by the time the draws need it, instead of compiling it at the same moment. The
+# fresh-process compilation test last, when the other tests have filled the cache and it
+# compiles only the rest.
 _ORDER = (
     "test_fit.py",
-    "test_hard_cases.py",
     "test_states.py",
+    "test_hard_cases.py",
     "test_thick_layers.py",
     "test_threshold.py",
 )

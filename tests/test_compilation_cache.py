@@ -117,8 +117,10 @@ def test_no_stored_program_needs_the_host():
         jax.block_until_ready(f())
     paths = sorted(pathlib.Path(CACHE, "programs").glob("*.jaxexport"))
     one_each = {p.name.rsplit("-", 1)[0]: p for p in paths}  # one program per entry point
-    # (`solve` is the programs of `flowing_states` and `profiles`)
-    expected = {"flowing_states", "profiles", "h_stop", "theta_stop", "phase_diagram"}
+    # (`solve` is the programs of `flowing_states` and `profiles`; `grad h_stop` is h_stop's
+    # and the derivatives at its fold, `h_stop-tangent`)
+    expected = {"flowing_states", "profiles", "h_stop", "h_stop-tangent", "theta_stop"}
+    expected |= {"phase_diagram"}
     assert expected <= set(one_each)
     for path in one_each.values():
         text = _programs._load(path)[0].mlir_module()

@@ -11,7 +11,7 @@ import oracle
 import pytest
 
 import jaxchute as jc
-from jaxchute._folds import _fold_newton, implicit_fold
+from jaxchute._folds import _fold_newton
 from jaxchute._inputs import prepare_params
 
 ANGLES = (20.6, 21.0, 22.0, 25.0, 30.0)
@@ -138,16 +138,12 @@ def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
     for th in (21.0, 25.0):
         H = thresholds[th].H_stop
         np.testing.assert_allclose(float(jc.theta_stop(H, paper)), th, rtol=0, atol=1e-8)
-    # theta_stop's derivative is implicit_fold in "theta" mode at its fold (the same wiring
-    # as h_stop's, whose public jax.grad is tested above): differentiate that directly
+    # the public jax.grad: the value's program, then the implicit function theorem at its
+    # fold (the program `theta_stop-tangent`), against plain Newton at perturbed arguments
     out = jc.theta_stop(15.0, paper, full_output=True)
-    u = jnp.stack([jnp.log(out.tH), jnp.deg2rad(out.theta_stop_deg)])
-
-    def theta_deg(H, p):
-        return jnp.rad2deg(implicit_fold(u, jnp.asarray(H), p, jc.Options(), "theta")[1])
-
     value = _by_newton("theta", out)
-    assert float(_check_gradients(theta_deg, 15.0, prepare_params(paper), value)) < 0
+    g_H = _check_gradients(lambda H, p: jc.theta_stop(H, p), 15.0, paper, value)
+    assert float(g_H) < 0
 
 
 def test_vmap_and_curve_equal_pointwise(thresholds, paper):
