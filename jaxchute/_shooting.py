@@ -188,7 +188,9 @@ class _NewtonState(eqx.Module):
     done: Array
 
 
-def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-12) -> Root:
+def bracketed_newton(
+    lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-12, active=True
+) -> Root:
     """Newton's method on log tH safeguarded by the bracket [lo, hi] (F changes sign on it).
 
     A Newton step that would leave the bracket, or that does not shrink the step fast enough,
@@ -197,6 +199,8 @@ def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-1
     (A hand-written loop rather than `optimistix.Newton`: the bracket, which keeps trial
     points away from the t = 0 region and from neighbouring roots, has no optimistix
     counterpart; `optimistix.Bisection` alone converges linearly.)
+    Where not `active` nothing is evaluated (`converged` False): under `vmap`, a padding
+    lane would otherwise iterate on a bracket without a root, and every lane with it.
     """
     lo, hi = jax.lax.stop_gradient((lo, hi))
     nan = jnp.asarray(jnp.nan)
@@ -223,7 +227,8 @@ def bracketed_newton(lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-1
         return (s.k < options.newton_iters) & ~s.done
 
     blank = Shot(nan, nan, jnp.asarray(False), jnp.asarray(False))
-    init = _NewtonState(0, lo, hi, f_lo, 0.5 * (lo + hi), blank, nan, hi - lo, jnp.asarray(False))
+    done = ~jnp.asarray(active)
+    init = _NewtonState(0, lo, hi, f_lo, 0.5 * (lo + hi), blank, nan, hi - lo, done)
     s = jax.lax.while_loop(cond, body, init)
     return Root(
         x=s.x_eval,

@@ -135,14 +135,14 @@ def _states_and_nodes(
     idx, n_change = _largest_sign_changes(change, max_roots)
     lane = jnp.arange(max_roots) < n_change
 
+    # the padding lanes (beyond the sign changes) are not refined
     roots = jax.vmap(
-        lambda i: bracketed_newton(xs[i], xs[i + 1], f[i], H_a, theta_a, params, options)
-    )(idx)
+        lambda i, on: bracketed_newton(
+            xs[i], xs[i + 1], f[i], H_a, theta_a, params, options, active=on
+        )
+    )(idx, lane)
     good = lane & roots.converged & roots.reached_bottom & valid
-    t_cells = jax.vmap(lambda x: steady_temperature_on_cells(x, H_a, theta_a, params, options))(
-        roots.x
-    )
-    lam = jax.vmap(lambda t: leading_eigenvalue_on_cells(t, H_a, theta_a, params))(t_cells)
+    lam = _spectra(roots.x, good, H_a, theta_a, params, options)
     stable = good & (lam < 0)
 
     # Compact the good roots to the front, keeping ascending order.
@@ -201,6 +201,22 @@ def _states_and_nodes(
     states = jax.tree_util.tree_map(lambda a, b: jnp.where(thick, a, b), thick_states, thin_states)
     us = jnp.where(first[:, None], u[None, :], 0.0)
     return states, us, thick
+
+
+def _spectra(x, good, H, theta, params, options: Options):
+    """The leading eigenvalue at each root log tH = x where `good` (NaN elsewhere), one
+    root after another: a matrix exponential by squaring costs the same for every lane of
+    a `vmap`, so a vmapped batch of `max_roots` lanes paid for every padding lane too (here,
+    outside the user's `vmap`, `lax.cond` skips them; under it, both branches run as before)."""
+
+    def one(x_, on):
+        def spectrum():
+            t = steady_temperature_on_cells(x_, H, theta, params, options)
+            return leading_eigenvalue_on_cells(t, H, theta, params)
+
+        return jax.lax.cond(on, spectrum, lambda: jnp.asarray(jnp.nan))
+
+    return jax.lax.map(lambda a: one(*a), (x, good))
 
 
 def _continued(x, start, end, params, options: Options, active):
