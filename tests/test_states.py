@@ -45,22 +45,6 @@ def test_exactly_one_stable_state_at_fig2_angles(fig2_solutions):
         np.testing.assert_allclose(float(sol.tH), float(sol.states.tH[n - 1]), rtol=1e-14)
 
 
-def test_thin_layer_is_jammed(paper):
-    sol = jc.solve(5.0, 21.0, paper)
-    assert not bool(sol.flowing)
-    assert sol.result == jc.RESULTS.jammed
-    assert int(sol.states.n_roots) == 0
-    assert len(oracle.roots(5.0, np.deg2rad(21.0), n=200)) == 0
-    assert np.isnan(float(sol.tH))
-    # jammed profiles: t = 0, phi = 1, hydrostatic pressure, v = 0
-    theta = np.deg2rad(21.0)
-    z = np.asarray(sol.z)
-    np.testing.assert_array_equal(np.asarray(sol.t), 0.0)
-    np.testing.assert_array_equal(np.asarray(sol.phi), 1.0)
-    np.testing.assert_allclose(np.asarray(sol.p), 0.5 * np.cos(theta) + np.cos(theta) * (5.0 - z))
-    np.testing.assert_array_equal(np.asarray(sol.v), 0.0)
-
-
 def test_printed_momentum_equation_does_not_flow_at_fig2_angle():
     """The paper prints t/(p+t) in the momentum balance (`momentum="printed"`); as printed, H = 40
     does not flow at 20.55 deg, where the paper's Fig. 2 shows a flowing state."""
@@ -211,3 +195,23 @@ def test_profiles_of_invalid_lanes_are_nan(paper):
     for f in ("t", "phi", "p", "sigma", "v"):
         np.testing.assert_allclose(np.asarray(getattr(out, f)[0]), getattr(single, f), rtol=1e-9)
         assert np.all(np.isnan(np.asarray(getattr(out, f)[1:]))), f
+
+
+# Last in the file: its jammed verdict gets a second look, which runs theta_stop's program;
+# test_fit.py, on the other worker from the start, compiles that program in its first test
+# (conftest's `_ORDER`), so that here it is loaded from the shared cache, not compiled at
+# the same moment.
+def test_thin_layer_is_jammed(paper):
+    sol = jc.solve(5.0, 21.0, paper)
+    assert not bool(sol.flowing)
+    assert sol.result == jc.RESULTS.jammed
+    assert int(sol.states.n_roots) == 0
+    assert len(oracle.roots(5.0, np.deg2rad(21.0), n=200)) == 0
+    assert np.isnan(float(sol.tH))
+    # jammed profiles: t = 0, phi = 1, hydrostatic pressure, v = 0
+    theta = np.deg2rad(21.0)
+    z = np.asarray(sol.z)
+    np.testing.assert_array_equal(np.asarray(sol.t), 0.0)
+    np.testing.assert_array_equal(np.asarray(sol.phi), 1.0)
+    np.testing.assert_allclose(np.asarray(sol.p), 0.5 * np.cos(theta) + np.cos(theta) * (5.0 - z))
+    np.testing.assert_array_equal(np.asarray(sol.v), 0.0)
