@@ -142,7 +142,7 @@ class _BracketSearch(eqx.Module):
     x_run: jax.Array  # that hump's extent (see `_top_pair`)
 
 
-def _bracket(fixed, params, options, mode) -> _Bracket:
+def _bracket(fixed, params, options, mode, active=True) -> _Bracket:
     """The first value of y = log H (or theta) with a stable state, on an ascending coarse
     grid, then narrowed by bisection.
 
@@ -150,7 +150,8 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
     (`lax.while_loop`): the thick (expensive) end of the H grid is integrated only when the
     fold lies there, and no lane waits for the slowest grid value, as a vmapped grid did
     (4x slower). `Options.fold_bisections` halvings of the bracketing interval follow, each
-    keeping the half whose upper end is stable.
+    keeping the half whose upper end is stable. Where not `active` (an angle at or below
+    theta_inf, invalid input) nothing is swept and no bracket is `found`.
     """
     n = options.fold_grid
     if mode == "H":
@@ -167,7 +168,7 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
         top = lambda y: _top_pair(fixed, y, params, options)  # noqa: E731
 
     def cond(s: _BracketSearch):
-        sweeping = ~s.hit & (s.k < n)
+        sweeping = ~s.hit & (s.k < n) & active
         bisecting = s.hit & (s.k > 0) & (s.n_bisect < options.fold_bisections)
         return sweeping | bisecting
 
@@ -201,18 +202,22 @@ def _bracket(fixed, params, options, mode) -> _Bracket:
     return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, x_run=s.x_run, found=found)
 
 
-def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None):
+def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None, active=True):
     # The search and Newton carry no derivatives (under `jax.jvp` they would carry tangents
-    # through every loop); only `implicit_fold` at the answer is differentiated.
+    # through every loop); only `implicit_fold` at the answer is differentiated. Where not
+    # `active` no bracket is sought (and none `found`).
     fixed_, params_ = jax.lax.stop_gradient((fixed, params))
     if u0 is None:
-        br = _bracket(fixed_, params_, options, mode)
+        br = _bracket(fixed_, params_, options, mode, active)
         u0, y_lo, y_hi, found = br.u0, br.y_lo, br.y_hi, br.found
         x_run = br.x_run
     else:  # a continuation step: within one e-fold in tH of the previous fold
         found = jnp.asarray(True)
         x_run = jnp.stack([u0[0], u0[0]])
-    u, converged, J = _fold_newton(jax.lax.stop_gradient(u0), fixed_, params_, options, mode)
+    # (without a bracket the answer is `beyond_range` whatever Newton does: a NaN start
+    # stops it at once)
+    start = jnp.where(found, jax.lax.stop_gradient(u0), jnp.nan)
+    u, converged, J = _fold_newton(start, fixed_, params_, options, mode)
     # The bracket's upper end is certain (a stable state was found there); its lower end is
     # not (just above a fold the pair is too narrow for the coarse scan), so allow a margin.
     width = y_hi - y_lo

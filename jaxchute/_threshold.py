@@ -145,8 +145,8 @@ def _h_stop(theta_deg, params, options, thick_path=True):
     _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     below_inf = theta <= theta_inf_rad(params)
-    # single shooting up to fold_H_switch ...
-    u, ok, found, result = solve_fold(theta, params, options, "H")
+    # single shooting up to fold_H_switch (no search where no layer flows) ...
+    u, ok, found, result = solve_fold(theta, params, options, "H", active=valid & ~below_inf)
     if thick_path and options.fold_H_switch < options.H_max:  # static: the fold curve beyond
         # the fold curve where single shooting failed or answered beyond fold_H_switch
         thick = (~ok | (u[1] > jnp.log(options.fold_H_switch))) & ~below_inf & valid
