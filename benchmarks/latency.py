@@ -35,6 +35,9 @@ ENTRY_POINTS = {
     "h_stop": "jc.h_stop(22.0)",
     "sensitivity": "jc.sensitivity([22.0]).derivative['a']",
     "grad h_stop": "jax.grad(jc.h_stop)(22.0)",
+    # a value, then a gradient in one process: the gradient adds only the derivatives at
+    # the fold (`h_stop-tangent`) to the value's program
+    "h_stop then grad": "(jc.h_stop(21.0), jax.grad(jc.h_stop)(22.0))[1]",
     "theta_stop": "jc.theta_stop(20.0)",
     "hstop_curve": "jc.hstop_curve([22.0, 23.0, 25.0])",
     "phase_diagram": "jc.phase_diagram([20.0, 30.0, 60.0], [22.0, 23.0, 21.0]).flowing",
