@@ -17,6 +17,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax.numpy as jnp
 from conftest import CACHE
 from entry_points import CALLS
 
@@ -126,3 +127,54 @@ def test_no_stored_program_needs_the_host():
         text = _programs._load(path)[0].mlir_module()
         targets = set(re.findall(r"custom_call @(\w+)", text))
         assert not any("geev" in t or "callback" in t for t in targets), (path.name, targets)
+
+
+def _probe_program(x, scale):
+    return jnp.sin(x) * scale + 0.123
+
+
+def test_a_stored_program_is_not_compiled_again_under_grad():
+    """`run_differentiable`'s derivative rule runs stored programs with concrete values
+    while JAX linearises the user's `jax.grad`. There, a jitted call would be split and its
+    known part compiled as a new program (the value's program of `h_stop` compiled twice
+    in a process that took a value and then a gradient); `_programs` runs it outside the
+    transformation instead. A stored program called first outside, then inside such a
+    rule, is compiled once (the small eager products of the rule are compiled; they are
+    not what is checked)."""
+    import jax
+
+    from jaxchute import _programs
+
+    names = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            names.append(kwargs.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    jitted = jax.jit(_probe_program, static_argnums=1)
+    # a static value no other run used: a program of its own
+    static = (1.0 + random.random(),)
+
+    x = jnp.asarray(0.5)  # concrete (made inside the rule, it would be JAX's tracer)
+
+    def probe():
+        return _programs.run("probe", _probe_program, jitted, (x,), static)
+
+    first = probe()  # stored and compiled here
+
+    @jax.custom_jvp
+    def g(x):
+        return x
+
+    @g.defjvp
+    def g_jvp(primals, tangents):
+        y = probe()
+        return primals[0] * y, tangents[0] * y
+
+    names.clear()
+    grad = jax.grad(g)(1.0)
+    assert float(grad) == float(first)
+    # neither the stored program compiled again (without `_outside_transformations`, it
+    # is: checked) nor the traced fallback run instead
+    assert not {"jit(call)", "jit(_probe_program)"} & set(names), names
