@@ -14,11 +14,9 @@ Z_j' = Df(y, \pi)[Z_j, 0] + D^2 f(y, \pi)[(Y_0, u_0), (Y_j, u_j)],$$
 
 so that $Y_j = \partial_{u_j} y$ and $Z_j = \partial_{u_0}\partial_{u_j} y$ (``order=2``; the
 first direction is the one of the mixed second derivatives: Newton on a fold needs
-$F_{xx}$ and $F_{xy}$, a Moore-Spence system $D^2 r[v, \cdot]$). ``order="hessian"``
-carries every second derivative $\partial_{u_i}\partial_{u_j} y$, $i \le j$ (in the order of
-`numpy.triu_indices(k)`): a whole Hessian in one integration, at about half the cost of
-k mixed ``order=2`` integrations. The derivatives of the
-vector field are taken by `jax.jvp` of the vector field alone, which is cheap to trace.
+$F_{xx}$ and $F_{xy}$, a Moore-Spence system $D^2 r[v, \cdot]$ with the null vector's
+direction first). The derivatives of the vector field are taken by `jax.jvp` of the
+vector field alone, which is cheap to trace.
 
 The step size is controlled on the primal state only, so the primal trajectory (and hence
 F) is the same whatever derivatives are carried, and the tangents are exactly the
@@ -37,7 +35,6 @@ import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float
 
@@ -99,16 +96,7 @@ def _augmented_rhs(problem: Callable, order: int, velocity: bool):
             inner = lambda y, p, Y: jax.jvp(g, (y, p), (Y, uj))[1]  # noqa: E731
             return jax.jvp(inner, (s.y, pi, Yj), (s.first[0], U[0], Zj))[1]
 
-        if order == 2:
-            dZ = jax.vmap(d2)(s.first, U, s.second)
-            return JetState(dy, dY, dZ)
-        i, j = np.triu_indices(U.shape[0])
-
-        def d2_pair(Yi, ui, Yj, uj, Zij):
-            inner = lambda y, p, Y: jax.jvp(g, (y, p), (Y, uj))[1]  # noqa: E731
-            return jax.jvp(inner, (s.y, pi, Yj), (Yi, ui, Zij))[1]
-
-        dZ = jax.vmap(d2_pair)(s.first[i], U[i], s.first[j], U[j], s.second)
+        dZ = jax.vmap(d2)(s.first, U, s.second)
         return JetState(dy, dY, dZ)
 
     return rhs
@@ -124,11 +112,7 @@ def _initial(problem: Callable, pi, U, order: int) -> JetState:
         return JetState(y, first, None)
     d1 = lambda p, u: jax.jvp(y0, (p,), (u,))[1]  # noqa: E731
     d2 = lambda u, v: jax.jvp(lambda p: d1(p, u), (pi,), (v,))[1]  # noqa: E731
-    if order == 2:
-        second = jax.vmap(lambda u: d2(u, U[0]))(U)
-    else:
-        i, j = np.triu_indices(U.shape[0])
-        second = jax.vmap(d2)(U[j], U[i])
+    second = jax.vmap(lambda u: d2(u, U[0]))(U)
     return JetState(y, first, second)
 
 
@@ -174,8 +158,7 @@ def integrate(
     adjoint: dfx.AbstractAdjoint | None = None,
 ) -> Jet:
     """Integrate the problem `problem(pi) -> (y0, (H, theta, params, w_scale))` over zeta in
-    [zeta0, zeta1] with the derivatives of `order` (0, 1, 2 or "hessian") along the rows of
-    U; returns
+    [zeta0, zeta1] with the derivatives of `order` (0, 1 or 2) along the rows of U; returns
     the `Jet` of the end state.
 
     `problem` must be hashable (an `eqx.Module` with static fields): the function is jitted
@@ -183,8 +166,8 @@ def integrate(
     trace. No host callback is compiled (diffrax's `throw=False`), so programs that call it
     can be stored in JAX's persistent compilation cache.
     """
-    if order not in (0, 1, 2, "hessian"):
-        raise ValueError(f"order must be 0, 1, 2 or 'hessian', got {order}")
+    if order not in (0, 1, 2):
+        raise ValueError(f"order must be 0, 1 or 2, got {order}")
     if order != 0 and U is None:
         raise ValueError("derivatives need directions U")
     saveat = dfx.SaveAt(t1=True)

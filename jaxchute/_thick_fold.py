@@ -7,11 +7,11 @@ as the extended (Moore-Spence) system in $(u, v, \theta)$,
 $$r(u, \theta) = 0,\qquad J(u, \theta)\,v = 0,\qquad v_0 = 1,$$
 
 ($v$ the null vector, normalised by its top-temperature component) by Newton's method. Its
-Jacobian needs second derivatives of the segment maps; each segment's come from the kernel's
-second variational equations in its own four variables (node state and theta), and the
-extended Jacobian is assembled by differentiating the algebraic conditions through each
-segment's second-order expansion: exact at the current iterate, with 4 + 16 derivatives per
-segment instead of (6M)^2. The start is the single-shooting fold at `Options.H_switch` (found there
+Jacobian needs second derivatives of the segment maps, but only along the null vector;
+each segment's come from the kernel's mixed second variational equations in its own four
+variables (node state and theta), and the extended Jacobian is assembled by differentiating
+the algebraic conditions through each segment's second-order expansion (`_expansion`):
+exact at the current iterate, with 4 + 4 derivatives per segment instead of (6M)^2. The start is the single-shooting fold at `Options.H_switch` (found there
 by the bracketed search), continued in H by geometric steps with the bulk rescaling of
 `_multiple_shooting`. The derivative of theta_stop is the implicit function theorem's on the
 extended system.
@@ -23,7 +23,6 @@ import equinox as eqx
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
-import numpy as np
 
 from . import _multiple_shooting as ms
 from ._kernel import integrate
@@ -52,30 +51,56 @@ def _extended(w, H, params, options, quad):
 
 
 def _expansion(w, H, params, options):
-    """Each segment's end state, its first and second derivatives in (node, theta)."""
+    r"""Each segment's end state, its first derivatives in (node, theta), and a symmetric
+    stand-in for its second derivatives that is exact along the null vector.
+
+    The extended system's Jacobian at w needs the segments' second derivatives only
+    contracted with the null vector's direction $d_k$ in segment k's inputs,
+    $g_k = D^2E_k[d_k, \cdot]$ (the rows of $J v$ differentiated in u and theta), never
+    the whole Hessian. The kernel's mixed second derivatives (``order=2``) give exactly those
+    for four directions whose first is $d_k$ (the coordinate directions with the one of
+    $d_k$'s largest component replaced by $d_k$), at about half the cost of the ten pairs of
+    the whole Hessian (13 against 25 ms per expansion at H = 250). `_extended` evaluates its
+    quadratic model at the expansion point with the symmetric tensor
+    $S[a, b] = g(a)\,(c\cdot b) + (c\cdot a)\,g(b) - (c\cdot a)(c\cdot b)\,g(d)$, $c\cdot d = 1$,
+    for which $S[d, \cdot] = g$: its residual and Jacobian there are exact."""
     m = ms.n_unknowns(options)
-    u, theta = w[:m], w[2 * m]
+    u, v, theta = w[:m], w[m : 2 * m], w[2 * m]
     M = options.n_segments
-    N = ms.nodes(u, theta, params, M)
+    N, dN = jax.jvp(lambda uu: ms.nodes(uu, theta, params, M), (u,), (v,))
     at = jnp.concatenate([N, jnp.broadcast_to(theta, (M, 1))], axis=1)
+    d = jnp.concatenate([dN, jnp.zeros((M, 1))], axis=1)  # the null vector's direction
     z = jnp.asarray(ms.node_zetas(M))
 
     # d(segment inputs)/d(node p, log sqrt t, q/sqrt t, theta)
     D = jnp.eye(ms.N_SEGMENT_INPUTS)[jnp.array([0, 1, 2, 4])]
     problem = ms.SegmentProblem(params.momentum)
-    # (i, j) -> index of d^2/(d a_i d a_j) in the kernel's list of pairs i <= j
-    i, j = np.triu_indices(4)
-    pair = np.zeros((4, 4), dtype=int)
-    pair[i, j] = pair[j, i] = np.arange(i.size)
 
-    def seg(z0, z1, a):
+    def seg(z0, z1, a, dk):
+        i = jnp.argmax(jnp.abs(dk))
+        none = dk[i] == 0.0  # v does not move this segment's inputs: S = 0
+        dk = jnp.where(none, jnp.eye(4)[0], dk)
+        # basis B = P A: A the identity with row i replaced by d, P moving row i first
+        k = jnp.arange(4)
+        P = jnp.eye(4)[jnp.where(k == 0, i, jnp.where(k <= i, k - 1, k))]
+        e_i = jnp.eye(4)[i]
+        B = P @ (jnp.eye(4) + jnp.outer(e_i, dk - e_i))
+        B_inv = (jnp.eye(4) - jnp.outer(e_i, dk - e_i) / dk[i]) @ P.T  # Sherman-Morrison
         pi = ms.segment_inputs(a[:3], H, a[3], params)
-        jet = integrate(problem, pi, D, z0, z1, options, order="hessian")
-        Hs = jnp.transpose(jet.second[pair], (2, 0, 1))  # (3, 4, 4): [out, i, j]
-        return jet.y, jet.first.T, Hs, jet.reached
+        jet = integrate(problem, pi, B @ D, z0, z1, options, order=2)
+        J = jet.first.T @ B_inv.T  # (3, 4): d(end)/d(coordinate l)
+        g = jet.second.T @ B_inv.T  # (3, 4): D^2 E[d, coordinate l]
+        c = e_i / dk[i]
+        g_d = g @ dk
+        S = (
+            g[:, :, None] * c[None, None, :]
+            + c[None, :, None] * g[:, None, :]
+            - (c[:, None] * c[None, :])[None] * g_d[:, None, None]
+        )
+        return jet.y, J, jnp.where(none, 0.0, S), jet.reached
 
-    E, J, Hs, ok = jax.vmap(seg)(z[:-1], z[1:], at)
-    return {"at": at, "E": E, "J": J, "H": Hs}, jnp.all(ok)
+    E, J, S, ok = jax.vmap(seg)(z[:-1], z[1:], at, d)
+    return {"at": at, "E": E, "J": J, "H": S}, jnp.all(ok)
 
 
 def _exact_extended(w, H, params, options):

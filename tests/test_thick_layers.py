@@ -67,32 +67,37 @@ def test_a_narrow_stable_pair_that_coarse_scans_step_over(paper):
     assert abs(float(sol.tH) / root - 1) < 1e-10
 
 
-def test_kernel_hessian_matches_differences_of_its_tangents(paper):
-    """The kernel's full-Hessian mode (the thick fold's second derivatives of a segment in
-    its node state and theta) against central differences of its first derivatives."""
+def test_thick_fold_jacobian_matches_differences_of_the_exact_system(paper):
+    """The Jacobian Newton uses on the thick fold's extended system (assembled from each
+    segment's second derivatives along the null vector only, `_thick_fold._expansion`)
+    against central differences of the exact extended residual, which integrates every
+    segment again at each perturbed point. Any w will do (the identity holds off the
+    fold): the nodes of a trajectory at H = 60 and a random v."""
     from jaxchute import _multiple_shooting as ms
-    from jaxchute._kernel import integrate
+    from jaxchute import _thick_fold as tf
 
-    D = jnp.eye(ms.N_SEGMENT_INPUTS)[jnp.array([0, 1, 2, 4])]
-    problem = ms.SegmentProblem(paper.momentum)
-    a0 = np.array([5.0, -0.3, 0.1, np.deg2rad(21.0)])
+    H, th, options = 60.0, np.deg2rad(22.0), jc.Options()
+    x = 0.43583610760217545  # log tH of the stable state at (60, 22 deg): t > 0 throughout
+    u = ms.nodes_from_top(x, H, th, paper, options)
+    m = u.shape[0]
+    v = np.concatenate([[1.0], np.random.default_rng(0).normal(size=m - 1)])
+    w = jnp.concatenate([u, jnp.asarray(v), jnp.array([th])])
 
-    def jet(a, order):
-        pi = ms.segment_inputs(jnp.asarray(a[:3]), jnp.asarray(200.0), jnp.asarray(a[3]), paper)
-        return integrate(problem, pi, D, 0.3, 0.32, jc.Options(), order=order)
+    @jax.jit
+    def jacobian(w):
+        quad, ok = tf._expansion(w, H, paper, options)
+        return jax.jacfwd(lambda ww: tf._extended(ww, H, paper, options, quad))(w), ok
 
-    full = jet(a0, "hessian")
-    i, j = np.triu_indices(4)
-    h = 1e-5
-    for k in range(4):
-        e = h * np.eye(4)[k]
-        fd = (np.asarray(jet(a0 + e, 1).first) - np.asarray(jet(a0 - e, 1).first)) / (2 * h)
-        for m in range(i.size):  # d^2 y/(da_i da_j): row j of the tangents, differenced in i
-            if i[m] == k:
-                np.testing.assert_allclose(
-                    np.asarray(full.second[m]), fd[j[m]], rtol=1e-6, atol=1e-6
-                )
-    np.testing.assert_allclose(np.asarray(full.first), np.asarray(jet(a0, 1).first), rtol=1e-12)
+    exact = jax.jit(lambda w: tf._exact_extended(w, H, paper, options))
+    J, ok = jacobian(w)
+    assert bool(ok)
+    # x, a node's three unknowns, the last one, v's first, middle and last, theta
+    for c in (0, 1, 2, 3, 95, m - 1, m, m + 4, 2 * m - 1, 2 * m):
+        h = 1e-6 * max(1.0, abs(float(w[c])))
+        fd = (exact(w.at[c].add(h)) - exact(w.at[c].add(-h))) / (2 * h)
+        # central differences at h = 1e-6: truncation and rounding errors near 1e-10
+        scale = float(jnp.max(jnp.abs(fd)))
+        assert float(jnp.max(jnp.abs(J[:, c] - fd))) < 1e-8 * scale, c
 
 
 def test_thick_state_equals_the_oracles_single_shooting_root(thick_states, oracle_thick):
