@@ -91,9 +91,29 @@ def _segment_map_jvp(momentum, options, primals, tangents):
     return (jet.y, _segment_ok(jet.result)), (dy, jnp.zeros(()))
 
 
+# segments of a uniform grid's end segments halved repeatedly (top, bottom): see node_zetas
+_TOP_HALVINGS = 4
+_BOTTOM_HALVINGS = 2
+
+
 def node_zetas(n_segments):
-    """zeta of the nodes, top (0) to bottom (1): numpy constants."""
-    return np.linspace(0.0, 1.0, n_segments + 1)
+    """zeta of the nodes, top (0) to bottom (1): numpy constants.
+
+    A uniform grid of n_segments - 6 segments whose first segment is cut at 1/16, 1/8, 1/4
+    and 1/2 of its width and whose last at 1/2 and 1/4 from the bottom. Why: the segments
+    are integrated in parallel, so every Newton iteration waits for the segment with the
+    most Runge-Kutta steps, and the steps crowd in the top and bottom boundary layers
+    (steps of 0.07-0.1 grain diameters at the top against 0.9 in the bulk at rtol 1e-10).
+    On a uniform grid of 64 segments the top segment took 34 of them at H = 250 and 62 at
+    H = 1000, where the median segment took 5 and 17. (Grids of fewer than 16 segments are
+    uniform.)"""
+    if n_segments < 16:
+        return np.linspace(0.0, 1.0, n_segments + 1)
+    n = n_segments - _TOP_HALVINGS - _BOTTOM_HALVINGS
+    z = np.linspace(0.0, 1.0, n + 1)
+    top = z[1] * 0.5 ** np.arange(_TOP_HALVINGS, 0, -1)
+    bottom = 1.0 - (1.0 - z[-2]) * 0.5 ** np.arange(1, _BOTTOM_HALVINGS + 1)
+    return np.concatenate([z[:1], top, z[1:-1], bottom, z[-1:]])
 
 
 def n_unknowns(options: Options):
@@ -340,9 +360,11 @@ def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False
     M = options.n_segments
     N = nodes(u, theta, params, M)
     z = np.asarray(zeta_points, dtype=float)
-    scaled = z * M
-    on_node = np.isclose(scaled, np.round(scaled), rtol=0.0, atol=1e-12)
-    k = np.clip(np.floor(scaled + 1e-12).astype(int), 0, M - 1)
+    zn = node_zetas(M)
+    # the node at or above each point, and whether the point is on a node
+    k_node = np.clip(np.abs(z[:, None] - zn[None, :]).argmin(axis=1), 0, M - 1)
+    on_node = np.isclose(z, zn[k_node], rtol=0.0, atol=1e-12)
+    k = np.clip(np.searchsorted(zn, z + 1e-12, side="right") - 1, 0, M - 1)
     problem = SegmentProblem(params.momentum, velocity)
     adjoint = dfx.RecursiveCheckpointAdjoint()
 
@@ -361,12 +383,11 @@ def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False
         return jet.y
 
     # inside a segment: from node k down to the point (on a node: length zero, not used)
-    z_start = k / M
-    z_end = np.where(on_node, np.minimum(z_start + 1.0 / M, 1.0), z)
+    z_start = zn[k]
+    z_end = np.where(on_node, zn[k + 1], z)
     y = jax.vmap(run)(jnp.asarray(z_start), jnp.asarray(z_end), N[k])
     w = y[:, 1] * jnp.exp(N[k, 1])
     # on a node: its own state (the bottom, zeta = 1, is the end of the last segment)
-    k_node = np.clip(np.round(scaled).astype(int), 0, M - 1)
     at_bottom = np.isclose(z, 1.0)
     p = jnp.where(on_node & ~at_bottom, N[k_node, 0], y[:, 0])
     w = jnp.where(on_node & ~at_bottom, jnp.exp(N[k_node, 1]), w)

@@ -43,8 +43,10 @@ class Options(eqx.Module):
       thick layer itself, whose root landscape can be a staircase of narrow pairs (at the
       parameters that fits of experimental data reach, single shooting found no fold
       beyond H = 45). `theta_c` starts there too. `inf` keeps multiple shooting out.
-    - `n_segments`: segments of the multiple-shooting grid (uniform in z), integrated in
-      parallel; H / n_segments should stay below about 20 grain diameters.
+    - `n_segments`: segments of the multiple-shooting grid, integrated in parallel: uniform
+      in z but for finer segments in the top and bottom boundary layers (from 16 segments
+      on, see `_multiple_shooting.node_zetas`); H / n_segments should stay below about 20
+      grain diameters.
     - `ms_theta_lift`: degrees by which the single-shooting start of a thick layer is
       steeper than the requested angle (the continuation path then descends to it).
     - `ms_first_growth`, `ms_growth`: first and largest ratio of successive thicknesses in
