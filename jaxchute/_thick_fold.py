@@ -11,8 +11,9 @@ Jacobian needs second derivatives of the segment maps, but only along the null v
 each segment's come from the kernel's mixed second variational equations in its own four
 variables (node state and theta), and the extended Jacobian is assembled by differentiating
 the algebraic conditions through each segment's second-order expansion (`_expansion`):
-exact at the current iterate, with 4 + 4 derivatives per segment instead of (6M)^2. The start is the single-shooting fold at `Options.H_switch` (found there
-by the bracketed search), continued in H by geometric steps with the bulk rescaling of
+exact at the current iterate, with 4 + 4 derivatives per segment instead of (6M)^2. The
+start is the single-shooting fold at `Options.fold_H_switch` (found there by the bracketed
+search), continued in H by geometric steps with the bulk rescaling of
 `_multiple_shooting`. The derivative of theta_stop is the implicit function theorem's on the
 extended system.
 """
