@@ -157,6 +157,35 @@ def ms_residual(u, H, theta, params, options: Options):
     return assemble(N, E)
 
 
+def residual_structure(n_segments):
+    """Sparsity pattern of d(residual)/du, (3M-2)^2 numpy booleans, and a colouring of its
+    columns in which no two columns of one colour share a row.
+
+    Residual rows k (continuity at node k + 1) involve nodes k and k + 1, the bottom
+    condition node M - 1 alone; the unknowns of node k are its three numbers (node 0: x).
+    Columns of nodes of one parity never meet in a row, so node parity times component
+    colours the columns: 6 colours whatever M."""
+    M = n_segments
+    k = np.arange(3 * (M - 1)) // 3
+    row_lo = np.concatenate([k, [M - 1]])
+    row_hi = np.concatenate([k + 1, [M - 1]])
+    i = np.arange(3 * M - 2)
+    node = np.where(i == 0, 0, (i - 1) // 3 + 1)
+    component = np.where(i == 0, 0, (i - 1) % 3)
+    pattern = (node[None, :] == row_lo[:, None]) | (node[None, :] == row_hi[:, None])
+    return pattern, 2 * component + node % 2
+
+
+def compressed_jacfwd(f, x, pattern, colours):
+    """The Jacobian of f at x with the sparsity `pattern`, from one forward-mode tangent
+    per colour of `colours` (no two columns of one colour may share a row) instead of one
+    per column (Curtis, Powell and Reid): 6 to 13 tangents of the multiple-shooting systems
+    in place of 190 to 381. JAX has no sparse Jacobian of its own."""
+    seeds = (colours[None, :] == np.arange(int(colours.max()) + 1)[:, None]).astype(float)
+    compressed = jax.vmap(lambda s: jax.jvp(f, (x,), (jnp.asarray(s),))[1])(seeds)
+    return jnp.where(pattern, compressed.T[:, colours], 0.0)
+
+
 def linearise(u, H, theta, params, options: Options):
     """Residual, its (3M-2)^2 Jacobian (structured: 3 tangents per segment) and whether every
     segment integrated to its end."""
@@ -177,7 +206,7 @@ def linearise(u, H, theta, params, options: Options):
         return assemble(NN, E + jnp.einsum("kij,kj->ki", JE, NN - N))
 
     r = assemble(N, E)
-    J = jax.jacfwd(surrogate)(u)
+    J = compressed_jacfwd(surrogate, u, *residual_structure(M))
     return r, J, jnp.all(ok)
 
 

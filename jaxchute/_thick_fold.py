@@ -24,6 +24,7 @@ import equinox as eqx
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
+import numpy as np
 
 from . import _multiple_shooting as ms
 from ._kernel import integrate
@@ -49,6 +50,26 @@ def _extended(w, H, params, options, quad):
 
     r, Jv = jax.jvp(lambda uu: r_of(uu, theta), (u,), (v,))
     return jnp.concatenate([r, Jv, v[:1] - 1.0])
+
+
+def _extended_structure(options):
+    """Sparsity pattern and column colouring (see `_multiple_shooting.residual_structure`)
+    of the extended system's Jacobian: rows (r, J v, v_0 - 1), columns (u, v, theta); the
+    theta column is dense and has a colour of its own."""
+    P, c = ms.residual_structure(options.n_segments)
+    m = P.shape[0]
+    none, dense = np.zeros((m, m), dtype=bool), np.ones((m, 1), dtype=bool)
+    last = np.zeros((1, 2 * m + 1), dtype=bool)
+    last[0, m] = True  # v_0 - 1
+    pattern = np.block([[P, none, dense], [P, P, dense]])
+    colours = np.concatenate([c, c.max() + 1 + c, [2 * c.max() + 2]])
+    return np.concatenate([pattern, last]), colours
+
+
+def extended_jacobian(w, H, params, options, quad):
+    """The extended system's Jacobian at w (exact at the expansion point `quad`)."""
+    f = lambda ww: _extended(ww, H, params, options, quad)  # noqa: E731
+    return ms.compressed_jacfwd(f, w, *_extended_structure(options))
 
 
 def _expansion(w, H, params, options):
@@ -127,7 +148,7 @@ def _newton(w0, H, params, options, tol=1e-8, leash=(jnp.inf, jnp.inf)):
     def system(w):
         quad, ok = _expansion(w, H, params, options)
         G = _extended(w, H, params, options, quad)
-        JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w)
+        JG = extended_jacobian(w, H, params, options, quad)
         return G, JG, ok, JG
 
     def scaled(w, d, G, state):
@@ -279,7 +300,7 @@ def _implicit_extended_jvp(options, primals, tangents):
     _, dH, dparams = tangents
     w_star = jax.lax.stop_gradient(w_star)
     quad, ok = _expansion(w_star, H, params, options)
-    JG = jax.jacfwd(lambda ww: _extended(ww, H, params, options, quad))(w_star)
+    JG = extended_jacobian(w_star, H, params, options, quad)
     grads = jax.jacfwd(lambda H_, pa_: _exact_extended(w_star, H_, pa_, options), argnums=(0, 1))(
         H, params
     )

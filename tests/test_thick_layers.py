@@ -69,10 +69,11 @@ def test_a_narrow_stable_pair_that_coarse_scans_step_over(paper):
 
 def test_thick_fold_jacobian_matches_differences_of_the_exact_system(paper):
     """The Jacobian Newton uses on the thick fold's extended system (assembled from each
-    segment's second derivatives along the null vector only, `_thick_fold._expansion`)
-    against central differences of the exact extended residual, which integrates every
-    segment again at each perturbed point. Any w will do (the identity holds off the
-    fold): the nodes of a trajectory at H = 60 and a random v."""
+    segment's second derivatives along the null vector only, `_thick_fold._expansion`, and
+    compressed by the colouring of its sparsity) against central differences of the exact
+    extended residual, which integrates every segment again at each perturbed point. Any w
+    will do (the identity holds off the fold): the nodes of a trajectory at H = 60 and a
+    random v."""
     from jaxchute import _multiple_shooting as ms
     from jaxchute import _thick_fold as tf
 
@@ -86,11 +87,15 @@ def test_thick_fold_jacobian_matches_differences_of_the_exact_system(paper):
     @jax.jit
     def jacobian(w):
         quad, ok = tf._expansion(w, H, paper, options)
-        return jax.jacfwd(lambda ww: tf._extended(ww, H, paper, options, quad))(w), ok
+        dense = jax.jacfwd(lambda ww: tf._extended(ww, H, paper, options, quad))(w)
+        return tf.extended_jacobian(w, H, paper, options, quad), dense, ok
 
     exact = jax.jit(lambda w: tf._exact_extended(w, H, paper, options))
-    J, ok = jacobian(w)
+    J, dense, ok = jacobian(w)
     assert bool(ok)
+    # the compressed Jacobian (13 tangents, by the colouring of its sparsity) is the dense
+    # one (381 tangents) of the same model: no entry outside the pattern, none lost
+    np.testing.assert_array_equal(np.asarray(J), np.asarray(dense))
     # x, a node's three unknowns, the last one, v's first, middle and last, theta
     for c in (0, 1, 2, 3, 95, m - 1, m, m + 4, 2 * m - 1, 2 * m):
         h = 1e-6 * max(1.0, abs(float(w[c])))
