@@ -4,9 +4,9 @@ Single shooting from the top is ill-conditioned for thick layers: the bottom flu
 exponentially sensitive to the top temperature (about one e-fold every five grain diameters
 for the paper's parameters), so trajectories blow off before they reach the bottom and the
 roots of F hide in exponentially narrow intervals of tH. Multiple shooting cuts the layer
-into `Options.n_segments` segments, uniform in $\zeta = 1 - z/H$, integrates them in parallel
-(`vmap`) from unknown node states, and solves continuity and the boundary conditions
-together by Newton's method.
+into `Options.n_segments` segments in $\zeta = 1 - z/H$ (uniform, with finer ones in the top and
+bottom boundary layers: `node_zetas`), integrates them in parallel (`vmap`) from unknown
+node states, and solves continuity and the boundary conditions together by Newton's method.
 
 Unknowns: $u = (x, n_1, \dots, n_{M-1})$, $x = \log t_H$ and, at each interior node,
 $n_k = (p_k, \ell_k, \hat q_k)$ with $\ell_k = \log\sqrt{t_k}$ and $\hat q_k = q_k/\sqrt{t_k}$
@@ -16,10 +16,10 @@ $(p, \sqrt t, q)$ at the interior nodes (relative) and $q = 0$ at the bottom.
 
 The Newton Jacobian is structured: each segment's 3x3 Jacobian comes from the kernel's
 variational equations along its node state (three tangents, not 3M), and the block-bidiagonal
-matrix is
-assembled by differentiating the algebraic continuity conditions through the segments'
-linearisations; `lineax` solves the linear systems. Steps are damped so that $\log t$ moves by
-at most 1 and every pressure stays positive.
+matrix is assembled by differentiating the algebraic continuity conditions through the
+segments' linearisations, by forward mode compressed by a colouring of its sparsity
+(`compressed_jacfwd`: 6 tangents, not 3M - 2); `lineax` solves the linear systems. Steps
+are damped so that $\log t$ moves by at most 1 and every pressure stays positive.
 
 The initial guess comes from single shooting at `Options.H_switch`, where it is accurate,
 continued in H by geometric steps (ratio `Options.ms_growth`). Between steps the node states
