@@ -82,7 +82,8 @@ def _expansion(w, H, params, options):
     the whole Hessian. The kernel's mixed second derivatives (``order=2``) give exactly those
     for four directions whose first is $d_k$ (the coordinate directions with the one of
     $d_k$'s largest component replaced by $d_k$), at about half the cost of the ten pairs of
-    the whole Hessian (13 against 25 ms per expansion at H = 250). `_extended` evaluates its
+    the whole Hessian (18-20 against 33-39 ms per expansion of 64 uniform segments at
+    H = 250, side by side). `_extended` evaluates its
     quadratic model at the expansion point with the symmetric tensor
     $S[a, b] = g(a)\,(c\cdot b) + (c\cdot a)\,g(b) - (c\cdot a)(c\cdot b)\,g(d)$, $c\cdot d = 1$,
     for which $S[d, \cdot] = g$: its residual and Jacobian there are exact."""
