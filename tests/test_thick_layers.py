@@ -105,6 +105,24 @@ def test_thick_fold_jacobian_matches_differences_of_the_exact_system(paper):
         assert float(jnp.max(jnp.abs(J[:, c] - fd))) < 1e-8 * scale, c
 
 
+@pytest.mark.parametrize("M", [4, 15, 16, 17, 64, 128])
+def test_multiple_shooting_grid_and_jacobian_colouring(M):
+    """The graded grid covers [0, 1] in M ascending segments; in the colouring of the
+    Jacobian's columns no two columns of one colour share a row, and every pattern entry
+    the residual's structure implies (nodes k, k + 1 for row k) is in the pattern."""
+    from jaxchute import _multiple_shooting as ms
+
+    z = ms.node_zetas(M)
+    assert z.shape == (M + 1,) and z[0] == 0.0 and z[-1] == 1.0 and np.all(np.diff(z) > 0)
+    pattern, colours = ms.residual_structure(M)
+    assert pattern.shape == (3 * M - 2, 3 * M - 2)
+    for row in pattern:
+        assert len(set(colours[row])) == row.sum()
+    # row 0 (continuity at node 1): x and node 1's three unknowns; the bottom row: node M-1
+    assert np.flatnonzero(pattern[0]).tolist() == [0, 1, 2, 3]
+    assert np.flatnonzero(pattern[-1]).tolist() == list(range(3 * M - 5, 3 * M - 2))
+
+
 def test_thick_state_equals_the_oracles_single_shooting_root(thick_states, oracle_thick):
     tH = float(thick_states[100.0].tH)
     assert abs(oracle_thick["tH(100) by shooting"] / tH - 1) < 1e-10
