@@ -22,6 +22,8 @@ ROWS = {
     "solve(40, 22.5)": lambda i: jc.solve(40.0, 22.5 + 1e-6 * i).tH,
     "flowing_states(100, 22.5)": lambda i: jc.flowing_states(100.0, 22.5 + 1e-6 * i).tH,
     "h_stop(19.0), below theta_inf": lambda i: jc.h_stop(19.0 + 1e-6 * i),
+    "h_stop(22.0), H_stop 10.6": lambda i: jc.h_stop(22.0 + 1e-6 * i),
+    "h_stop(21.0), H_stop 19.1": lambda i: jc.h_stop(21.0 + 1e-6 * i),
     # multiple shooting: a thick state, a thick layer's threshold, the thick-layer limit
     "solve(400, 22.0)": lambda i: jc.solve(400.0, 22.0 + 1e-6 * i).tH,
     "h_stop(20.1), H_stop 60": lambda i: jc.h_stop(20.1 + 1e-6 * i),

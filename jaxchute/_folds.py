@@ -118,8 +118,14 @@ def _top_pair(H, theta, params, options):
     i = jnp.max(jnp.where(down, idx, -1))
     has = i >= 0
     i = jnp.maximum(i, 0)
-    root = bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options)
-    lam = leading_eigenvalue(root.x, H, theta, params, options)
+    # (nothing is refined, and no spectrum computed, where the scan shows no pair: most of
+    # a sweep's grid values; under vmap both branches run, as before)
+    root = bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options, active=has)
+    lam = jax.lax.cond(
+        has & root.converged,
+        lambda: leading_eigenvalue(root.x, H, theta, params, options),
+        lambda: jnp.asarray(jnp.inf),
+    )
     stable = has & root.converged & (lam < 0)
     # the positive run of F ending at i: its maximum is near the fold of this pair
     j = jnp.arange(xs.shape[0])
