@@ -17,6 +17,7 @@ Gradients come from the implicit function theorem on the fold system.
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._bulk import theta_inf_rad
 from ._implicit import implicit_solution
@@ -148,7 +149,7 @@ class _BracketSearch(eqx.Module):
     x_run: jax.Array  # that hump's extent (see `_top_pair`)
 
 
-def _bracket(fixed, params, options, mode, active=True) -> _Bracket:
+def _bracket(fixed, params, options, mode, active=True, H_last=None) -> _Bracket:
     """The first value of y = log H (or theta) with a stable state, on an ascending coarse
     grid, then narrowed by bisection.
 
@@ -157,15 +158,20 @@ def _bracket(fixed, params, options, mode, active=True) -> _Bracket:
     fold lies there, and no lane waits for the slowest grid value, as a vmapped grid did
     (4x slower). `Options.fold_bisections` halvings of the bracketing interval follow, each
     keeping the half whose upper end is stable. Where not `active` (an angle at or below
-    theta_inf, invalid input) nothing is swept and no bracket is `found`.
+    theta_inf, invalid input) nothing is swept and no bracket is `found`. With `H_last`
+    (mode "H", a static float) the sweep ends at the first grid value >= H_last: where no
+    stable state is found up to there, no bracket is `found`.
     """
-    n = options.fold_grid
+    n = n_sweep = options.fold_grid
     if mode == "H":
-        # single shooting up to twice fold_H_switch: `h_stop` follows the fold curve beyond
-        # fold_H_switch (a fold at exactly fold_H_switch must still be bracketed), while
-        # `fold_curve`'s fallback keeps single shooting's answers up to there
+        # single shooting up to twice fold_H_switch: a fold at exactly fold_H_switch must
+        # still be bracketed, and `fold_curve`'s fallback keeps single shooting's answers
+        # up to there
         H_top = min(options.H_max, 2.0 * options.fold_H_switch)
-        ys = jnp.linspace(jnp.log(0.05), jnp.log(H_top), n)
+        ys_np = np.linspace(np.log(0.05), np.log(H_top), n)
+        if H_last is not None:
+            n_sweep = min(n, int(np.searchsorted(ys_np, np.log(H_last))) + 1)
+        ys = jnp.asarray(ys_np)
         top = lambda y: _top_pair(jnp.exp(y), fixed, params, options)  # noqa: E731
     else:
         lo = theta_inf_rad(jax.lax.stop_gradient(params))
@@ -174,7 +180,7 @@ def _bracket(fixed, params, options, mode, active=True) -> _Bracket:
         top = lambda y: _top_pair(fixed, y, params, options)  # noqa: E731
 
     def cond(s: _BracketSearch):
-        sweeping = ~s.hit & (s.k < n) & active
+        sweeping = ~s.hit & (s.k < n_sweep) & active
         bisecting = s.hit & (s.k > 0) & (s.n_bisect < options.fold_bisections)
         return sweeping | bisecting
 
@@ -208,13 +214,15 @@ def _bracket(fixed, params, options, mode, active=True) -> _Bracket:
     return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, x_run=s.x_run, found=found)
 
 
-def solve_fold(fixed, params, options, mode, u0=None, y_lo=None, y_hi=None, active=True):
+def solve_fold(
+    fixed, params, options, mode, u0=None, y_lo=None, y_hi=None, active=True, H_last=None
+):
     # The search and Newton carry no derivatives (under `jax.jvp` they would carry tangents
     # through every loop); only `implicit_fold` at the answer is differentiated. Where not
-    # `active` no bracket is sought (and none `found`).
+    # `active` no bracket is sought (and none `found`); `H_last`: see `_bracket`.
     fixed_, params_ = jax.lax.stop_gradient((fixed, params))
     if u0 is None:
-        br = _bracket(fixed_, params_, options, mode, active)
+        br = _bracket(fixed_, params_, options, mode, active, H_last)
         u0, y_lo, y_hi, found = br.u0, br.y_lo, br.y_hi, br.found
         x_run = br.x_run
     else:  # a continuation step: within one e-fold in tH of the previous fold

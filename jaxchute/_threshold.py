@@ -86,16 +86,19 @@ _ANCHOR_TRIES = 3
 _ANCHOR_THINNING = 4.0
 
 
-def _anchor_fold(H0, params, options) -> _Anchor:
+def _anchor_fold(H0, params, options, theta_below=-jnp.inf) -> _Anchor:
     """The single-shooting fold at thickness H0 from which the fold curve is followed or,
     where its search fails there, at a layer 4 or 16 times thinner (a thinner layer's
     landscape is simpler: at a random draw, (a, b, beta, z0) = (1.0163, 0.16456, 2.1779,
     0.65358), the fold Newton at H = 40 diverged, while the fold at H = 10, followed to 40,
-    is the oracle's threshold to 2e-5). No derivatives (apply `implicit_fold`)."""
+    is the oracle's threshold to 2e-5). `theta_below`: the thinner layers are also tried
+    where theta_stop(H0) <= theta_below (`h_stop`'s fold curve must start on the jammed
+    side of its angle: see `_thick_h_stop`). No derivatives (apply `implicit_fold`)."""
     H0, params = jax.lax.stop_gradient((H0, params))
 
     def cond(a: _Anchor):
-        return ~a.ok & (a.k < _ANCHOR_TRIES)
+        usable = a.ok & (a.u[1] > theta_below)
+        return ~usable & (a.k < _ANCHOR_TRIES)
 
     def body(a: _Anchor):
         H = H0 / _ANCHOR_THINNING**a.k
@@ -126,9 +129,15 @@ def _anchor_fold(H0, params, options) -> _Anchor:
 def _thick_h_stop(theta, params, options, active):
     """H_stop beyond Options.fold_H_switch: the stable branch's fold curve followed by
     multiple shooting from the single-shooting fold at fold_H_switch to the thickness where
-    theta_stop falls to theta (`thickness_at`). Returns (x, H, converged, beyond)."""
+    theta_stop falls to theta (`thickness_at`). Returns (x, H, converged, beyond).
+
+    Single shooting's sweep sought no stable state beyond fold_H_switch; where it missed
+    a narrow pair just above a fold thinner than fold_H_switch, theta_stop(fold_H_switch)
+    < theta, and the fold curve starts from a thinner anchor (`_anchor_fold`'s
+    `theta_below`), below the answer."""
     theta_, params_ = jax.lax.stop_gradient((theta, params))
-    a = _anchor_fold(jnp.asarray(options.fold_H_switch, dtype=float), params_, options)
+    H0 = jnp.asarray(options.fold_H_switch, dtype=float)
+    a = _anchor_fold(H0, params_, options, theta_below=theta_)
     H_a, u_a, ok_a = a.H, a.u, a.ok
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
     # (`active`: under vmap both branches of the caller's `cond` run; an inactive lane's
@@ -145,9 +154,18 @@ def _h_stop(theta_deg, params, options, thick_path=True):
     _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     below_inf = theta <= theta_inf_rad(params)
-    # single shooting up to fold_H_switch (no search where no layer flows) ...
-    u, ok, found, result = solve_fold(theta, params, options, "H", active=valid & ~below_inf)
-    if thick_path and options.fold_H_switch < options.H_max:  # static: the fold curve beyond
+    # single shooting up to fold_H_switch (no search where no layer flows; the sweep ends
+    # at the first grid value above it, since any fold beyond it is the fold curve's) ...
+    thick_path = thick_path and options.fold_H_switch < options.H_max  # static
+    u, ok, found, result = solve_fold(
+        theta,
+        params,
+        options,
+        "H",
+        active=valid & ~below_inf,
+        H_last=options.fold_H_switch if thick_path else None,
+    )
+    if thick_path:  # static: the fold curve beyond
         # the fold curve where single shooting failed or answered beyond fold_H_switch
         thick = (~ok | (u[1] > jnp.log(options.fold_H_switch))) & ~below_inf & valid
         x, H, ok_t, beyond = jax.lax.cond(

@@ -90,6 +90,30 @@ def test_h_stop_of_a_thick_layer_follows_the_fold_curve():
     assert not _oracle_has_stable_state(H / 1.015, 22.655, par)
 
 
+@pytest.mark.slow  # 30 s: compiles the thick path of h_stop on its own
+def test_thick_h_stop_answers_a_fold_thinner_than_the_switch():
+    """h_stop's single-shooting sweep ends at the first grid value above fold_H_switch
+    (41): a fold it does not bracket is the fold curve's. Where the sweep misses a narrow
+    pair just above a fold thinner than 40, the fold curve must start below the answer:
+    the anchor at 40 is then on the flowing side (theta_stop(40) < theta) and a layer 4
+    times thinner is taken. Forced here by calling the thick path at 20.5 and 21 deg
+    (H_stop 30.4 and 19.1), it gives single shooting's answer."""
+    import jax
+
+    from jaxchute._inputs import prepare_params
+    from jaxchute._threshold import _thick_h_stop
+
+    params, options = prepare_params(jc.Params()), jc.Options()
+    thick = jax.jit(lambda th: _thick_h_stop(th, params, options, True))
+    for theta_deg in (20.5, 21.0):
+        x, H, ok, beyond = thick(np.deg2rad(theta_deg))
+        assert bool(ok) and not bool(beyond)
+        single = float(jc.h_stop(theta_deg))
+        assert single < jc.Options().fold_H_switch
+        # multiple shooting's fold against single shooting's: 1e-11 measured
+        np.testing.assert_allclose(float(H), single, rtol=1e-9)
+
+
 @pytest.mark.slow  # 45-53 s of CI: compiling the thick h_stop program (run with -m slow)
 def test_beyond_range_between_theta_inf_and_theta_c():
     """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg), paper's parameters: the fold
