@@ -230,11 +230,14 @@ _MAX_D_X = 0.1
 
 
 class _FoldPath(eqx.Module):
-    """What `continue_fold` carries besides the fold w: the oriented left null vector and
-    theta_stop at the last accepted point."""
+    """What `continue_fold` carries besides the fold w: the oriented left null vector,
+    theta_stop and log H at the last accepted point, and the slope d theta_stop / d log H
+    over the last accepted step (0 before the first: `continuation` needs a finite state)."""
 
     left: jax.Array
     theta: jax.Array
+    log_H: jax.Array
+    slope: jax.Array
 
 
 def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left_a=None):
@@ -244,12 +247,14 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
     Each step starts from the bulk-similarity rescaling of the nodes plus the secant of
     `_multiple_shooting.continuation` on every unknown (without one on log tH and theta,
     which move by 0.5 and 0.3 deg between H = 40 and 80 at the paper's parameters, the caps
-    below halved every other step). Returns (w, converged, left), left the oriented left
-    null vector at H."""
+    below halved every other step). Returns (w, converged, left, slope), left the oriented
+    left null vector at H, slope d theta_stop / d log H over the last step taken (0 if none
+    was)."""
     m = ms.n_unknowns(options)
     n = w_a.shape[0]
     left_a = bottom_orientation(options) if left_a is None else left_a
-    flat0, unflatten = jax.flatten_util.ravel_pytree(_FoldPath(left_a, w_a[2 * m]))
+    path_a = _FoldPath(left_a, w_a[2 * m], jnp.log(H_a), jnp.zeros(()))
+    flat0, unflatten = jax.flatten_util.ravel_pytree(path_a)
 
     def step(state, H_, _):  # state: the fold's unknowns w (a guess), then the _FoldPath
         w_guess, path = state[:n], unflatten(state[n:])
@@ -268,7 +273,10 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
         )
         birth, left = is_birth(w_new, JG, path.left, options)
         ok = ok & falls & near & birth
-        new_path = _FoldPath(left, theta_new)
+        log_H = jnp.log(H_)
+        new_path = _FoldPath(
+            left, theta_new, log_H, (theta_new - path.theta) / (log_H - path.log_H)
+        )
         return jnp.concatenate([w_new, jax.flatten_util.ravel_pytree(new_path)[0]]), ok
 
     def rescale(state, h0, h1):
@@ -285,7 +293,8 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
         first_growth,
         n_secant=n,
     )
-    return state[:n], ok, unflatten(state[n:]).left
+    path = unflatten(state[n:])
+    return state[:n], ok, path.left, path.slope
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(3,))
@@ -322,13 +331,16 @@ def _implicit_extended_jvp(options, primals, tangents):
 class _ThicknessSearch(eqx.Module):
     """Loop state of `thickness_at`: a bracket [H_lo, H_hi] of the thickness at which the
     fold curve reaches the angle, g = theta_stop - theta at each end (g_lo > 0 > g_hi once
-    `bracketed`), the fold at H_lo to continue from, and the last evaluation."""
+    `bracketed`), the fold at H_lo to continue from with the slope of theta_stop there,
+    and the last evaluation."""
 
     k: jax.Array
     w_lo: jax.Array
     left_lo: jax.Array
     s_lo: jax.Array  # log H_lo
-    g_lo: jax.Array
+    g_lo: jax.Array  # (g_lo, g_hi: halved by Illinois where an end is kept)
+    gap_lo: jax.Array  # g at H_lo itself, for Newton
+    slope_lo: jax.Array  # d theta_stop / d log H at H_lo (0: unknown, at the anchor)
     s_hi: jax.Array
     g_hi: jax.Array
     moved: jax.Array  # which end the last step replaced (1 lo, -1 hi): Illinois's memory
@@ -340,28 +352,46 @@ class _ThicknessSearch(eqx.Module):
     beyond: jax.Array  # theta_stop(H_max) > theta
 
 
+def _next_thickness(c: _ThicknessSearch, options: Options):
+    """log H of the next evaluation: Newton from the thin end (its slope is the last
+    continuation step's), inside the bracket; regula falsi (Illinois) where Newton's step
+    leaves it; from the anchor, whose slope is unknown, a first step of
+    `Options.ms_first_growth`."""
+    has_slope = c.slope_lo < 0
+    tangent = c.s_lo + jnp.where(
+        has_slope,
+        jnp.minimum(-c.gap_lo / c.slope_lo, jnp.log(options.ms_growth)),
+        jnp.log(options.ms_first_growth),
+    )
+    secant = c.s_lo - c.g_lo * (c.s_hi - c.s_lo) / (c.g_hi - c.g_lo)
+    s = jnp.where(c.bracketed & ~(has_slope & (tangent < c.s_hi)), secant, tangent)
+    return jnp.minimum(s, jnp.log(options.H_max))
+
+
 def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
     """The thickness at which the stable branch's fold curve, followed by multiple
     shooting from its fold w_a at H_a (where theta_stop(H_a) > theta), reaches the angle
     theta: `h_stop` of a thick layer, the inverse of `continue_fold`.
 
-    Thicknesses grow by `Options.ms_growth` until theta_stop falls below theta (at most to
-    `Options.H_max`); then regula falsi (Illinois) in log H brackets the crossing, every
-    evaluation continuing the fold from the thinner end of the bracket (a continuation
-    runs towards thicker layers only). theta_stop(H) is smooth and monotone, so the
-    secant converges superlinearly. Returns (w, H, converged, beyond), `beyond` where
-    theta_stop(H_max) > theta."""
+    Newton on g(log H) = theta_stop - theta from the thinner end of a bracket, the slope
+    taken from the continuation's last step (no derivative is integrated): theta_stop
+    falls ever more slowly towards theta_c as H grows, so Newton's tangent stays on the
+    jammed side and every evaluation continues the fold a short way from the last one (a
+    continuation runs towards thicker layers only). Where a step overshoots the crossing
+    it brackets it, and regula falsi (Illinois) takes over wherever Newton's step would
+    leave the bracket. At most `Options.H_max`. (Thicknesses doubled until bracketed,
+    then regula falsi from the thinner end, as before 2026-12-17, continued h_stop(20.1)
+    over 23 steps, 11 of them from 40 to 80; this takes 8.) Returns (w, H, converged,
+    beyond), `beyond` where theta_stop(H_max) > theta."""
     m = ms.n_unknowns(options)
     s_max = jnp.log(options.H_max)
-    step_up = jnp.log(options.ms_growth)
     s_a = jnp.log(H_a)
 
     def body(c: _ThicknessSearch) -> _ThicknessSearch:
-        secant = c.s_lo - c.g_lo * (c.s_hi - c.s_lo) / (c.g_hi - c.g_lo)
-        s = jnp.where(c.bracketed, secant, jnp.minimum(c.s_lo + step_up, s_max))
+        s = _next_thickness(c, options)
         # from a fold beyond H_a the bulk rescaling predicts well: long first steps
         growth = jnp.where(c.s_lo > s_a, options.ms_growth, options.ms_first_growth)
-        w, ok, left = continue_fold(
+        w, ok, left, slope = continue_fold(
             c.w_lo, jnp.exp(c.s_lo), jnp.exp(s), params, options, growth, c.left_lo
         )
         g = w[2 * m] - theta
@@ -373,13 +403,17 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
         width = jnp.where(
             bracketed, jnp.where(above, c.s_hi, s) - jnp.where(above, s, c.s_lo), jnp.inf
         )
-        converged = ok & ((jnp.abs(g) < _THETA_TOL) | (width < _LOG_H_TOL))
+        # (a step from the thin end below the tolerance in log H: Newton's correction)
+        small = jnp.abs(s - c.s_lo) < _LOG_H_TOL
+        converged = ok & ((jnp.abs(g) < _THETA_TOL) | (width < _LOG_H_TOL) | small)
         return _ThicknessSearch(
             k=c.k + 1,
             w_lo=jnp.where(above, w, c.w_lo),
             left_lo=jnp.where(above, left, c.left_lo),
             s_lo=jnp.where(above, s, c.s_lo),
             g_lo=jnp.where(c.bracketed | above, g_lo, c.g_lo),
+            gap_lo=jnp.where(above, g, c.gap_lo),
+            slope_lo=jnp.where(above, slope, c.slope_lo),
             s_hi=jnp.where(above, c.s_hi, s),
             g_hi=jnp.where(c.bracketed | ~above, g_hi, c.g_hi),
             moved=jnp.where(above, 1, -1),
@@ -401,6 +435,8 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
         left_lo=bottom_orientation(options),
         s_lo=s_a,
         g_lo=g_a,
+        gap_lo=g_a,
+        slope_lo=jnp.zeros(()),
         s_hi=s_max,
         g_hi=jnp.asarray(-1.0),
         moved=jnp.asarray(0),

@@ -198,7 +198,7 @@ def _fold_chain(u_a, H_a, H, params, options):
         w, left, H_prev, ok_prev = carry
         # from a thick layer's fold the bulk rescaling predicts well: start with long steps
         growth = jnp.where(H_prev > H_a, options.ms_growth, options.ms_first_growth)
-        w_new, ok_new, left = continue_fold(w, H_prev, H_next, params_, options, growth, left)
+        w_new, ok_new, left, _ = continue_fold(w, H_prev, H_next, params_, options, growth, left)
         ok_new = ok_prev & ok_new
         return (w_new, left, H_next, ok_new), (w_new, ok_new)
 
