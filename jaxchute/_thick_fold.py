@@ -405,7 +405,8 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
         )
         # (a step from the thin end below the tolerance in log H: Newton's correction)
         small = jnp.abs(s - c.s_lo) < _LOG_H_TOL
-        converged = ok & ((jnp.abs(g) < _THETA_TOL) | (width < _LOG_H_TOL) | small)
+        beyond = ok & ~bracketed & (s >= s_max)
+        converged = ok & ~beyond & ((jnp.abs(g) < _THETA_TOL) | (width < _LOG_H_TOL) | small)
         return _ThicknessSearch(
             k=c.k + 1,
             w_lo=jnp.where(above, w, c.w_lo),
@@ -422,7 +423,7 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
             s=s,
             converged=converged,
             lost=~ok,
-            beyond=ok & ~bracketed & (s >= s_max),
+            beyond=beyond,
         )
 
     def cond(c: _ThicknessSearch):
