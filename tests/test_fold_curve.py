@@ -57,7 +57,7 @@ def test_theta_stop_is_the_birth_of_the_stable_state(name, H):
     assert not _oracle_has_stable_state(H, th * (1 - 2e-5), par)
 
 
-@pytest.mark.slow  # 20 s each: theta_c's program is tested at the paper's parameters in CI
+# 4-5 s each since 2026-12-17 (night), with theta_c's program compiled by test_thick_layers
 @pytest.mark.parametrize("name", sorted(FITTED))
 def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
     params = jc.Params(**FITTED[name])
@@ -72,8 +72,8 @@ def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
     assert float(lim.theta_inf_deg) < float(lim.theta_c_deg) < th80
 
 
-# slow since the second look (2026-12-15): CI at 5 min 46 s needed the margin
-@pytest.mark.slow
+# in CI again since h_stop's sweep was cut (2026-12-17, night: the suite 4 min 47 s): the
+# only CI test of a thick layer's h_stop (about 30 s, compiling its program)
 def test_h_stop_of_a_thick_layer_follows_the_fold_curve():
     """Above H = fold_H_switch, h_stop follows the fold curve (single shooting found no
     fold there at these parameters): checked against the oracle, a stable state 1.5 %
@@ -114,7 +114,7 @@ def test_thick_h_stop_answers_a_fold_thinner_than_the_switch():
         np.testing.assert_allclose(float(H), single, rtol=1e-9)
 
 
-@pytest.mark.slow  # 45-53 s of CI: compiling the thick h_stop program (run with -m slow)
+# (about 3 s: the thick h_stop program is compiled by the test above, in the same worker)
 def test_beyond_range_between_theta_inf_and_theta_c():
     """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg), paper's parameters: the fold
     curve never reaches the angle up to H_max = 1000, so H_stop is infinite, with the status
