@@ -154,18 +154,20 @@ def _h_stop(theta_deg, params, options, thick_path=True):
     _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     below_inf = theta <= theta_inf_rad(params)
-    # single shooting up to fold_H_switch (no search where no layer flows; the sweep ends
-    # at the first grid value above it, since any fold beyond it is the fold curve's) ...
-    thick_path = thick_path and options.fold_H_switch < options.H_max  # static
+    # single shooting up to fold_H_switch (no search where no layer flows). Where the fold
+    # curve exists, any fold beyond fold_H_switch is its (in this program or, for the
+    # single-shooting program that `h_stop` runs first, in the next), so the sweep ends at
+    # the first grid value above it ...
+    has_curve = options.fold_H_switch < options.H_max  # static
     u, ok, found, result = solve_fold(
         theta,
         params,
         options,
         "H",
         active=valid & ~below_inf,
-        H_last=options.fold_H_switch if thick_path else None,
+        H_last=options.fold_H_switch if has_curve else None,
     )
-    if thick_path:  # static: the fold curve beyond
+    if thick_path and has_curve:  # static: the fold curve beyond
         # the fold curve where single shooting failed or answered beyond fold_H_switch
         thick = (~ok | (u[1] > jnp.log(options.fold_H_switch))) & ~below_inf & valid
         x, H, ok_t, beyond = jax.lax.cond(
