@@ -347,6 +347,8 @@ class _ThicknessSearch(eqx.Module):
     bracketed: jax.Array
     w: jax.Array  # the last fold evaluated, at exp(s)
     s: jax.Array
+    g: jax.Array  # g there
+    slope: jax.Array  # d theta_stop / d log H there (0 if that continuation took no step)
     converged: jax.Array
     lost: jax.Array  # a continuation failed
     beyond: jax.Array  # theta_stop(H_max) > theta
@@ -382,7 +384,10 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
     leave the bracket. At most `Options.H_max`. (Thicknesses doubled until bracketed,
     then regula falsi from the thinner end, as before 2026-12-17, continued h_stop(20.1)
     over 23 steps, 11 of them from 40 to 80; this takes 8.) Returns (w, H, converged,
-    beyond), `beyond` where theta_stop(H_max) > theta."""
+    beyond, spread), `beyond` where theta_stop(H_max) > theta, `spread` the relative error
+    of H that theta_stop's own error allows (near theta_c theta_stop is flat: at the
+    paper's parameters 3e-11 rad per e-fold of H at H = 300, where H_stop is determined to
+    1e-3 only)."""
     m = ms.n_unknowns(options)
     s_max = jnp.log(options.H_max)
     s_a = jnp.log(H_a)
@@ -421,6 +426,8 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
             bracketed=bracketed,
             w=w,
             s=s,
+            g=g,
+            slope=slope,
             converged=converged,
             lost=~ok,
             beyond=beyond,
@@ -444,17 +451,26 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
         bracketed=jnp.asarray(False),
         w=w_a,
         s=s_a,
+        g=g_a,
+        slope=jnp.zeros(()),
         converged=jnp.asarray(False),
         lost=~(g_a > 0) | ~jnp.all(jnp.isfinite(w_a)) | ~jnp.asarray(active),
         beyond=jnp.asarray(False),
     )
     c = jax.lax.while_loop(cond, body, init)
-    return c.w, jnp.exp(c.s), c.converged, c.beyond
+    # how far H_stop is determined: theta_stop's error (the last |g| and the folds' own
+    # accuracy) over its slope, relative in H
+    slope = jnp.where(c.slope < 0, c.slope, c.slope_lo)
+    spread = (jnp.abs(c.g) + _FOLD_THETA_ERROR) / jnp.abs(slope)
+    return c.w, jnp.exp(c.s), c.converged, c.beyond, spread
 
 
 # `thickness_at`: converged when theta_stop matches the angle to 1e-13 rad (the folds' own
 # error) or the bracket is 1e-11 wide in log H (near theta_c, H_stop is ill-conditioned:
 # theta_stop changes by 1e-13 over it); at most 40 evaluations
 _THETA_TOL = 1e-13
+# the error of a fold's theta_stop (radians): measured 4e-14 at H = 300 (paper's parameters),
+# from the error of h_stop there (1.3e-3 relative) times theta_stop's slope (3e-11 per e-fold)
+_FOLD_THETA_ERROR = 1e-14
 _LOG_H_TOL = 1e-11
 _THICKNESS_ITERS = 40

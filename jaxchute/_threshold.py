@@ -129,7 +129,9 @@ def _anchor_fold(H0, params, options, theta_below=-jnp.inf) -> _Anchor:
 def _thick_h_stop(theta, params, options, active):
     """H_stop beyond Options.fold_H_switch: the stable branch's fold curve followed by
     multiple shooting from the single-shooting fold at fold_H_switch to the thickness where
-    theta_stop falls to theta (`thickness_at`). Returns (x, H, converged, beyond).
+    theta_stop falls to theta (`thickness_at`). Returns (x, H, converged, beyond,
+    determined): `determined` where theta_stop's own error moves H by less than
+    `_H_STOP_RTOL` (near theta_c it is flat, and H_stop is not determined that well).
 
     Single shooting's sweep sought no stable state beyond fold_H_switch; where it missed
     a narrow pair just above a fold thinner than fold_H_switch, theta_stop(fold_H_switch)
@@ -142,11 +144,16 @@ def _thick_h_stop(theta, params, options, active):
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
     # (`active`: under vmap both branches of the caller's `cond` run; an inactive lane's
     # search stops at once)
-    w, H, converged, beyond = thickness_at(theta_, w_a, H_a, params_, options, active)
+    w, H, converged, beyond, spread = thickness_at(theta_, w_a, H_a, params_, options, active)
     ok = ok_a & converged
     s = implicit_solution(jnp.log(H), ok, _FoldCurveAngle(options), (theta, params, w))
     x = implicit_extended(w, jnp.exp(s), params, options)[0]
-    return x, jnp.exp(s), ok, beyond & ok_a
+    return x, jnp.exp(s), ok, beyond & ok_a, spread <= _H_STOP_RTOL
+
+
+# the accuracy of H_stop that `h_stop` documents (docs/numerics.md); a thick layer's H_stop
+# determined less well than this is reported `ill_conditioned` (with its value)
+_H_STOP_RTOL = 1e-9
 
 
 def _h_stop(theta_deg, params, options, thick_path=True):
@@ -170,14 +177,14 @@ def _h_stop(theta_deg, params, options, thick_path=True):
     if thick_path and has_curve:  # static: the fold curve beyond
         # the fold curve where single shooting failed or answered beyond fold_H_switch
         thick = (~ok | (u[1] > jnp.log(options.fold_H_switch))) & ~below_inf & valid
-        x, H, ok_t, beyond = jax.lax.cond(
+        x, H, ok_t, beyond, determined = jax.lax.cond(
             thick,
             lambda: _thick_h_stop(theta, params, options, thick),
-            lambda: (u[0], jnp.exp(u[1]), ok, ~found),
+            lambda: (u[0], jnp.exp(u[1]), ok, ~found, jnp.asarray(True)),
         )
         thick_result = RESULTS.where(
             ok_t,
-            RESULTS.successful,
+            RESULTS.where(determined, RESULTS.successful, RESULTS.ill_conditioned),
             RESULTS.where(beyond, RESULTS.beyond_range, RESULTS.not_converged),
         )
         result = RESULTS.where(thick, thick_result, result)

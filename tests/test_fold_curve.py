@@ -125,6 +125,23 @@ def test_beyond_range_between_theta_inf_and_theta_c():
     assert below.result == jc.RESULTS.jammed and np.isinf(float(below.H_stop))
 
 
+def test_h_stop_near_theta_c_says_how_well_it_is_determined():
+    """Near theta_c theta_stop(H) is flat (paper's parameters: 3e-11 rad per e-fold of H
+    at H = 300), so theta_stop's own error (about 1e-14 rad) leaves H_stop undetermined
+    beyond 1e-9, the documented accuracy: at the angle theta_stop(300) h_stop answers a
+    thickness where theta_stop equals the angle to that error, with `ill_conditioned`,
+    never `successful`. At theta_stop(120) it is determined (measured 5e-13)."""
+    th120, th300 = float(jc.theta_stop(120.0)), float(jc.theta_stop(300.0))
+    good = jc.h_stop(th120, full_output=True)
+    assert good.result == jc.RESULTS.successful
+    np.testing.assert_allclose(float(good.H_stop), 120.0, rtol=1e-9)
+    flat = jc.h_stop(th300, full_output=True)  # no raise: the value is still an answer
+    assert flat.result == jc.RESULTS.ill_conditioned
+    H = float(flat.H_stop)
+    assert 120.0 < H < 1000.0
+    np.testing.assert_allclose(float(jc.theta_stop(H)), th300, rtol=0, atol=1e-11)
+
+
 def test_theta_stop_of_a_thin_layer_where_single_shooting_fails():
     """A random draw where single shooting's fold Newton at H = 40 diverged (`not_converged`
     before): theta_stop then follows the fold curve from a layer 4 times thinner, and it is
