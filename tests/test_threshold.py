@@ -160,7 +160,7 @@ def test_vmap_and_curve_equal_pointwise(thresholds, paper):
         np.testing.assert_allclose(float(curve[i]), float(thresholds[th].H_stop), rtol=1e-9)
     # 19 deg is below theta_inf (19.79): jammed at every H; H_stop(20.1) = 60.36 (the
     # curve's continuation reaches it) is beyond H_max = 40: `beyond_range`, H_stop = inf
-    # (the thick layers' beyond_range, between theta_inf and theta_c, is in -m slow)
+    # (the thick layers' beyond_range, between theta_inf and theta_c: test_fold_curve.py)
     assert jc.result_names(out.result) == ["successful"] * 3 + ["jammed", "beyond_range"]
     assert np.all(np.isinf(np.asarray(batched[3:])))
     assert np.isinf(float(batched[3])) and np.isinf(float(curve[3]))
