@@ -383,7 +383,7 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
     it brackets it, and regula falsi (Illinois) takes over wherever Newton's step would
     leave the bracket. At most `Options.H_max`. (Thicknesses doubled until bracketed,
     then regula falsi from the thinner end, as before 2026-12-17, continued h_stop(20.1)
-    over 23 steps, 11 of them from 40 to 80; this takes 8.) Returns (w, H, converged,
+    over 23 steps, 11 of them from 40 to 80; this takes 7.) Returns (w, H, converged,
     beyond, spread), `beyond` where theta_stop(H_max) > theta, `spread` the relative error
     of H that theta_stop's own error allows (near theta_c theta_stop is flat: at the
     paper's parameters 3e-11 rad per e-fold of H at H = 300, where H_stop is determined to
