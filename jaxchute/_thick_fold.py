@@ -386,7 +386,7 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
     over 23 steps, 11 of them from 40 to 80; this takes 7.) Returns (w, H, converged,
     beyond, spread), `beyond` where theta_stop(H_max) > theta, `spread` the relative error
     of H that theta_stop's own error allows (near theta_c theta_stop is flat: at the
-    paper's parameters 3e-11 rad per e-fold of H at H = 300, where H_stop is determined to
+    paper's parameters 4e-11 rad per e-fold of H at H = 300, where H_stop is determined to
     1e-3 only)."""
     m = ms.n_unknowns(options)
     s_max = jnp.log(options.H_max)
@@ -469,8 +469,9 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
 # error) or the bracket is 1e-11 wide in log H (near theta_c, H_stop is ill-conditioned:
 # theta_stop changes by 1e-13 over it); at most 40 evaluations
 _THETA_TOL = 1e-13
-# the error of a fold's theta_stop (radians): measured 4e-14 at H = 300 (paper's parameters),
-# from the error of h_stop there (1.3e-3 relative) times theta_stop's slope (3e-11 per e-fold)
-_FOLD_THETA_ERROR = 1e-14
+# the error of a fold's theta_stop (radians): measured 5e-14 at H = 300 (paper's parameters),
+# the error of h_stop(theta_stop(300)) (1.3e-3 relative) times theta_stop's slope there
+# (4.2e-11 per e-fold, central differences over +-5 % in H)
+_FOLD_THETA_ERROR = 5e-14
 _LOG_H_TOL = 1e-11
 _THICKNESS_ITERS = 40

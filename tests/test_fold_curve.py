@@ -126,8 +126,8 @@ def test_beyond_range_between_theta_inf_and_theta_c():
 
 
 def test_h_stop_near_theta_c_says_how_well_it_is_determined():
-    """Near theta_c theta_stop(H) is flat (paper's parameters: 3e-11 rad per e-fold of H
-    at H = 300), so theta_stop's own error (about 1e-14 rad) leaves H_stop undetermined
+    """Near theta_c theta_stop(H) is flat (paper's parameters: 4e-11 rad per e-fold of H
+    at H = 300), so theta_stop's own error (about 5e-14 rad) leaves H_stop undetermined
     beyond 1e-9, the documented accuracy: at the angle theta_stop(300) h_stop answers a
     thickness where theta_stop equals the angle to that error, with `ill_conditioned`,
     never `successful`. At theta_stop(120) it is determined (measured 5e-13)."""
