@@ -15,6 +15,12 @@ class Options(eqx.Module):
     - `max_steps`: bound on integrator steps; exhaustion is reported as
       `RESULTS.integration_failed`, never a hang. (It also sizes the dense-output buffer
       of the stability computation's profile: max_steps x 16 float64.)
+    - `scan_rtol`, `scan_atol`: tolerances of the root scan's integrations (the looser of
+      these and `rtol`, `atol` is used). The scan only needs the sign of F and where it
+      turns; Newton refines each bracket it finds at `rtol`, `atol`, and a bracket that
+      holds no root at that accuracy (its Newton correction does not vanish) is reported
+      as not converged, never as a root. At rtol 1e-8 F is within 1e-4 of its relative
+      value (1e-9 typically) up to H = 80.
     - `n_scan`: number of log-spaced trial top temperatures in the root scan, rounded up to
       a multiple of `refine_intervals * refine_points` (the scan evaluates batches of that
       size: 144 points by default).
@@ -58,6 +64,8 @@ class Options(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-12)
     max_steps: int = eqx.field(static=True, default=8192)
+    scan_rtol: float = eqx.field(static=True, default=1e-8)
+    scan_atol: float = eqx.field(static=True, default=1e-10)
     n_scan: int = eqx.field(static=True, default=128)
     tH_min: float = eqx.field(static=True, default=1e-10)
     tH_max: float = eqx.field(static=True, default=1e3)

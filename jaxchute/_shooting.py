@@ -14,6 +14,7 @@ vector (`pack`): log tH, H, theta (radians), then the numeric `Params` leaves. D
 are the kernel's variational equations, never autodiff through diffrax.
 """
 
+import dataclasses
 import functools as ft
 
 import diffrax as dfx
@@ -235,8 +236,18 @@ def bracketed_newton(
         value=s.shot.value,
         slope=s.shot.slope,
         reached_bottom=s.shot.reached_bottom,
-        converged=s.done & jnp.isfinite(s.shot.value),
+        converged=s.done & _is_root(s.shot, s.x_eval, xtol),
     )
+
+
+def _is_root(shot: Shot, x, xtol):
+    """Whether the last point evaluated is a root: its Newton correction F / F' is within
+    a few `xtol`. A bracket that collapsed without one (`f_lo` of the wrong sign: the scan
+    integrates at the looser `scan_rtol`, so a root within its error of a scan point can
+    shift a sign change by one interval; or a jump of F across zero) is no root: its
+    `converged` is False, never a good status."""
+    correction = jnp.abs(shot.value / shot.slope)
+    return jnp.isfinite(shot.value) & (correction <= 10.0 * xtol * (1.0 + jnp.abs(x)))
 
 
 class ResidualScan(eqx.Module):
@@ -245,6 +256,16 @@ class ResidualScan(eqx.Module):
     x: Float[Array, " n"]
     value: Float[Array, " n"]
     usable: Bool[Array, " n"]  # the integration succeeded and F is finite
+
+
+def _scan_options(options: Options) -> Options:
+    """The options of the scan's integrations: the looser of the scan's and the solver's
+    tolerances (a scan more accurate than the roots would buy nothing)."""
+    return dataclasses.replace(
+        options,
+        rtol=max(options.rtol, options.scan_rtol),
+        atol=max(options.atol, options.scan_atol),
+    )
 
 
 def _suspicion(xs, f, ok):
@@ -289,8 +310,12 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
 
     Every evaluation goes through one vmapped batch of `refine_intervals * refine_points`
     trial points (one compiled integration for the whole scan): the uniform grid is
-    `options.n_scan` points rounded up to a whole number of such batches.
+    `options.n_scan` points rounded up to a whole number of such batches. The scan
+    integrates at `options.scan_rtol` (`_scan_options`): it needs signs and trends, and
+    `bracketed_newton` refines each bracket at full accuracy and reports a root only where
+    its own Newton correction vanishes.
     """
+    coarse = _scan_options(options)
     batch = options.refine_intervals * options.refine_points
     n_blocks = -(-options.n_scan // batch)
     n_grid = n_blocks * batch
@@ -305,7 +330,7 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
     def level(k, scan: ResidualScan):
         uniform = jax.lax.dynamic_slice(grid, (jnp.minimum(k, n_blocks - 1) * batch,), (batch,))
         new_x = jnp.where(k < n_blocks, uniform, refinement(scan.x, scan.value, scan.usable))
-        s = jax.vmap(lambda x_: shoot(x_, H, theta, params, options, slope=False))(new_x)
+        s = jax.vmap(lambda x_: shoot(x_, H, theta, params, coarse, slope=False))(new_x)
         # fixed-size buffers: unfilled slots hold +inf and sort last
         xs = jax.lax.dynamic_update_slice(scan.x, new_x, (k * batch,))
         f = jax.lax.dynamic_update_slice(scan.value, s.value, (k * batch,))

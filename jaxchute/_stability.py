@@ -71,12 +71,6 @@ def steady_temperature_on_cells(x, H, theta, params, options: Options):
     return w * w
 
 
-def stability_matrix(x, H, theta, params, options: Options, weight: str = "phi"):
-    """diag(weight)^{-1} dE/dt at the steady state with log t(H) = x."""
-    t = steady_temperature_on_cells(x, H, theta, params, options)
-    return stability_matrix_on_cells(t, H, theta, params, weight)
-
-
 def stability_matrix_on_cells(t, H, theta, params, weight: str = "phi"):
     """diag(weight)^{-1} dE/dt at the steady temperature t on the cell centres."""
     t = jax.lax.stop_gradient(t)

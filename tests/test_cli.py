@@ -269,3 +269,13 @@ def test_reproduce_writes_every_figure_and_its_numbers(tmp_path, capsys):
     for name in ("fig1_hstop", "fig2_profiles", "velocity_bagnold", "vmax_scaling",
                  "flow_rule", "phase_diagram"):  # fmt: skip
         assert (tmp_path / f"{name}.png").stat().st_size > 20_000, name
+    # the text form (without --format json) of the same summary: one line per angle, the
+    # thresholds and the phase diagram's count
+    cli._print_reproduce(summary)
+    text = capsys.readouterr().out.splitlines()
+    assert len(text) == 1 + len(summary["states"]) + 1 + 4 + 1
+    assert text[-5].startswith(f"theta_inf = {summary['theta_inf_deg']:.6f} deg, theta_c = ")
+    assert text[-3] == f"H_stop(22 deg) = {curve['H_stop'][i]:.8g}"
+    pm = summary["phase_diagram"]
+    flow = f"{pm['n_flowing']} of {pm['n_points']} points flow"
+    assert text[-1] == f"phase diagram: {flow}; 0 disagree with H_stop(theta)"

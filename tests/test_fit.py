@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 import jaxchute as jc
 from jaxchute import _fit, _profile
+from jaxchute import _laws as laws
 from jaxchute._fit import _Tolerances
 from jaxchute._options import Options
 
@@ -110,6 +111,15 @@ def test_shipped_datasets_load():
         np.tan(np.deg2rad(32.76)),
     )
     np.testing.assert_allclose(d.H_stop, 1.65 * (z2 - t) / (t - z1), rtol=1e-9)
+    # the 2002 law, tan theta_stop = tan d1 + (tan d2 - tan d1) / (1 + H / 1.3), written
+    # again here; and the package's two forms of it (theta_stop(H), H_stop(theta)) invert
+    # each other on the file's points
+    d = jc.load_hstop_csv(os.path.join(FITS, "pouliquen_forterre_2002_glass.csv"))
+    d1, d2 = np.tan(np.deg2rad(21.0)), np.tan(np.deg2rad(30.7))
+    law = np.rad2deg(np.arctan(d1 + (d2 - d1) / (1.0 + d.H_stop / 1.3)))
+    np.testing.assert_allclose(d.theta_deg, law, rtol=1e-9)
+    np.testing.assert_allclose(laws.theta_stop_pouliquen_forterre_2002(d.H_stop), law, rtol=1e-12)
+    np.testing.assert_allclose(laws.hstop_pouliquen_forterre_2002(law), d.H_stop, rtol=1e-9)
 
 
 def test_bad_fit_arguments():

@@ -3,12 +3,14 @@
 the trapezoidal rule instead of RK4 for the pressure, central differences instead of
 autodiff for the Jacobian; its grid convergence is recorded in oracle.py)."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
 
 import jaxchute as jc
+from jaxchute._stability import leading_eigenvalue
 
 CASES = [(40.0, 22.5), (40.0, 26.5), (40.0, 20.55), (11.0, 22.0)]
 
@@ -27,3 +29,22 @@ def test_leading_eigenvalue_of_every_root_matches_the_oracle(H, theta, paper):
     np.testing.assert_allclose(lam, expected, rtol=1e-3)
     np.testing.assert_array_equal(np.asarray(states.stable[:n]), expected < 0)
     assert int(jnp.sum(states.stable)) == 1  # one stable state (the largest tH) at each
+
+
+def test_the_verdict_does_not_depend_on_the_weight_or_the_grid(paper):
+    """The dynamics are phi dt/dtime = E(t): diag(phi)^-1 J is their linearisation, J alone
+    (the weight "one") another matrix with other eigenvalues. docs/numerics.md says that
+    the verdict depends on neither the weight nor the grid (64 to 256 cells): checked at
+    every root of the four-root point (40, 22.5 deg), the oracle's roots."""
+    H, th = 40.0, np.deg2rad(22.5)
+    x = jnp.log(jnp.asarray(oracle.roots(H, th)))
+    verdicts = {}
+    for n_cells, weight in [(128, "phi"), (128, "one"), (64, "phi"), (256, "phi")]:
+        opts = jc.Options(n_cells=n_cells)
+        lam = jax.jit(
+            jax.vmap(lambda x_: leading_eigenvalue(x_, H, th, paper, opts, weight))  # noqa: B023
+        )(x)
+        verdicts[n_cells, weight] = np.asarray(lam) < 0
+    expected = np.array([False, False, False, True])  # the largest root alone is stable
+    for key, stable in verdicts.items():
+        np.testing.assert_array_equal(stable, expected, err_msg=str(key))

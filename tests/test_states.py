@@ -9,6 +9,7 @@ import oracle
 import pytest
 
 import jaxchute as jc
+from jaxchute._shooting import bracketed_newton
 
 FIG2 = (20.55, 20.90, 21.50, 22.50, 24.50, 26.50)
 
@@ -215,3 +216,24 @@ def test_thin_layer_is_jammed(paper):
     np.testing.assert_array_equal(np.asarray(sol.phi), 1.0)
     np.testing.assert_allclose(np.asarray(sol.p), 0.5 * np.cos(theta) + np.cos(theta) * (5.0 - z))
     np.testing.assert_array_equal(np.asarray(sol.v), 0.0)
+
+
+def test_newton_reports_no_root_from_a_bracket_without_one(paper):
+    """The root scan integrates at the looser `Options.scan_rtol`, so the sign of F that it
+    hands to Newton with a bracket can be wrong where a root lies within its error of a
+    scan point. Newton then collapses the bracket onto an end that is no root: that must
+    say `converged` False (a not_converged status), never report the end as a root. A true
+    bracket of the same root converges to the oracle's root."""
+    H, th = 40.0, np.deg2rad(22.5)
+    r = np.log(oracle.roots(H, th)[-1])
+    f = lambda x: oracle.residual(np.exp(x), H, th)  # noqa: E731
+    newton = jax.jit(
+        lambda lo, hi, f_lo: bracketed_newton(lo, hi, f_lo, H, th, paper, jc.Options())
+    )
+    lo, hi = r + 0.01, r + 0.02  # no root inside; F(lo) handed over with the wrong sign
+    assert np.sign(f(lo)) == np.sign(f(hi))
+    wrong = newton(lo, hi, -f(lo))
+    assert not bool(wrong.converged)
+    right = newton(r - 0.01, r + 0.01, f(r - 0.01))
+    assert bool(right.converged)
+    np.testing.assert_allclose(float(right.x), r, rtol=0, atol=1e-10)
