@@ -147,6 +147,16 @@ def _mixed_per_kind(jc, quick, n_rep):
     return out
 
 
+def _batch_size(task, quick):
+    """Points in the jaxchute batch of a batch task (scipy's loop runs the first
+    `_n_scipy_points`)."""
+    if task == "phase_diagram":
+        return 16 if quick else 64
+    import jaxchute as jc
+
+    return len(_mixed_points(jc, _n_scipy_points(task, quick), quick)[0])
+
+
 def _n_scipy_points(task, quick):
     return 4 if quick else 8
 
@@ -346,7 +356,8 @@ def work_precision(jc, quick, tasks, rows_out):
                     time_s=t,
                     error=err,
                     first_call_s=compile_s,
-                    points=int(np.size(ref)) if task in BATCH_TASKS else 1,
+                    # the whole batch ran (the quick reference covers only scipy's points)
+                    points=_batch_size(task, quick) if task in BATCH_TASKS else 1,
                 )
             )
             _progress(f"{task} {solver:8s} rtol {rtol:.0e}: {t * 1e3:9.2f} ms  error {err:.2e}")
