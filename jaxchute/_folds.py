@@ -121,7 +121,9 @@ def _top_pair(H, theta, params, options):
     i = jnp.maximum(i, 0)
     # (nothing is refined, and no spectrum computed, where the scan shows no pair: most of
     # a sweep's grid values; under vmap both branches run, as before)
-    root = bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options, active=has)
+    root = bracketed_newton(
+        xs[i], xs[i + 1], f[i], f[i + 1], H, theta, params, options, active=has
+    )
     lam = jax.lax.cond(
         has & root.converged,
         lambda: leading_eigenvalue(root.x, H, theta, params, options),

@@ -190,9 +190,14 @@ class _NewtonState(eqx.Module):
 
 
 def bracketed_newton(
-    lo, hi, f_lo, H, theta, params, options: Options, xtol=1e-12, active=True
+    lo, hi, f_lo, f_hi, H, theta, params, options: Options, xtol=1e-12, active=True
 ) -> Root:
     """Newton's method on log tH safeguarded by the bracket [lo, hi] (F changes sign on it).
+
+    It starts where the chord through the scan's (lo, f_lo) and (hi, f_hi) crosses zero
+    (kept at least 1/16 of the bracket from either end; the midpoint where the chord is not
+    finite): a scan interval is 0.2 wide in log tH, and from its midpoint Newton took one
+    or two iterations more to reach the root.
 
     A Newton step that would leave the bracket, or that does not shrink the step fast enough,
     is replaced by bisection (`rtsafe`), so every trial point stays inside the physical domain
@@ -229,7 +234,9 @@ def bracketed_newton(
 
     blank = Shot(nan, nan, jnp.asarray(False), jnp.asarray(False))
     done = ~jnp.asarray(active)
-    init = _NewtonState(0, lo, hi, f_lo, 0.5 * (lo + hi), blank, nan, hi - lo, done)
+    init = _NewtonState(
+        0, lo, hi, f_lo, _chord_start(lo, hi, f_lo, f_hi), blank, nan, hi - lo, done
+    )
     s = jax.lax.while_loop(cond, body, init)
     return Root(
         x=s.x_eval,
@@ -237,6 +244,14 @@ def bracketed_newton(
         slope=s.shot.slope,
         reached_bottom=s.shot.reached_bottom,
         converged=s.done & _is_root(s.shot, s.x_eval, xtol),
+    )
+
+
+def _chord_start(lo, hi, f_lo, f_hi):
+    chord = lo - f_lo * (hi - lo) / (f_hi - f_lo)
+    margin = (hi - lo) / 16.0
+    return jnp.where(
+        jnp.isfinite(chord), jnp.clip(chord, lo + margin, hi - margin), 0.5 * (lo + hi)
     )
 
 

@@ -138,7 +138,7 @@ def _states_and_nodes(
     # the padding lanes (beyond the sign changes) are not refined
     roots = jax.vmap(
         lambda i, on: bracketed_newton(
-            xs[i], xs[i + 1], f[i], H_a, theta_a, params, options, active=on
+            xs[i], xs[i + 1], f[i], f[i + 1], H_a, theta_a, params, options, active=on
         )
     )(idx, lane)
     good = lane & roots.converged & roots.reached_bottom & valid
@@ -327,7 +327,7 @@ def _largest_stable_root(H, theta, params, options, max_roots, valid) -> _TopRoo
 
     def body(v: _Visit):  # idx is descending: the largest root first
         i = idx[v.j]
-        root = bracketed_newton(xs[i], xs[i + 1], f[i], H, theta, params, options)
+        root = bracketed_newton(xs[i], xs[i + 1], f[i], f[i + 1], H, theta, params, options)
         good = root.converged & root.reached_bottom
         lam = leading_eigenvalue_on_cells(
             steady_temperature_on_cells(root.x, H, theta, params, options), H, theta, params

@@ -228,12 +228,12 @@ def test_newton_reports_no_root_from_a_bracket_without_one(paper):
     r = np.log(oracle.roots(H, th)[-1])
     f = lambda x: oracle.residual(np.exp(x), H, th)  # noqa: E731
     newton = jax.jit(
-        lambda lo, hi, f_lo: bracketed_newton(lo, hi, f_lo, H, th, paper, jc.Options())
+        lambda lo, hi, f_lo, f_hi: bracketed_newton(lo, hi, f_lo, f_hi, H, th, paper, jc.Options())
     )
     lo, hi = r + 0.01, r + 0.02  # no root inside; F(lo) handed over with the wrong sign
     assert np.sign(f(lo)) == np.sign(f(hi))
-    wrong = newton(lo, hi, -f(lo))
+    wrong = newton(lo, hi, -f(lo), f(hi))
     assert not bool(wrong.converged)
-    right = newton(r - 0.01, r + 0.01, f(r - 0.01))
+    right = newton(r - 0.01, r + 0.01, f(r - 0.01), f(r + 0.01))
     assert bool(right.converged)
     np.testing.assert_allclose(float(right.x), r, rtol=0, atol=1e-10)
