@@ -35,13 +35,11 @@ import jax.numpy as jnp
 
 
 class _Squaring(eqx.Module):
-    """E = e^{TM} / exp(log_norm), with ||E||_1 = 1; `settled`: how many squarings ago the
-    dominant subspace was first found invariant (0 while it is not)."""
+    """E = e^{TM} / exp(log_norm), with ||E||_1 = 1."""
 
     E: jax.Array
     log_norm: jax.Array
     T: jax.Array
-    settled: jax.Array
 
 
 class Abscissa(eqx.Module):
@@ -52,25 +50,11 @@ class Abscissa(eqx.Module):
     subspace: jax.Array
 
 
-# Squarings kept after the dominant subspace is first found invariant: each squares what
-# is left of the other eigenvectors in it (from the Ritz test's 1e-12 of ||M||_1 to below
-# rounding), so the Ritz value is read as at the horizon.
-_EXTRA_SQUARINGS = 4
-# T from which the test runs: it costs about half a squaring (small products, each with its
-# own overhead), and before T ~ 1 no O(1) gap has parted the leading eigenvalue from the
-# next (the stiff ones die by T ~ 1e-3, at 1/||M||_1 ~ 1e-4).
-_SETTLE_FROM = 1.0
-
-
 def _norm1(A):
     return jnp.max(jnp.sum(jnp.abs(A), axis=-2))
 
 
-def _exponential(M, horizon, tol) -> _Squaring:
-    """e^{TM} by squaring, until T reaches `horizon` or the dominant subspace has been
-    invariant for `_EXTRA_SQUARINGS` squarings (tested from T = `_SETTLE_FROM` on: a few
-    matrix-vector products; at the states of the phase diagram it settles at T of 15 to
-    60, 10 to 13 squarings before T = 1e5)."""
+def _exponential(M, horizon) -> _Squaring:
     n = M.shape[0]
     tau = 0.25 / jnp.maximum(_norm1(M), jnp.finfo(M.dtype).tiny)
     A, eye = tau * M, jnp.eye(n, dtype=M.dtype)
@@ -80,19 +64,9 @@ def _exponential(M, horizon, tol) -> _Squaring:
     def body(s: _Squaring) -> _Squaring:
         E2 = s.E @ s.E
         c2 = _norm1(E2)
-        E2 = E2 / c2
-        invariant = jax.lax.cond(
-            2 * s.T >= _SETTLE_FROM,
-            lambda: _readout(E2, M, tol).subspace > 0,
-            lambda: jnp.asarray(False),
-        )
-        settled = jnp.where(invariant, s.settled + 1, 0)
-        return _Squaring(E2, 2 * s.log_norm + jnp.log(c2), 2 * s.T, settled)
+        return _Squaring(E2 / c2, 2 * s.log_norm + jnp.log(c2), 2 * s.T)
 
-    def cond(s: _Squaring):
-        return (s.T < horizon) & (s.settled <= _EXTRA_SQUARINGS)
-
-    return jax.lax.while_loop(cond, body, _Squaring(E / c, jnp.log(c), tau, jnp.asarray(0)))
+    return jax.lax.while_loop(lambda s: s.T < horizon, body, _Squaring(E / c, jnp.log(c), tau))
 
 
 def _largest_root_real_part(R):
@@ -102,13 +76,16 @@ def _largest_root_real_part(R):
     return half_trace + jnp.sqrt(jnp.maximum(disc, 0.0))
 
 
-def _readout(E, M, tol) -> Abscissa:
-    """The eigenvalue read from M on the range of E (Rayleigh-Ritz): on the plane of two
-    starts where it is invariant, else on one vector where that is; `subspace` 0 where
-    neither is (`value` is then NaN)."""
+def spectral_abscissa(M, horizon: float = 1e5, tol: float = 1e-12) -> Abscissa:
+    """max Re(lambda) over the eigenvalues of the square matrix `M` (no derivatives).
+
+    `horizon`: the time T of e^{TM}; `tol`: a Ritz residual below `tol * ||M||_1` counts as
+    an invariant subspace."""
+    M = jax.lax.stop_gradient(M)
     n = M.shape[0]
+    s = _exponential(M, horizon)
     zeta = (jnp.arange(n, dtype=M.dtype) + 0.5) / n
-    Y = E @ jnp.stack([1.0 + zeta, jnp.cos(3.0 * zeta)], axis=1)  # two generic starts
+    Y = s.E @ jnp.stack([1.0 + zeta, jnp.cos(3.0 * zeta)], axis=1)  # two generic starts
     q1 = Y[:, 0] / jnp.linalg.norm(Y[:, 0])
     v = Y[:, 1] - (q1 @ Y[:, 1]) * q1
     v_norm = jnp.linalg.norm(v)
@@ -121,17 +98,6 @@ def _readout(E, M, tol) -> Abscissa:
     )
     mu1 = q1 @ (M @ q1)
     one = ~two & (jnp.linalg.norm(M @ q1 - mu1 * q1) <= tol * _norm1(M))
-    value = jnp.where(two, _largest_root_real_part(ritz), jnp.where(one, mu1, jnp.nan))
-    return Abscissa(value=value, subspace=jnp.where(two, 2, jnp.where(one, 1, 0)))
-
-
-def spectral_abscissa(M, horizon: float = 1e5, tol: float = 1e-12) -> Abscissa:
-    """max Re(lambda) over the eigenvalues of the square matrix `M` (no derivatives).
-
-    `horizon`: the longest time T of e^{TM}; `tol`: a Ritz residual below `tol * ||M||_1`
-    counts as an invariant subspace."""
-    M = jax.lax.stop_gradient(M)
-    s = _exponential(M, horizon, tol)
-    r = _readout(s.E, M, tol)
     growth = s.log_norm / s.T
-    return Abscissa(value=jnp.where(r.subspace > 0, r.value, growth), subspace=r.subspace)
+    value = jnp.where(two, _largest_root_real_part(ritz), jnp.where(one, mu1, growth))
+    return Abscissa(value=value, subspace=jnp.where(two, 2, jnp.where(one, 1, 0)))
