@@ -216,20 +216,13 @@ def _bracket(fixed, params, options, mode, active=True, H_last=None) -> _Bracket
     return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, x_run=s.x_run, found=found)
 
 
-def solve_fold(
-    fixed, params, options, mode, u0=None, y_lo=None, y_hi=None, active=True, H_last=None
-):
+def solve_fold(fixed, params, options, mode, active=True, H_last=None):
     # The search and Newton carry no derivatives (under `jax.jvp` they would carry tangents
     # through every loop); only `implicit_fold` at the answer is differentiated. Where not
     # `active` no bracket is sought (and none `found`); `H_last`: see `_bracket`.
     fixed_, params_ = jax.lax.stop_gradient((fixed, params))
-    if u0 is None:
-        br = _bracket(fixed_, params_, options, mode, active, H_last)
-        u0, y_lo, y_hi, found = br.u0, br.y_lo, br.y_hi, br.found
-        x_run = br.x_run
-    else:  # a continuation step: within one e-fold in tH of the previous fold
-        found = jnp.asarray(True)
-        x_run = jnp.stack([u0[0], u0[0]])
+    br = _bracket(fixed_, params_, options, mode, active, H_last)
+    u0, y_lo, y_hi, found, x_run = br.u0, br.y_lo, br.y_hi, br.found, br.x_run
     # (without a bracket the answer is `beyond_range` whatever Newton does: a NaN start
     # stops it at once)
     start = jnp.where(found, jax.lax.stop_gradient(u0), jnp.nan)

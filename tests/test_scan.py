@@ -29,11 +29,13 @@ def test_phase_diagram_matches_pointwise_and_broadcasts(fig2_solutions, paper):
         tH = oracle.roots(H[i], np.deg2rad(THETA[i]), n=200)[-1]
         np.testing.assert_allclose(float(pd.tH[i]), tH, rtol=1e-10)
     assert len(oracle.roots(H[1], np.deg2rad(THETA[1]), n=200)) == 0
+    # in lock-step lanes (lanes = the chunk: the accelerators' default, one vmapped batch)
     grid = jc.phase_diagram(
-        jnp.array([[5.0], [40.0]]), jnp.array([21.0, 22.5]), paper, chunk_size=4
+        jnp.array([[5.0], [40.0]]), jnp.array([21.0, 22.5]), paper, chunk_size=4, lanes=4
     )
     assert grid.flowing.shape == (2, 2)
     np.testing.assert_array_equal(np.asarray(grid.flowing), [[False, False], [True, True]])
+    np.testing.assert_allclose(float(grid.tH[1, 1]), float(pd.tH[0]), rtol=1e-12)
 
 
 @pytest.mark.slow  # the thick-layer (multiple-shooting) program of phase_diagram
