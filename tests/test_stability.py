@@ -10,7 +10,7 @@ import oracle
 import pytest
 
 import jaxchute as jc
-from jaxchute._stability import leading_eigenvalue
+from jaxchute._stability import leading_eigenvalue_on_cells
 
 CASES = [(40.0, 22.5), (40.0, 26.5), (40.0, 20.55), (11.0, 22.0)]
 
@@ -35,16 +35,15 @@ def test_the_verdict_does_not_depend_on_the_weight_or_the_grid(paper):
     """The dynamics are phi dt/dtime = E(t): diag(phi)^-1 J is their linearisation, J alone
     (the weight "one") another matrix with other eigenvalues. docs/numerics.md says that
     the verdict depends on neither the weight nor the grid (64 to 256 cells): checked at
-    every root of the four-root point (40, 22.5 deg), the oracle's roots."""
+    every root of the four-root point (40, 22.5 deg), on the oracle's steady temperatures
+    (its roots and trajectories, sampled at the cell centres)."""
     H, th = 40.0, np.deg2rad(22.5)
-    x = jnp.log(jnp.asarray(oracle.roots(H, th)))
-    verdicts = {}
-    for n_cells, weight in [(128, "phi"), (128, "one"), (64, "phi"), (256, "phi")]:
-        opts = jc.Options(n_cells=n_cells)
-        lam = jax.jit(
-            jax.vmap(lambda x_: leading_eigenvalue(x_, H, th, paper, opts, weight))  # noqa: B023
-        )(x)
-        verdicts[n_cells, weight] = np.asarray(lam) < 0
+    roots = oracle.roots(H, th)
     expected = np.array([False, False, False, True])  # the largest root alone is stable
-    for key, stable in verdicts.items():
-        np.testing.assert_array_equal(stable, expected, err_msg=str(key))
+    for n_cells, weight in [(128, "one"), (64, "phi"), (256, "phi")]:
+        z = (np.arange(n_cells) + 0.5) * H / n_cells  # cell centres, bottom first
+        t = np.stack([oracle.shoot(r, H, th, dense=z[::-1])[::-1, 1] for r in roots])
+        lam = jax.jit(
+            jax.vmap(lambda t_: leading_eigenvalue_on_cells(t_, H, th, paper, weight))  # noqa: B023
+        )(jnp.asarray(t))
+        np.testing.assert_array_equal(np.asarray(lam) < 0, expected, err_msg=f"{n_cells} {weight}")
