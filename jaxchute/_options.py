@@ -19,8 +19,9 @@ class Options(eqx.Module):
       these and `rtol`, `atol` is used). The scan only needs the sign of F and where it
       turns; Newton refines each bracket it finds at `rtol`, `atol`, and a bracket that
       holds no root at that accuracy (its Newton correction does not vanish) is reported
-      as not converged, never as a root. At rtol 1e-8 F is within 1e-4 of its relative
-      value (1e-9 typically) up to H = 80.
+      as not converged, never as a root. At rtol 1e-8, up to H = 80, F is within 2e-5
+      of its relative value where the trajectory reaches the bottom (1e-6 at the 99th
+      percentile), and within 3e-3 where it stops at t = 0 (F > 0 there: no roots).
     - `n_scan`: number of log-spaced trial top temperatures in the root scan, rounded up to
       a multiple of `refine_intervals * refine_points` (the scan evaluates batches of that
       size: 144 points by default).
