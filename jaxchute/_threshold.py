@@ -156,16 +156,24 @@ def _thick_h_stop(theta, params, options, active):
 _H_STOP_RTOL = 1e-9
 
 
-def _h_stop(theta_deg, params, options, thick_path=True):
+def _h_stop(theta_deg, params, options, stage="both"):
+    """The Threshold at an angle. `stage` (static) says what the program computes:
+    "single", single shooting's search alone (the program a concrete call runs first);
+    "curve", the fold curve alone (a concrete call's second program, where the first left
+    the fold to it: single shooting's search is neither compiled nor run again there);
+    "both", single shooting and, where it leaves the fold to the curve, the curve (one
+    program for every value, under the caller's jit, vmap or grad)."""
     valid = inputs_valid(jnp.asarray(1.0), theta_deg, params)
     _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
     theta = jnp.deg2rad(theta_deg)
     below_inf = theta <= theta_inf_rad(params)
-    # single shooting up to fold_H_switch (no search where no layer flows). Where the fold
-    # curve exists, any fold beyond fold_H_switch is its (in this program or, for the
-    # single-shooting program that `h_stop` runs first, in the next), so the sweep ends at
-    # the first grid value above it ...
     has_curve = options.fold_H_switch < options.H_max  # static
+    if stage == "curve":  # static
+        return _on_fold_curve(theta, params, options, valid & ~below_inf, below_inf, valid)
+    # single shooting up to fold_H_switch (no search where no layer flows). Where the fold
+    # curve exists, any fold beyond fold_H_switch is its (in this program or in the
+    # "curve" program that a concrete call runs next), so the sweep ends at the first
+    # grid value above it ...
     u, ok, found, result = solve_fold(
         theta,
         params,
@@ -174,24 +182,27 @@ def _h_stop(theta_deg, params, options, thick_path=True):
         active=valid & ~below_inf,
         H_last=options.fold_H_switch if has_curve else None,
     )
-    if thick_path and has_curve:  # static: the fold curve beyond
+    out = _finish(u, ok, found, result, jnp.exp(u[1]), theta, below_inf, valid)
+    if stage == "both" and has_curve:  # static: the fold curve beyond
         # the fold curve where single shooting failed or answered beyond fold_H_switch
         thick = (~ok | (u[1] > jnp.log(options.fold_H_switch))) & ~below_inf & valid
-        x, H, ok_t, beyond, determined = jax.lax.cond(
+        out = jax.lax.cond(
             thick,
-            lambda: _thick_h_stop(theta, params, options, thick),
-            lambda: (u[0], jnp.exp(u[1]), ok, ~found, jnp.asarray(True)),
+            lambda: _on_fold_curve(theta, params, options, thick, below_inf, valid),
+            lambda: out,
         )
-        thick_result = RESULTS.where(
-            ok_t,
-            RESULTS.where(determined, RESULTS.successful, RESULTS.ill_conditioned),
-            RESULTS.where(beyond, RESULTS.beyond_range, RESULTS.not_converged),
-        )
-        result = RESULTS.where(thick, thick_result, result)
-        found = jnp.where(thick, ~beyond, found)
-        ok = jnp.where(thick, ok_t, ok)
-        u = jnp.stack([x, jnp.log(H)])
-    return _finish(u, ok, found, result, jnp.exp(u[1]), theta, below_inf, valid)
+    return out
+
+
+def _on_fold_curve(theta, params, options, active, below_inf, valid):
+    """The Threshold of a thick layer (`_thick_h_stop`), with its status."""
+    x, H, ok, beyond, determined = _thick_h_stop(theta, params, options, active)
+    result = RESULTS.where(
+        ok,
+        RESULTS.where(determined, RESULTS.successful, RESULTS.ill_conditioned),
+        RESULTS.where(beyond, RESULTS.beyond_range, RESULTS.not_converged),
+    )
+    return _finish(jnp.stack([x, jnp.log(H)]), ok, ~beyond, result, H, theta, below_inf, valid)
 
 
 def _fold_chain(u_a, H_a, H, params, options):
@@ -266,8 +277,8 @@ def _fold_of(out: Threshold, y, ok):
     return jnp.where(ok, jnp.stack([jnp.log(out.tH), y]), 0.0)
 
 
-def _h_stop_at(theta_deg, params, out: Threshold, options, thick_path):
-    """`_h_stop` (single shooting's program, `thick_path` False) at its known output `out`:
+def _h_stop_at(theta_deg, params, out: Threshold, options, stage):
+    """`_h_stop` (single shooting's program, `stage` "single") at its known output `out`:
     the same values where the fold was found, and their derivatives by the implicit
     function theorem at that fold, without the search (a small program; see
     `programs.run_differentiable`). The flags are read back from `out`: `_finish` writes a
@@ -353,10 +364,11 @@ def h_stop(
     args = (theta_deg, params)
 
     def statics_of(args):  # single shooting's program first, where the values are known
-        thick = ((options, True),) if options.fold_H_switch < options.H_max else ()
+        if options.fold_H_switch >= options.H_max:  # no fold curve
+            return ((options, "single"),)
         if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-            return thick or ((options, False),)
-        return ((options, False),) + thick
+            return ((options, "both"),)
+        return ((options, "single"), (options, "curve"))
 
     def accept(out):
         return not _needs_thick(out, options)
@@ -371,7 +383,7 @@ def h_stop(
             args,
             statics_of,
             accept,
-            {(options, False): _h_stop_at},
+            {(options, "single"): _h_stop_at},
         )
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
     return out if full_output else out.H_stop
