@@ -33,6 +33,9 @@ ENTRY_POINTS = {
     "solve": "jc.solve(40.0, 22.5).tH",
     "flowing_states": "jc.flowing_states(40.0, 22.5).tH",
     "h_stop": "jc.h_stop(22.0)",
+    # a thick layer (H_stop 60 > fold_H_switch): single shooting's program, then the fold
+    # curve's
+    "h_stop thick": "jc.h_stop(20.1)",
     "sensitivity": "jc.sensitivity([22.0]).derivative['a']",
     "grad h_stop": "jax.grad(jc.h_stop)(22.0)",
     # a value, then a gradient in one process: the gradient adds only the derivatives at

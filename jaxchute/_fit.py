@@ -958,13 +958,13 @@ def _fit_from(problem, z, t_start, data, absolute_sigma, prior, intervals, tol, 
     out, (theta_c_deg, theta_c_err) = _check_branch(problem, d)
     return _result(
         problem, d, out, data, absolute_sigma, theta_c_deg, theta_c_err, prior, intervals,
-        tol, t_start, compile_time,
+        tol, t_start, compile_time, report,
     )  # fmt: skip
 
 
 def _result(
     problem, d, out, data, absolute_sigma, theta_c_deg, theta_c_err, prior, intervals, tol,
-    t_start, compile_time,
+    t_start, compile_time, report,
 ):  # fmt: skip
     """The FitResult at the answer: errors from the Gauss-Newton matrix (priors included),
     residuals, the thick-layer limit, and, if asked, profile intervals; and the lower
@@ -987,9 +987,12 @@ def _result(
     if intervals:
         from ._profile import profile_intervals  # noqa: PLC0415 - it imports this module
 
+        bar = _ProfileBar() if isinstance(report, _StepBar) else None
         found, curves, lower = profile_intervals(
-            problem, d, e.sd, e.chi2 + e.prior_chi2, e.s2, tol
+            problem, d, e.sd, e.chi2 + e.prior_chi2, e.s2, tol, bar
         )
+        if bar is not None:
+            bar.close()
     result = FitResult(
         params=params,
         free=free,
@@ -1101,6 +1104,24 @@ class _StepBar:
     def __call__(self, step, loss, gnorm):
         self.bar.update(step - self.bar.n)
         self.bar.set_postfix_str(f"loss {loss:.3e} |grad| {gnorm:.1e}")
+
+    def close(self):
+        self.bar.close()
+
+
+class _ProfileBar:
+    """The profiles' progress on stderr, beside the steps' bar: refits done (each a short
+    fit of up to 40 steps; how many a profile needs is not known in advance), the
+    parameter being profiled beside them."""
+
+    def __init__(self):
+        from tqdm import tqdm
+
+        self.bar = tqdm(desc="[jaxchute profiles]", unit=" refits", file=sys.stderr)
+
+    def __call__(self, name):
+        self.bar.set_postfix_str(name, refresh=False)
+        self.bar.update(1)
 
     def close(self):
         self.bar.close()

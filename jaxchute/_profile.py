@@ -35,16 +35,18 @@ def _refit(problem: _Problem, start: _Descent, k, z_k, tol):
     return float(out[3]) * problem.n_used, d
 
 
-def _edge(problem, best: _Descent, k, sign, dz0, chi2_min, rise, tol, seen):
+def _edge(problem, best: _Descent, k, sign, dz0, chi2_min, rise, tol, seen, tick=lambda: None):
     """The offset (unconstrained, signed) where the profile of k has risen by `rise`;
     +-inf where it does not within _MAX_OFFSET, NaN where a refit fails. Every refit's
-    (offset, chi2, z) is appended to `seen`: the points of the profile."""
+    (offset, chi2, z) is appended to `seen`: the points of the profile; `tick()` after
+    each."""
     z0 = float(best.z[k])
     lo, f_lo, warm = 0.0, -np.sqrt(rise), best
     dz = dz0
     while True:
         chi2, d = _refit(problem, warm, k, z0 + sign * dz, tol)
         seen.append((sign * dz, chi2, d.z))
+        tick()
         if not np.isfinite(chi2):
             return np.nan
         f = np.sqrt(max(chi2 - chi2_min, 0.0)) - np.sqrt(rise)
@@ -59,6 +61,7 @@ def _edge(problem, best: _Descent, k, sign, dz0, chi2_min, rise, tol, seen):
         x = hi - f_hi * (hi - lo) / (f_hi - f_lo)
         chi2, d = _refit(problem, warm, k, z0 + sign * x, tol)
         seen.append((sign * x, chi2, d.z))
+        tick()
         if not np.isfinite(chi2):
             return np.nan
         f = np.sqrt(max(chi2 - chi2_min, 0.0)) - np.sqrt(rise)
@@ -74,22 +77,24 @@ def _edge(problem, best: _Descent, k, sign, dz0, chi2_min, rise, tol, seen):
 _LOWER = 1e-3  # a refit this far below the minimum (in units of the rise) is a new minimum
 
 
-def profile_intervals(problem: _Problem, best: _Descent, stderr, chi2_min, s2, tol):
+def profile_intervals(problem: _Problem, best: _Descent, stderr, chi2_min, s2, tol, tick=None):
     """(intervals, profiles, lower): name -> (low, high) in the parameter's own units, for
     each free parameter (`stderr` in the order of `problem.free`), see the module
     docstring; name -> (values, rise), the profile's points in the parameter's units,
     ascending, with the rise of chi2 over its minimum in units of `s2` (1 at the interval's
     ends); and the optimiser variables of the lowest refit if it lies below the minimum
-    (by more than _LOWER s2: the fit found a local minimum), else None."""
+    (by more than _LOWER s2: the fit found a local minimum), else None. `tick(name)` is
+    called after each refit of the profile of `name` (a progress bar)."""
     if not np.isfinite(s2):  # no degrees of freedom to scale chi2 by: no interval
         return {name: (np.nan, np.nan) for name in problem.free}, {}, None
+    tick = tick or (lambda name: None)
     slope = np.asarray(_dphys_dz(best.z))
     out, curves, lowest = {}, {}, (chi2_min - _LOWER * s2, None)
     for name, k, sd in zip(problem.free, problem.index, stderr):
         dz0 = float(np.clip(sd / abs(slope[k]), 1e-4, 1.0)) if slope[k] else 0.1
         ends, seen = [], [(0.0, chi2_min, best.z)]
         for sign in (-1.0, 1.0):
-            dz = _edge(problem, best, k, sign, dz0, chi2_min, s2, tol, seen)
+            dz = _edge(problem, best, k, sign, dz0, chi2_min, s2, tol, seen, lambda: tick(name))
             if np.isnan(dz):
                 ends.append(dz)
             else:  # an open side (dz = +-inf) maps to the edge of the parameter's domain

@@ -4,8 +4,11 @@ recomputed from scratch by `theta_stop`, Gaussian priors against their closed fo
 report, the convergence tests, and a fit that cannot converge saying why. (One file: every
 fit of 10 points shares the compiled step of the first, whatever its free parameters.)"""
 
+import contextlib
+import io
 import json
 import os
+import re
 import tempfile
 
 import jax
@@ -311,10 +314,25 @@ def _without_theta_c(monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def z0_fit():
-    with pytest.MonkeyPatch.context() as m:
+def z0_fit_and_log():
+    """The fit of z0 alone with its profile, and what its progress bars wrote."""
+    with pytest.MonkeyPatch.context() as m, contextlib.redirect_stderr(io.StringIO()) as err:
         _without_theta_c(m)
-        return jc.fit(NOISY, START, ("z0",), intervals=True)
+        r = jc.fit(NOISY, START, ("z0",), intervals=True, progress=True)
+    return r, err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def z0_fit(z0_fit_and_log):
+    return z0_fit_and_log[0]
+
+
+def test_progress_counts_the_steps_and_every_profile_refit(z0_fit_and_log):
+    r, log = z0_fit_and_log
+    assert re.search(rf"\[jaxchute fit\]:.*{r.n_steps}/300", log), log
+    # one tick per refit: every point of the profile but its minimum
+    n_refits = len(r.profiles["z0"][0]) - 1
+    assert re.search(rf"\[jaxchute profiles\]: {n_refits} refits .*z0\]", log), log
 
 
 def test_profile_interval_is_where_chi2_rises_by_one(z0_fit):
