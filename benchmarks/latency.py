@@ -18,6 +18,9 @@ compiles: that column is the cold time without the store. The program size is th
 serialised StableHLO the cold process stored (`cache/programs/*.jaxexport`).
 
 Writes `latency.json` and `latency.md` (a table) to `--out`.
+
+To time another checkout, run from outside any checkout with `PYTHONPATH=/path/to/it`:
+the worker processes (`python -c`) import jaxchute from the current directory first.
 """
 
 import argparse
