@@ -25,8 +25,10 @@ class PhaseDiagram(eqx.Module):
     `flowing`: a linearly stable flowing state exists. `tH`: its top temperature (NaN when
     jammed). `n_roots`: number of steady flowing states found (stable or not; one more where
     the second look found the stable state; for H > `Options.H_switch` 1 or 0, the stable
-    state alone). `every_root_sought`: False where that is so (the stable state alone was
-    sought). `result`: status.
+    state alone). `every_root_sought`: False where `n_roots` is known to leave states out:
+    the thick layers (the stable state alone was sought) and the points where the second
+    look found the stable state (the scan stepped over the fold that bore it, and over its
+    unstable partner). `result`: status.
     """
 
     flowing: Bool[Array, "..."]
@@ -171,5 +173,6 @@ def _second_look(pd: PhaseDiagram, H, theta_deg, params, options, progress) -> P
         tH=jnp.where(found, jnp.asarray(look.tH.reshape(shape)), pd.tH),
         n_roots=pd.n_roots + found.astype(pd.n_roots.dtype),
         result=eqx.tree_at(lambda r: r._value, pd.result, jnp.asarray(codes.reshape(shape))),
-        every_root_sought=pd.every_root_sought,
+        # a state the scan missed: its unstable partner was missed with it (see above)
+        every_root_sought=pd.every_root_sought & ~found,
     )

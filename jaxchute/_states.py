@@ -34,7 +34,10 @@ class FlowingStates(eqx.Module):
     states found.
     For H > `Options.H_switch` (multiple shooting) only the stable state is continued:
     `n_roots` is 1 (its state) or 0, `residual` is 0 and `slope` NaN (no single-shooting F),
-    and `every_root_sought` says so (False: the unstable states were not sought).
+    and `every_root_sought` says so (False: the unstable states were not sought). It is
+    False too where the second look found the stable state: the scan stepped over the fold
+    at which it was born with an unstable partner, and the partner, missed with it, is not
+    counted (seen 1e-8 above H_stop, where the pair is 2e-4 wide in log tH).
     Under `jax.grad` or `jax.jvp`, each `tH` carries its derivative by the implicit function
     theorem at its root; the diagnostics (`max_eigenvalue`, `residual`, `slope`) carry none.
     """
@@ -481,7 +484,9 @@ def _second_look(states: FlowingStates, H, theta_deg, params, options):
             residual=jnp.asarray(cols[3]),
             slope=jnp.asarray(cols[4]),
             result=RESULTS.too_many_roots if truncated else RESULTS.successful,
-            every_root_sought=states.every_root_sought,
+            # the scan stepped over the fold that bore this state: its unstable partner
+            # was missed with it, and is not counted
+            every_root_sought=jnp.asarray(False),
         ),
         look,
     )

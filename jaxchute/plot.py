@@ -134,7 +134,8 @@ def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title="", 
 def phase_map_figure(H, theta_deg, n_roots, flowing, path, hstop=None, every_root_sought=None):
     """(H, theta) map: jammed / flowing, coloured by the number of steady states, with the
     threshold curve `hstop = (theta_deg, H_stop)` drawn over it when given. Cells where
-    `every_root_sought` is False (thick layers: the stable state alone) are hatched."""
+    `every_root_sought` is False (thick layers: the stable state alone; a stable state the
+    scan missed, found by the second look without its partner) are hatched."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 5))
     nr = np.where(np.asarray(flowing), np.asarray(n_roots), -1)
@@ -156,15 +157,16 @@ def phase_map_figure(H, theta_deg, n_roots, flowing, path, hstop=None, every_roo
         ok = np.isfinite(hs)
         ax.plot(th[ok], hs[ok], "w-", lw=2, label="H_stop(theta) (fold of the stable branch)")
     handles = []
-    thick = None if every_root_sought is None else ~np.asarray(every_root_sought, dtype=bool)
-    if thick is not None and thick.any() and min(thick.shape) > 1:
+    alone = None if every_root_sought is None else ~np.asarray(every_root_sought, dtype=bool)
+    if alone is not None and alone.any() and min(alone.shape) > 1:
         from matplotlib.patches import Patch
 
         ax.contourf(
-            np.asarray(theta_deg), np.asarray(H), thick.astype(float), levels=[0.5, 1.5],
+            np.asarray(theta_deg), np.asarray(H), alone.astype(float), levels=[0.5, 1.5],
             colors="none", hatches=["//"],
         )  # fmt: skip
-        handles.append(Patch(facecolor="none", hatch="//", label="stable state alone sought"))
+        label = "stable state alone (count incomplete)"
+        handles.append(Patch(facecolor="none", hatch="//", label=label))
     handles = ax.get_legend_handles_labels()[0] + handles
     if handles:
         ax.legend(handles=handles, fontsize=8, loc="upper right")

@@ -116,7 +116,7 @@ def test_a_hair_either_side_of_the_fold(side, fold_22):
     tH = np.asarray(s.tH)
     near = np.abs(np.log(tH / tH_fold)) < 0.05  # NaN padding compares False
     if side > 0:  # a narrow pair just born: both roots found, either side of the fold's tH
-        assert int(near.sum()) == 2
+        assert int(near.sum()) == 2 and bool(s.every_root_sought)
         lower, upper = np.sort(tH[near])
         assert lower < tH_fold < upper
         stable = np.asarray(s.stable)
@@ -124,6 +124,27 @@ def test_a_hair_either_side_of_the_fold(side, fold_22):
     else:
         assert s.result == jc.RESULTS.jammed
         assert not bool(jnp.any(s.stable)) and int(near.sum()) == 0
+
+
+def test_a_pair_narrower_than_the_scan_is_not_counted_as_one_state(fold_22):
+    """1e-8 above the fold the pair is 2e-4 wide in log tH, inside one interval of the
+    refined scan: the scan sees no root, and the second look finds the stable (upper) state
+    along its branch. Its unstable partner is missed with it, so the count is not claimed
+    complete (`every_root_sought` False), in `flowing_states` and in `phase_diagram`."""
+    tH_fold, H_fold = fold_22
+    H = H_fold * (1 + 1e-8)
+    s = jc.flowing_states(H, 22.0, jc.Params())
+    tH, stable = np.asarray(s.tH), np.asarray(s.stable)
+    assert s.result == jc.RESULTS.successful and int(stable.sum()) == 1
+    upper = tH[stable][0]
+    # the upper root of the pair: just above the fold's tH (1.05e-4 in log tH by the
+    # fold's quadratic F)
+    assert 0.5e-4 < np.log(upper / tH_fold) < 2e-4
+    if int(s.n_roots) < 2:  # the lower root was missed: the count says it is incomplete
+        assert not bool(s.every_root_sought)
+    pd = jc.phase_diagram(jnp.asarray([H]), jnp.asarray([22.0]))
+    assert bool(pd.flowing[0]) and int(pd.n_roots[0]) == int(s.n_roots)
+    assert bool(pd.every_root_sought[0]) == bool(s.every_root_sought)
 
 
 def test_nan_never_escapes_in_a_batch(matrix_states):
