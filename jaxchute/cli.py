@@ -181,7 +181,7 @@ def _profile_columns(sol):
 
 def _state_rows(jc, states, sol, H, theta, params):
     """One dict per root of `states` (the stable state's profile is `sol`'s)."""
-    thick = not bool(states.every_root_sought)  # multiple shooting: the one root is sol's
+    thick = H > jc.Options().H_switch  # multiple shooting: the one root is sol's
     rows = []
     for i in range(int(states.n_roots)):
         pr = sol if thick else jc.profiles(states.tH[i], H, theta, params)
@@ -229,10 +229,15 @@ def cmd_state(args):
             f"H = {args.H:g}, theta = {args.theta:g} deg: {len(rows)} flowing-state root(s); "
             f"status: {jc.result_messages(states.result)[0]}"
         )
-        if not bool(states.every_root_sought):
+        if args.H > jc.Options().H_switch:
             print(
                 f"(H > H_switch = {jc.Options().H_switch:g}: multiple shooting continues the "
                 "stable state alone; the unstable states were not sought)"
+            )
+        elif not bool(states.every_root_sought):
+            print(
+                "(the root scan stepped over a fold: the stable state was found along its "
+                "branch, its unstable partner is not listed)"
             )
         head = ("tH", "t(0)", "phi(0)", "phi(H)", "vmax", "max Re lam")
         print(" ".join(f"{h:>{w}}" for h, w in zip(head, (12, 12, 9, 9, 12, 11))) + " stable")

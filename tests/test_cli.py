@@ -195,6 +195,19 @@ def test_every_option_has_help_and_shows_its_default():
     assert "(default: b,z0)" in subparsers["fit"].format_help()
 
 
+def test_state_says_when_the_stable_state_came_without_its_partner(tmp_path, capsys):
+    """1e-8 above H_stop(22 deg) = 10.567617409 the scan steps over the narrow pair
+    (`test_hard_cases.py`): the second look finds the stable state, and the output says
+    that its unstable partner is not listed."""
+    argv = ["state", "--H", "10.5676175144", "--theta", "22", "--out", str(tmp_path)]
+    code, out, _ = _main(argv, capsys)
+    assert code == 0
+    lines = out.splitlines()
+    assert lines[0].startswith("H = 10.5676, theta = 22 deg: 1 flowing-state root(s)")
+    assert "its unstable partner is not listed" in lines[1]
+    assert lines[3].split()[-1] == "yes"
+
+
 def test_state_of_a_jammed_layer_writes_nothing(tmp_path, capsys):
     out_dir = tmp_path / "out"
     code, out, _ = _main(["state", "--H", "5", "--theta", "22", "--out", str(out_dir)], capsys)
