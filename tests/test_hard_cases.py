@@ -142,9 +142,11 @@ def test_a_pair_narrower_than_the_scan_is_not_counted_as_one_state(fold_22):
     assert 0.5e-4 < np.log(upper / tH_fold) < 2e-4
     if int(s.n_roots) < 2:  # the lower root was missed: the count says it is incomplete
         assert not bool(s.every_root_sought)
-    pd = jc.phase_diagram(jnp.asarray([H]), jnp.asarray([22.0]))
+    # 4 thin points: the compiled program of test_scan's phase diagram
+    pd = jc.phase_diagram(jnp.asarray([H, 40.0, 5.0, 11.0]), jnp.asarray([22.0, 22.5, 21.0, 22.0]))
     assert bool(pd.flowing[0]) and int(pd.n_roots[0]) == int(s.n_roots)
     assert bool(pd.every_root_sought[0]) == bool(s.every_root_sought)
+    assert np.all(np.asarray(pd.every_root_sought[1:]))  # found by the scan: complete
 
 
 def test_nan_never_escapes_in_a_batch(matrix_states):

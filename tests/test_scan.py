@@ -11,7 +11,7 @@ H = [40.0, 5.0, 40.0, 11.0, 40.0]
 THETA = [22.5, 21.0, 20.55, 22.0, 26.5]
 
 
-def test_phase_diagram_matches_pointwise_and_broadcasts(fig2_solutions, paper):
+def test_phase_diagram_matches_pointwise(fig2_solutions, paper):
     pd = jc.phase_diagram(jnp.array(H), jnp.array(THETA), paper, chunk_size=4)
     assert pd.flowing.shape == (5,)
     expected_flowing = [True, False, True, True, True]
@@ -23,18 +23,23 @@ def test_phase_diagram_matches_pointwise_and_broadcasts(fig2_solutions, paper):
     assert np.isnan(float(pd.tH[1])) and int(pd.n_roots[1]) == 0
     assert np.all(np.asarray(pd.every_root_sought))  # thin layers: a scan for every root
     assert jc.result_messages(pd.result)[1] == jc.RESULTS[jc.RESULTS.jammed]
-    # broadcasting: a column of H against a row of angles
     # the oracle's upper root of the top pair (none where jammed)
     for i in (0, 3):
         tH = oracle.roots(H[i], np.deg2rad(THETA[i]), n=200)[-1]
         np.testing.assert_allclose(float(pd.tH[i]), tH, rtol=1e-10)
     assert len(oracle.roots(H[1], np.deg2rad(THETA[1]), n=200)) == 0
-    # in lock-step lanes (lanes = the chunk: the accelerators' default, one vmapped batch)
+
+
+@pytest.mark.slow  # a program of its own (~10 s of compilation): the CI's CPU runs lanes = 1
+def test_phase_diagram_in_lock_step_lanes_broadcasts(paper):
+    """lanes = the chunk (the accelerators' default: one vmapped batch), a column of H
+    against a row of angles: the verdicts and the state of the sequential lanes."""
     grid = jc.phase_diagram(
         jnp.array([[5.0], [40.0]]), jnp.array([21.0, 22.5]), paper, chunk_size=4, lanes=4
     )
     assert grid.flowing.shape == (2, 2)
     np.testing.assert_array_equal(np.asarray(grid.flowing), [[False, False], [True, True]])
+    pd = jc.phase_diagram(jnp.array(H), jnp.array(THETA), paper, chunk_size=4)
     np.testing.assert_allclose(float(grid.tH[1, 1]), float(pd.tH[0]), rtol=1e-12)
 
 

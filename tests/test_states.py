@@ -46,11 +46,12 @@ def test_exactly_one_stable_state_at_fig2_angles(fig2_solutions):
         np.testing.assert_allclose(float(sol.tH), float(sol.states.tH[n - 1]), rtol=1e-14)
 
 
+@pytest.mark.slow  # `momentum` is static: a census program of its own (~10 s of CI)
 def test_printed_momentum_equation_does_not_flow_at_fig2_angle():
     """The paper prints t/(p+t) in the momentum balance (`momentum="printed"`); as printed, H = 40
     does not flow at 20.55 deg, where the paper's Fig. 2 shows a flowing state."""
     # the scan's verdicts (a second look at the jammed one would compile theta_stop for
-    # the printed equation: 20 s of CI for one verdict); 4 points, the program of test_scan
+    # the printed equation too)
     H, theta = np.full(4, 40.0), np.array([20.55, 20.55, 21.0, 22.5])
     printed = jc.phase_diagram(H, theta, jc.Params(momentum="printed"), second_look=False)
     assert not bool(printed.flowing[0])
