@@ -114,6 +114,22 @@ def test_thick_h_stop_answers_a_fold_thinner_than_the_switch():
         np.testing.assert_allclose(float(H), single, rtol=1e-9)
 
 
+@pytest.mark.slow  # 90 s: the one program of every angle, fold curve included
+def test_h_stop_under_jit_equals_the_concrete_calls():
+    """Under the caller's `jit` h_stop is one program ("both": single shooting and, where
+    it leaves the fold to the curve, the curve); a concrete call runs single shooting's
+    program and, for a thick layer, the fold curve's alone. The same answers: a thin
+    layer, a thick one (H_stop 60) and an angle between theta_inf and theta_c."""
+    import jax
+
+    traced = jax.jit(lambda th: jc.h_stop(th, full_output=True, throw=False))
+    for theta_deg in (22.0, 20.1, 19.9):
+        a, b = traced(theta_deg), jc.h_stop(theta_deg, full_output=True, throw=False)
+        assert a.result == b.result
+        np.testing.assert_allclose(float(a.H_stop), float(b.H_stop), rtol=1e-13)
+    assert b.result == jc.RESULTS.beyond_range and np.isinf(float(b.H_stop))
+
+
 # (about 3 s: the thick h_stop program is compiled by the test above, in the same worker)
 def test_beyond_range_between_theta_inf_and_theta_c():
     """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg), paper's parameters: the fold
