@@ -480,7 +480,8 @@ def _worker_batch(spec):
         H, th = _batch_points(n, seed=1)
         H, th = jnp.asarray(H), jnp.asarray(th)
         if mode == "vmap":
-            f = lambda: classify_chunk(H, th, P, opts, 8, False, n)  # noqa: E731
+            real = jnp.ones(n, dtype=bool)
+            f = lambda: classify_chunk(H, th, real, P, opts, 8, False, n)  # noqa: E731
         elif mode == "lax.map":
             g = jax.jit(
                 lambda H, th: jax.lax.map(

@@ -47,12 +47,37 @@ def classify(H, theta_deg, params, options, max_roots, thick_path):
     )
 
 
-def _chunk_of(H, theta_deg, params, options, max_roots, thick_path, lanes):
-    """One chunk: `lax.map` over groups of `lanes` points, each group vmapped (static)."""
-    f = lambda a: classify(a[0], a[1], params, options, max_roots, thick_path)  # noqa: E731
+def _padding() -> PhaseDiagram:
+    """What a padding lane of a chunk returns (dropped by `phase_diagram`)."""
+    return PhaseDiagram(
+        flowing=jnp.asarray(False),
+        tH=jnp.asarray(jnp.nan),
+        n_roots=jnp.zeros((), dtype=int),
+        result=RESULTS.invalid_input,
+        every_root_sought=jnp.asarray(True),
+    )
+
+
+def _chunk_of(H, theta_deg, real, params, options, max_roots, thick_path, lanes):
+    """One chunk: `lax.map` over groups of `lanes` points, each group vmapped (static).
+    A padding lane (`real` False) is skipped where lanes are sequential (`lax.cond`; in a
+    vmapped group it is computed with the others, at no cost in time)."""
+
+    def f(a):
+        h, th, real_ = a
+        point = lambda: classify(h, th, params, options, max_roots, thick_path)  # noqa: E731
+        return jax.lax.cond(real_, point, _padding)
+
     if lanes >= H.shape[0]:
-        return jax.vmap(f)((H, theta_deg))
-    return jax.lax.map(f, (H, theta_deg), batch_size=lanes if lanes > 1 else None)
+        return jax.vmap(f)((H, theta_deg, real))
+    return jax.lax.map(f, (H, theta_deg, real), batch_size=lanes if lanes > 1 else None)
+
+
+def _chunk_points(n, chunk_size):
+    """Points per compiled chunk: `chunk_size`, or for a smaller batch the next power of
+    two (its padding lanes are skipped), so that batches of 3 and 4 points, say, share one
+    program instead of compiling one each (about 9 s each on a 2-core CPU)."""
+    return int(min(chunk_size, 1 << max(0, n - 1).bit_length()))
 
 
 classify_chunk = eqx.filter_jit(_chunk_of)
@@ -87,8 +112,10 @@ def phase_diagram(
     `flowing_states` does. `n_roots` is the number of steady states (for a thick layer 1 or
     0: its unstable states are not sought, `every_root_sought` is False).
     The flattened batch runs in chunks of `chunk_size` points through one compiled program
-    (the last chunk is padded, so no chunk recompiles). With several devices the chunks are
-    sharded across them round-robin: each chunk is placed on its device
+    (the last chunk is padded, so no chunk recompiles; a batch smaller than `chunk_size`
+    is padded to the next power of two, so that small batches of different sizes share
+    programs; padding lanes are skipped on the CPU's sequential lanes). With several
+    devices the chunks are sharded across them round-robin: each chunk is placed on its device
     (`jax.sharding.make_single_device_sharding`) and all chunks are dispatched before any is
     awaited, so the devices work concurrently. (Each device runs its own copy of the
     executable: on GPUs JAX's persistent compilation cache shares one compilation between
@@ -123,26 +150,27 @@ def phase_diagram(
     shape = H.shape
     flat_H, flat_th = H.ravel(), theta_deg.ravel()
     n = flat_H.shape[0]
-    chunk = int(max(1, min(chunk_size, n)))
+    chunk = _chunk_points(n, max(1, chunk_size))
     n_chunks = -(-n // chunk)
     pad = n_chunks * chunk - n
-    # padding lanes repeat a valid point; they are dropped below
+    # padding lanes repeat a valid point (skipped where lanes are sequential); dropped below
     flat_H = jnp.concatenate([flat_H, jnp.full(pad, flat_H[0])])
     flat_th = jnp.concatenate([flat_th, jnp.full(pad, flat_th[0])])
+    real = np.arange(n + pad) < n
     # one compiled variant for the whole scan: with multiple shooting iff any H needs it
     thick_path = may_be_thick(flat_H, options)
     devices = list(jax.local_devices() if devices is None else devices)
     outs = []
     for i in range(n_chunks):  # dispatch every chunk (asynchronous), then collect
         where = jax.sharding.make_single_device_sharding(devices[i % len(devices)])
-        h, th, p = jax.device_put(
-            (flat_H[i * chunk : (i + 1) * chunk], flat_th[i * chunk : (i + 1) * chunk], params),
-            where,
-        )
+        part = slice(i * chunk, (i + 1) * chunk)
+        h, th, r, p = jax.device_put((flat_H[part], flat_th[part], real[part], params), where)
         device = devices[i % len(devices)]
         n_lanes = _default_lanes(device, chunk) if lanes is None else int(lanes)
         static = (options, max_roots, thick_path, max(1, n_lanes))
-        outs.append(programs.run("phase_diagram", _chunk_of, classify_chunk, (h, th, p), static))
+        outs.append(
+            programs.run("phase_diagram", _chunk_of, classify_chunk, (h, th, r, p), static)
+        )
     chunks = tqdm(
         outs, desc="[jaxchute] phase diagram", unit="chunk", disable=not progress, file=sys.stderr
     )

@@ -28,6 +28,16 @@ def test_phase_diagram_matches_pointwise(fig2_solutions, paper):
         tH = oracle.roots(H[i], np.deg2rad(THETA[i]), n=200)[-1]
         np.testing.assert_allclose(float(pd.tH[i]), tH, rtol=1e-10)
     assert len(oracle.roots(H[1], np.deg2rad(THETA[1]), n=200)) == 0
+    # a batch of 3 is padded to 4 (a power of two): the program above, no other, and the
+    # same answers (its padding lane skipped)
+    from jaxchute import _programs
+
+    before = set(_programs._loaded)
+    assert before  # the stored programs of this process (the cache is on in the tests)
+    three = jc.phase_diagram(jnp.array(H[:3]), jnp.array(THETA[:3]), paper)
+    assert set(_programs._loaded) == before
+    np.testing.assert_array_equal(np.asarray(three.tH), np.asarray(pd.tH[:3]))
+    np.testing.assert_array_equal(np.asarray(three.n_roots), np.asarray(pd.n_roots[:3]))
 
 
 @pytest.mark.slow  # a program of its own (~10 s of compilation): the CI's CPU runs lanes = 1
