@@ -1,6 +1,6 @@
 """Phase diagrams of the models fitted to the two experimental H_stop laws.
 
-    python fits/phase_diagrams.py [dataset ...]   # after fits/fit_all.py; 12 min, 2 cores
+    python fits/phase_diagrams.py [dataset ...]   # after fits/fit_all.py; 2 min, 2 cores
 
 For each dataset with a fit in fits/results/<dataset>/fit.json, on a grid of (H, theta):
 jammed or flowing and the number of steady states (`jc.phase_diagram`), compared with
