@@ -60,8 +60,9 @@ def _padding() -> PhaseDiagram:
 
 def _chunk_of(H, theta_deg, real, params, options, max_roots, thick_path, lanes):
     """One chunk: `lax.map` over groups of `lanes` points, each group vmapped (static).
-    A padding lane (`real` False) is skipped where lanes are sequential (`lax.cond`; in a
-    vmapped group it is computed with the others, at no cost in time)."""
+    A padding lane (`real` False) is skipped where lanes are sequential (`lax.cond`); in a
+    vmapped group (`vmap` turns the `cond` into a select) it is computed with the others,
+    as a padding lane always was: on an accelerator in parallel, on a CPU at its cost."""
 
     def f(a):
         h, th, real_ = a
