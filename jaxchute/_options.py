@@ -28,6 +28,9 @@ class Options(eqx.Module):
     - `tH_min`, `tH_max`: range of the scan of the top temperature t(H).
     - `refine_levels`, `refine_intervals`, `refine_points`: adaptive refinement of the scan
       (levels x intervals x points extra evaluations) where narrow pairs of roots hide.
+    - `hump_tops`: dips of |F| towards zero, between scan points of one sign, whose
+      extremum is found (by regula falsi on dF/dx) to see whether F crosses zero there: a
+      pair of roots narrower than the scan's spacing, just past the fold that created it.
     - `newton_iters`: maximum safeguarded-Newton iterations per bracketed root.
     - `n_cells`: cells of the finite-volume grid of the linear stability computation.
     - `fold_grid`: points of the coarse H (or theta) grid that brackets a fold (swept in
@@ -73,6 +76,7 @@ class Options(eqx.Module):
     refine_levels: int = eqx.field(static=True, default=2)
     refine_intervals: int = eqx.field(static=True, default=6)
     refine_points: int = eqx.field(static=True, default=12)
+    hump_tops: int = eqx.field(static=True, default=2)
     newton_iters: int = eqx.field(static=True, default=60)
     n_cells: int = eqx.field(static=True, default=128)
     fold_grid: int = eqx.field(static=True, default=12)

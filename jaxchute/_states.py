@@ -12,6 +12,7 @@ from jaxtyping import Array, Bool, Float, Int
 from . import _missed_states
 from . import _multiple_shooting as ms
 from . import _programs as programs
+from ._brackets import root_brackets
 from ._config import as_float64, is_concrete
 from ._inputs import check_range, inputs_valid, prepare, safe_inputs
 from ._model import density, shear_stress, top_pressure
@@ -28,16 +29,17 @@ class FlowingStates(eqx.Module):
     """All positive roots of the shooting residual at one (H, theta).
 
     Arrays have length `max_roots`, padded with NaN (False for `stable`) beyond `n_roots`.
-    The roots are those the scan of F found, plus a stable state found by the second look
-    at a jammed verdict (`_missed_states`; its `residual` is 0 and its `slope` NaN): a
-    narrow pair of unstable roots can still be missed, so `n_roots` is a count of the
-    states found.
+    The roots are those the scan of F found (its sign changes, and the pairs at the tops of
+    its dips towards zero: `_brackets`), plus a stable state found by the second look at a
+    jammed verdict (`_missed_states`; its `residual` is 0 and its `slope` NaN): a narrow
+    pair of unstable roots can still be missed, so `n_roots` is a count of the states
+    found.
     For H > `Options.H_switch` (multiple shooting) only the stable state is continued:
     `n_roots` is 1 (its state) or 0, `residual` is 0 and `slope` NaN (no single-shooting F),
     and `every_root_sought` says so (False: the unstable states were not sought). It is
     False too where the second look found the stable state: the scan stepped over the fold
     at which it was born with an unstable partner, and the partner, missed with it, is not
-    counted (seen 1e-8 above H_stop, where the pair is 2e-4 wide in log tH).
+    counted (seen at fitted parameters, a pair 1 % wide in tH on a flank of F).
     Under `jax.grad` or `jax.jvp`, each `tH` carries its derivative by the implicit function
     theorem at its root; the diagnostics (`max_eigenvalue`, `residual`, `slope`) carry none.
     """
@@ -82,16 +84,6 @@ def _status(valid, failed, all_usable, ill_conditioned, truncated, flowing):
     )
 
 
-def _largest_sign_changes(change, max_roots):
-    """Indices of the (at most) `max_roots` largest-x sign changes, descending, padded with
-    0, and the number of sign changes. The largest are kept: the stable state is the upper
-    root of the top pair wherever one exists, and dropping the top roots reported a flowing
-    layer with ten steady states as jammed."""
-    n = change.shape[0]
-    (ridx,) = jnp.nonzero(change[::-1], size=max_roots, fill_value=n - 1)
-    return (n - 1) - ridx, jnp.sum(change)
-
-
 def _single_shooting_start(H, theta, options: Options, switch=None):
     """Where single shooting solves a layer: at (H, theta) up to `switch` (default
     `Options.H_switch`); a thicker layer at (switch, theta + `Options.ms_theta_lift`),
@@ -133,17 +125,16 @@ def _states_and_nodes(
     theta = jnp.deg2rad(theta_deg)
     thick, H_a, theta_a = _single_shooting_start(H, theta, options, switch)
     scan = scan_residual(H_a, theta_a, params, options)
-    xs, f, usable = scan.x, scan.value, scan.usable
-    change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
-    idx, n_change = _largest_sign_changes(change, max_roots)
-    lane = jnp.arange(max_roots) < n_change
+    usable = scan.usable
+    br = root_brackets(scan, H_a, theta_a, params, options, max_roots)
+    lane = br.on
 
-    # the padding lanes (beyond the sign changes) are not refined
+    # the padding lanes (beyond the brackets found) are not refined
     roots = jax.vmap(
-        lambda i, on: bracketed_newton(
-            xs[i], xs[i + 1], f[i], f[i + 1], H_a, theta_a, params, options, active=on
+        lambda lo, hi, f_lo, f_hi, on: bracketed_newton(
+            lo, hi, f_lo, f_hi, H_a, theta_a, params, options, active=on
         )
-    )(idx, lane)
+    )(br.lo, br.hi, br.f_lo, br.f_hi, lane)
     good = lane & roots.converged & roots.reached_bottom & valid
     lam = _spectra(roots.x, good, H_a, theta_a, params, options)
     stable = good & (lam < 0)
@@ -158,7 +149,7 @@ def _states_and_nodes(
         fail,
         jnp.all(usable),
         jnp.any(stable & (jnp.abs(roots.slope) > options.max_slope)),
-        n_change > max_roots,
+        br.n_found > max_roots,
         jnp.any(stable),
     )
     # the roots' derivatives (a thin layer: H_a = H, theta_a = theta; a thick layer reports
@@ -321,16 +312,17 @@ class _TopRoot(eqx.Module):
 def _largest_stable_root(H, theta, params, options, max_roots, valid) -> _TopRoot:
     """The roots of the scan visited from the largest down until a stable one is found."""
     scan = scan_residual(H, theta, params, options)
-    xs, f, usable = scan.x, scan.value, scan.usable
-    change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
-    idx, n_change = _largest_sign_changes(change, max_roots)
+    br = root_brackets(scan, H, theta, params, options, max_roots)
+    n_change = br.n_found
 
     def cond(v: _Visit):
         return (v.j < jnp.minimum(n_change, max_roots)) & ~v.stable & valid
 
-    def body(v: _Visit):  # idx is descending: the largest root first
-        i = idx[v.j]
-        root = bracketed_newton(xs[i], xs[i + 1], f[i], f[i + 1], H, theta, params, options)
+    def body(v: _Visit):  # the brackets are descending: the largest root first
+        j = v.j
+        root = bracketed_newton(
+            br.lo[j], br.hi[j], br.f_lo[j], br.f_hi[j], H, theta, params, options
+        )
         good = root.converged & root.reached_bottom
         lam = leading_eigenvalue_on_cells(
             steady_temperature_on_cells(root.x, H, theta, params, options), H, theta, params
@@ -345,7 +337,7 @@ def _largest_stable_root(H, theta, params, options, max_roots, valid) -> _TopRoo
 
     zero, no = jnp.asarray(0.0), jnp.asarray(False)
     v = jax.lax.while_loop(cond, body, _Visit(jnp.asarray(0), no, zero, zero, no))
-    all_usable = jnp.all(usable)
+    all_usable = jnp.all(scan.usable)
     return _TopRoot(v.stable, v.x, v.slope, v.failed | ~all_usable, all_usable, n_change)
 
 

@@ -192,6 +192,16 @@ def _hump_max(H, theta, par, u_lo, u_hi):
     return -res.fun, res.x
 
 
+def pair_at_hump(H, theta, par, u_lo, u_hi):
+    """The two roots of F either side of its maximum over log tH in [u_lo, u_hi] (brentq
+    between the maximum and each end), or None where the maximum is not above zero."""
+    top, u = _hump_max(H, theta, par, u_lo, u_hi)
+    if top <= 0:
+        return None
+    f = lambda v: residual(math.exp(v), H, theta, par, rtol=1e-13)  # noqa: E731
+    return np.exp([brentq(f, u_lo, u, xtol=1e-15), brentq(f, u, u_hi, xtol=1e-15)])
+
+
 def _fold(H_theta, par, lo, hi, centre, half):
     """The fold between lo (no top pair) and hi (a top pair whose hump is centred near
     log tH = centre) of one variable x (H or theta): the maximum of F over the hump is 0

@@ -126,27 +126,30 @@ def test_a_hair_either_side_of_the_fold(side, fold_22):
         assert not bool(jnp.any(s.stable)) and int(near.sum()) == 0
 
 
-def test_a_pair_narrower_than_the_scan_is_not_counted_as_one_state(fold_22):
+def test_a_pair_narrower_than_the_scan_is_found_at_its_hump_top(fold_22):
     """1e-8 above the fold the pair is 2e-4 wide in log tH, inside one interval of the
-    refined scan: the scan sees no root, and the second look finds the stable (upper) state
-    along its branch. Its unstable partner is missed with it, so the count is not claimed
-    complete (`every_root_sought` False), in `flowing_states` and in `phase_diagram`."""
+    refined scan (1.2e-3): the scan sees no sign change, only F dipping towards zero. The
+    extremum of F there (`_brackets.hump_top`) crosses zero: both roots are found, and the
+    count is complete, in `flowing_states` and in `phase_diagram`."""
     tH_fold, H_fold = fold_22
     H = H_fold * (1 + 1e-8)
+    u = np.log(tH_fold)
+    pair = oracle.pair_at_hump(H, np.deg2rad(22.0), oracle.PAPER, u - 2e-3, u + 2e-3)
     s = jc.flowing_states(H, 22.0, jc.Params())
+    assert s.result == jc.RESULTS.successful and bool(s.every_root_sought)
     tH, stable = np.asarray(s.tH), np.asarray(s.stable)
-    assert s.result == jc.RESULTS.successful and int(stable.sum()) == 1
-    upper = tH[stable][0]
-    # the upper root of the pair: just above the fold's tH (1.05e-4 in log tH by the
-    # fold's quadratic F)
-    assert 0.5e-4 < np.log(upper / tH_fold) < 2e-4
-    if int(s.n_roots) < 2:  # the lower root was missed: the count says it is incomplete
-        assert not bool(s.every_root_sought)
+    near = np.abs(np.log(tH / tH_fold)) < 0.01  # NaN padding compares False
+    assert int(near.sum()) == 2 and int(stable.sum()) == 1
+    # Roots 1e-4 from a fold are ill-conditioned: |dF/dlog tH| = 2.1e-4 there, so the two
+    # integrators' F, 7e-13 apart at the hump top, put them 3.4e-9 from the oracle's
+    # (measured; equal and opposite), against 1.2e-4 between the two roots
+    np.testing.assert_allclose(tH[near], pair, rtol=3e-8)
+    assert tH[stable][0] == tH[near][1]  # the upper root of the pair is the stable state
     # 4 thin points: the compiled program of test_scan's phase diagram
     pd = jc.phase_diagram(jnp.asarray([H, 40.0, 5.0, 11.0]), jnp.asarray([22.0, 22.5, 21.0, 22.0]))
     assert bool(pd.flowing[0]) and int(pd.n_roots[0]) == int(s.n_roots)
-    assert bool(pd.every_root_sought[0]) == bool(s.every_root_sought)
-    assert np.all(np.asarray(pd.every_root_sought[1:]))  # found by the scan: complete
+    np.testing.assert_allclose(float(pd.tH[0]), tH[stable][0], rtol=1e-12)
+    assert np.all(np.asarray(pd.every_root_sought))
 
 
 def test_nan_never_escapes_in_a_batch(matrix_states):
@@ -253,10 +256,27 @@ def test_every_root_found_where_fuzzing_found_misses(case):
     _every_oracle_root_found(**case)
 
 
+def test_a_pair_beside_a_root_is_found_at_its_hump_top():
+    """Once a known limit of the scan (found by fuzzing): a pair at tH = 0.1320, 0.1325
+    beside the root 0.1292, inside one interval of jaxchute's scan and of the oracle's
+    400-point one, was missed with a good status. The top of the hump of F between the
+    root and the pair (`_brackets.hump_top`) crosses zero. Ten roots exist: the eight
+    largest are reported, and the status says so."""
+    case = dict(a=1.587, b=0.1204, beta=2.41, alpha0=0.02, z0=0.1254, H=44.29, dtheta=13.88)
+    sol, th, par = _solve_at(**case)
+    assert sol.result == jc.RESULTS.too_many_roots
+    found = np.asarray(sol.states.tH)
+    dense = oracle.roots(case["H"], th, par, n=200, lo=0.125, hi=0.135)  # 4e-4 apart
+    assert len(dense) == 3
+    for r in dense:
+        assert np.min(np.abs(found / r - 1)) < 1e-8, (r, found)
+    assert bool(sol.flowing) and float(sol.tH) == found[-1]  # the largest root, stable
+
+
 # A known limit: about 2 % of random examples still show a narrow pair missed by the scan,
-# e.g. (a, b, beta, alpha0, z0, H, dtheta) = (1.587, 0.1204, 2.41, 0.02, 0.1254, 44.29,
-# 13.88): a pair at tH = 0.1319, 0.1324 beside the root 0.1292 in one bracket; and
-# (1.9, 0.137, 1.997, 0.0892, 0.716, 60, 2.09): a pair 1.290, 1.357 below the largest root.
+# e.g. (a, b, beta, alpha0, z0, H, dtheta) = (1.9, 0.137, 1.997, 0.0892, 0.716, 60, 2.09):
+# a pair 1.2887, 1.3573 below the largest root 1.3684, reported as `not_converged` (a
+# Newton failure, not a wrong count).
 # Run with JAXCHUTE_FUZZ=1 (new random examples; not in CI until the scan is fixed).
 @pytest.mark.skipif(not FUZZ, reason="a known limit of the root scan: set JAXCHUTE_FUZZ=1")
 @settings(SLOW_EXAMPLES, max_examples=20)
