@@ -9,8 +9,9 @@ $(x, \theta)$ at fixed H (`theta_stop`).
 The system has other solutions: folds of the small-$t_H$ branches, at other H. The initial
 guess therefore comes from an ascending sweep over H (or theta): at each grid value the
 largest root is refined and its linear stability computed; the first grid value with a
-stable state brackets the fold, bisection narrows the bracket, and Newton starts from the
-top of the F-hump of the stable pair at its upper end.
+stable state brackets the fold, bisection on the sign of F at the top of that stable
+pair's hump narrows the bracket, and Newton starts from the top of the hump at its upper
+end.
 Gradients come from the implicit function theorem on the fold system.
 """
 
@@ -19,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._brackets import hump_top
 from ._bulk import theta_inf_rad
 from ._implicit import implicit_solution
 from ._newton import Step, newton
@@ -139,31 +141,27 @@ def _top_pair(H, theta, params, options):
     return stable, x_top, x_run
 
 
-class _BracketSearch(eqx.Module):
-    """Loop state of the bracketing sweep and its bisections."""
+class _Sweep(eqx.Module):
+    """Loop state of the bracketing sweep."""
 
     k: jax.Array  # sweep index (of the first stable grid value once `hit`)
     hit: jax.Array  # a stable state was found on the grid
-    n_bisect: jax.Array
-    y_lo: jax.Array
-    y_hi: jax.Array
-    x_hi: jax.Array  # top of the stable pair's F-hump at y_hi
+    x_hi: jax.Array  # top of the stable pair's F-hump at the stable grid value
     x_run: jax.Array  # that hump's extent (see `_top_pair`)
 
 
-def _bracket(fixed, params, options, mode, active=True, H_last=None) -> _Bracket:
-    """The first value of y = log H (or theta) with a stable state, on an ascending coarse
-    grid, then narrowed by bisection.
+class _Bisection(eqx.Module):
+    """Loop state of the bisections of the bracket (`_bisected`)."""
 
-    The grid is swept in ascending order and the sweep stops at the first stable state
-    (`lax.while_loop`): the thick (expensive) end of the H grid is integrated only when the
-    fold lies there, and no lane waits for the slowest grid value, as a vmapped grid did
-    (4x slower). `Options.fold_bisections` halvings of the bracketing interval follow, each
-    keeping the half whose upper end is stable. Where not `active` (an angle at or below
-    theta_inf, invalid input) nothing is swept and no bracket is `found`. With `H_last`
-    (mode "H", a static float) the sweep ends at the first grid value >= H_last: where no
-    stable state is found up to there, no bracket is `found`.
-    """
+    n: jax.Array
+    y_lo: jax.Array
+    y_hi: jax.Array
+    x_hi: jax.Array  # top of the tracked pair's hump at y_hi
+    stop: jax.Array  # the hump's top could not be found: the bracket stays as it is
+
+
+def _grid(fixed, params, options, mode, H_last):
+    """The ascending grid of y, the number of its values swept, and y -> `_top_pair`."""
     n = n_sweep = options.fold_grid
     if mode == "H":
         # single shooting up to twice fold_H_switch: a fold at exactly fold_H_switch must
@@ -173,47 +171,83 @@ def _bracket(fixed, params, options, mode, active=True, H_last=None) -> _Bracket
         ys_np = np.linspace(np.log(0.05), np.log(H_top), n)
         if H_last is not None:
             n_sweep = min(n, int(np.searchsorted(ys_np, np.log(H_last))) + 1)
-        ys = jnp.asarray(ys_np)
-        top = lambda y: _top_pair(jnp.exp(y), fixed, params, options)  # noqa: E731
-    else:
-        lo = theta_inf_rad(jax.lax.stop_gradient(params))
-        # denser near theta_inf, where theta_stop(H) of thick layers lies
-        ys = lo + (jnp.deg2rad(85.0) - lo) * jnp.linspace(1e-3, 1.0, n) ** 2
-        top = lambda y: _top_pair(fixed, y, params, options)  # noqa: E731
+        return jnp.asarray(ys_np), n_sweep
+    lo = theta_inf_rad(jax.lax.stop_gradient(params))
+    # denser near theta_inf, where theta_stop(H) of thick layers lies
+    return lo + (jnp.deg2rad(85.0) - lo) * jnp.linspace(1e-3, 1.0, n) ** 2, n_sweep
 
-    def cond(s: _BracketSearch):
-        sweeping = ~s.hit & (s.k < n_sweep) & active
-        bisecting = s.hit & (s.k > 0) & (s.n_bisect < options.fold_bisections)
-        return sweeping | bisecting
 
-    def body(s: _BracketSearch):
-        # one stability evaluation per iteration (one compiled copy of the scan, roots and
-        # stability): a sweep point until the first stable one, then bisections
-        y = jnp.where(s.hit, 0.5 * (s.y_lo + s.y_hi), ys[jnp.minimum(s.k, n - 1)])
-        stable, x_top, x_run = top(y)
-        first_hit = ~s.hit & stable
-        # sweep: the lower end is the previous grid value; bisection keeps the stable half
-        y_lo = jnp.where(s.hit, jnp.where(stable, s.y_lo, y), ys[jnp.maximum(s.k - 1, 0)])
-        y_hi = jnp.where(stable | ~s.hit, y, s.y_hi)
-        return _BracketSearch(
-            k=jnp.where(s.hit, s.k, jnp.where(stable, s.k, s.k + 1)),
-            hit=s.hit | stable,
-            n_bisect=s.n_bisect + s.hit.astype(int),
-            y_lo=jnp.where(s.hit | first_hit, y_lo, s.y_lo),
-            y_hi=jnp.where(s.hit | first_hit, y_hi, s.y_hi),
+def _at(y, fixed, mode):
+    """(H, theta) at the value y of the swept variable."""
+    return (jnp.exp(y), fixed) if mode == "H" else (fixed, y)
+
+
+def _bracket(fixed, params, options, mode, active=True, H_last=None) -> _Bracket:
+    """The first value of y = log H (or theta) with a stable state, on an ascending coarse
+    grid, then narrowed by bisection (`_bisected`).
+
+    The grid is swept in ascending order and the sweep stops at the first stable state
+    (`lax.while_loop`): the thick (expensive) end of the H grid is integrated only when the
+    fold lies there, and no lane waits for the slowest grid value, as a vmapped grid did
+    (4x slower). Where not `active` (an angle at or below theta_inf, invalid input) nothing
+    is swept and no bracket is `found`. With `H_last` (mode "H", a static float) the sweep
+    ends at the first grid value >= H_last: where no stable state is found up to there, no
+    bracket is `found`.
+    """
+    ys, n_sweep = _grid(fixed, params, options, mode, H_last)
+    n = ys.shape[0]
+
+    def cond(s: _Sweep):
+        return ~s.hit & (s.k < n_sweep) & active
+
+    def body(s: _Sweep):
+        stable, x_top, x_run = _top_pair(*_at(ys[s.k], fixed, mode), params, options)
+        return _Sweep(
+            k=jnp.where(stable, s.k, s.k + 1),
+            hit=stable,
             x_hi=jnp.where(stable, x_top, s.x_hi),
             x_run=jnp.where(stable, x_run, s.x_run),
         )
 
-    # without a stable grid value the bracket is the grid's last interval (not `found`)
-    init = _BracketSearch(
-        0, jnp.asarray(False), 0, ys[n - 2], ys[n - 1], jnp.asarray(0.0), jnp.zeros(2)
-    )
+    init = _Sweep(jnp.asarray(0), jnp.asarray(False), jnp.asarray(0.0), jnp.zeros(2))
     s = jax.lax.while_loop(cond, body, init)
-    # a stable state at the lowest grid value is not a bracket
+    # a stable state at the lowest grid value is not a bracket; without a stable grid value
+    # the bracket is the grid's last interval (not `found`)
     found = s.hit & (s.k > 0)
-    y_lo, y_hi, x_hi = s.y_lo, s.y_hi, s.x_hi
-    return _Bracket(u0=jnp.stack([x_hi, y_hi]), y_lo=y_lo, y_hi=y_hi, x_run=s.x_run, found=found)
+    k = jnp.where(s.hit, jnp.maximum(s.k, 1), n - 1)
+    b = _bisected(ys[k - 1], ys[k], s.x_hi, s.x_run, fixed, params, options, mode, found)
+    return _Bracket(
+        u0=jnp.stack([b.x_hi, b.y_hi]), y_lo=b.y_lo, y_hi=b.y_hi, x_run=s.x_run, found=found
+    )
+
+
+def _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, active) -> _Bisection:
+    """`Options.fold_bisections` halvings of [y_lo, y_hi], each keeping the half whose
+    upper end still has the stable pair found at y_hi.
+
+    Whether the pair exists at the midpoint is the sign of F at the top of its hump
+    (`_brackets.hump_top` over the hump's extent at y_hi): a few shots, where a scan for
+    every root, Newton on the largest and its stability cost 5-20 times more. The pair is
+    followed, not found again: below y_hi it shrinks towards its fold, which is what the
+    bisections bracket. (Where the hump's top cannot be found, bisection stops.)"""
+
+    def cond(b: _Bisection):
+        return (b.n < options.fold_bisections) & ~b.stop & active
+
+    def body(b: _Bisection):
+        y = 0.5 * (b.y_lo + b.y_hi)
+        top = hump_top(x_run[0], x_run[1], *_at(y, fixed, mode), params, options)
+        pair = top.converged & (top.value > 0)
+        return _Bisection(
+            n=b.n + 1,
+            y_lo=jnp.where(top.converged & ~pair, y, b.y_lo),
+            y_hi=jnp.where(pair, y, b.y_hi),
+            x_hi=jnp.where(pair, top.x, b.x_hi),
+            stop=~top.converged,
+        )
+
+    init = _Bisection(jnp.asarray(0), y_lo, y_hi, x_hi, jnp.asarray(False))
+    return jax.lax.while_loop(cond, body, init)
 
 
 def solve_fold(fixed, params, options, mode, active=True, H_last=None):
