@@ -288,8 +288,8 @@ def test_reproduce_writes_every_figure_and_its_numbers(tmp_path, capsys):
     cli._print_reproduce(summary)
     text = capsys.readouterr().out.splitlines()
     assert len(text) == 1 + len(summary["states"]) + 1 + 4 + 1
-    assert text[-5].startswith(f"theta_inf = {summary['theta_inf_deg']:.6f} deg, theta_c = ")
-    assert text[-3] == f"H_stop(22 deg) = {curve['H_stop'][i]:.8g}"
+    assert text[-6].startswith(f"theta_inf = {summary['theta_inf_deg']:.6f} deg, theta_c = ")
+    assert text[-4] == f"H_stop(22 deg) = {curve['H_stop'][i]:.8g}"  # of 21, 22, 25, 30
     pm = summary["phase_diagram"]
     flow = f"{pm['n_flowing']} of {pm['n_points']} points flow"
     assert text[-1] == f"phase diagram: {flow}; 0 disagree with H_stop(theta)"
