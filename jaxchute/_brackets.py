@@ -118,11 +118,19 @@ def _largest_sign_changes(change, max_roots):
     return (n - 1) - ridx, jnp.sum(change)
 
 
+# A dip is searched only where the parabola puts F's extremum at least 10 % closer to zero
+# than the scan point: the near-zero hump of a pair 1e-8 past its fold scores -0.73, while
+# the dips of 64 random thin points (H 2-40, theta 19.5-32 deg) scored 0.99-1.0 (flat
+# stretches of F, where a search costs a Newton solve's worth of shots for nothing).
+_DIP_SCORE = 0.9
+
+
 def _dips(scan: ResidualScan, k: int):
     """The `k` scan points where |F| dips closest to zero between two neighbours of its
-    sign, and whether each is one. "Closest" is the value at the vertex of the parabola
-    through the three points over the middle one (exact for the quadratic top of a hump
-    near its fold; 1 for a flat dip, below 0 where the parabola itself crosses zero)."""
+    sign, and whether each is one worth a search. "Closest" is the value at the vertex of
+    the parabola through the three points over the middle one (exact for the quadratic top
+    of a hump near its fold; 1 for a flat dip, below 0 where the parabola itself crosses
+    zero), below `_DIP_SCORE`."""
     xs, f, ok = scan.x, scan.value, scan.usable
     x0, x1, x2 = xs[:-2], xs[1:-1], xs[2:]
     a, m, b = f[:-2], f[1:-1], f[2:]
@@ -135,7 +143,7 @@ def _dips(scan: ResidualScan, k: int):
     vertex = m - slope**2 / (4.0 * c)
     score = jnp.where(dip & jnp.isfinite(vertex), vertex / m, jnp.inf)
     neg, idx = jax.lax.top_k(-score, k)
-    return idx + 1, jnp.isfinite(neg)
+    return idx + 1, -neg < _DIP_SCORE
 
 
 def root_brackets(scan: ResidualScan, H, theta, params, options: Options, max_roots: int):
