@@ -283,6 +283,9 @@ def _scan_options(options: Options) -> Options:
     )
 
 
+_CLIFF = 2.0  # a sign change this many times steeper than either neighbour is refined
+
+
 def _suspicion(xs, f, ok):
     """How likely each interval of the scan (both ends of one sign) is to hide a pair of
     roots: the largest of
@@ -293,7 +296,8 @@ def _suspicion(xs, f, ok):
       flanks the neighbours see rising towards zero while both ends of the interval lie
       well away from it.
     An interval with a sign change (already bracketed) scores only when a neighbour's trend
-    heads away from zero at its end (by how far); one with an unusable end, -1."""
+    heads away from zero at its end (by how far), or, below 1, when it is more than
+    `_CLIFF` times steeper than both neighbours; one with an unusable end, -1."""
     a, b = f[:-1], f[1:]
     both = ok[:-1] & ok[1:]
     same = jnp.sign(a) == jnp.sign(b)
@@ -311,7 +315,17 @@ def _suspicion(xs, f, ok):
     # bracket already holds.
     turn = jnp.maximum(-past_zero_left, -past_zero_right)
     against = turn > 0
-    return jnp.where(both, jnp.where(same, score, jnp.where(against, turn, -1.0)), -1.0)
+    # A sign change much steeper than both neighbours (a cliff) may hide a pair beside its
+    # root: F from +3.9 to -346 across one interval whose neighbours fall by 73 and 390
+    # per unit log tH held three roots (1.271, 1.403, 1.503) at a random parameter set.
+    # Across a simple root F's slope changes monotonically, so it is not steeper than both.
+    flank = jnp.maximum(jnp.abs(from_left), jnp.abs(from_right))
+    steep = jnp.where(flank > 0, jnp.abs(slope) / (flank + 1e-300), 0.0)
+    # ranked below every hump that a neighbour's trend carries past zero (scores above 1):
+    # sign changes are steep at the kinks of F where trajectories start reaching t = 0
+    cliff = jnp.where(steep > _CLIFF, 1.0 - 1.0 / steep, -1.0)
+    crossing = jnp.maximum(jnp.where(against, turn, -1.0), cliff)
+    return jnp.where(both, jnp.where(same, score, crossing), -1.0)
 
 
 def scan_residual(H, theta, params, options: Options) -> ResidualScan:

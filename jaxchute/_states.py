@@ -39,7 +39,8 @@ class FlowingStates(eqx.Module):
     and `every_root_sought` says so (False: the unstable states were not sought). It is
     False too where the second look found the stable state: the scan stepped over the fold
     at which it was born with an unstable partner, and the partner, missed with it, is not
-    counted (seen at fitted parameters, a pair 1 % wide in tH on a flank of F).
+    counted (seen at fitted parameters: a pair 1 % wide in tH beside another root in one
+    interval of the scan).
     Under `jax.grad` or `jax.jvp`, each `tH` carries its derivative by the implicit function
     theorem at its root; the diagnostics (`max_eigenvalue`, `residual`, `slope`) carry none.
     """

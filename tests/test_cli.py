@@ -196,15 +196,15 @@ def test_every_option_has_help_and_shows_its_default():
 
 
 def test_state_says_when_the_stable_state_came_without_its_partner(tmp_path, capsys):
-    """At the fitted parameters of Pouliquen & Forterre's law, (33.84, 22.459 deg), the
+    """At the fitted parameters of Pouliquen & Forterre's law, (34.82, 22.502 deg), the
     scan steps over a pair 1 % wide in tH (`test_second_look.py`): the second look finds
     the stable state, and the output says that its unstable partner is not listed."""
     fitted = ["--a", "3.075", "--b", "0.3443", "--beta", "2.565", "--z0", "0.116"]
-    argv = ["state", "--H", "33.84", "--theta", "22.459", *fitted, "--out", str(tmp_path)]
+    argv = ["state", "--H", "34.82", "--theta", "22.502", *fitted, "--out", str(tmp_path)]
     code, out, _ = _main(argv, capsys)
     assert code == 0
     lines = out.splitlines()
-    assert lines[0].startswith("H = 33.84, theta = 22.459 deg: 5 flowing-state root(s)")
+    assert lines[0].startswith("H = 34.82, theta = 22.502 deg: 5 flowing-state root(s)")
     assert "its unstable partner is not listed" in lines[1]
     assert lines[-2].split()[-1] == "yes"  # the largest root, stable
 

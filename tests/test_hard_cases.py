@@ -248,6 +248,9 @@ FOUND_BY_FUZZING = [
     dict(a=2.0, b=0.25, beta=2.0, alpha0=0.046875, z0=1.25, H=25.0, dtheta=11.5),
     dict(a=1.796875, b=0.0784639619, beta=2.5, alpha0=0.05, z0=0.953125, H=40.0, dtheta=2.37),
     dict(a=2.606132, b=0.245523, beta=2.0, alpha0=0.048415, z0=1.177163, H=56.845, dtheta=11.5),
+    # three roots 1.2887, 1.3573, 1.3684 in one interval: `not_converged` until the scan
+    # refined its cliffs
+    dict(a=1.9, b=0.137, beta=1.997, alpha0=0.0892, z0=0.716, H=60.0, dtheta=2.09),
 ]
 
 
@@ -273,10 +276,11 @@ def test_a_pair_beside_a_root_is_found_at_its_hump_top():
     assert bool(sol.flowing) and float(sol.tH) == found[-1]  # the largest root, stable
 
 
-# A known limit: about 2 % of random examples still show a narrow pair missed by the scan,
-# e.g. (a, b, beta, alpha0, z0, H, dtheta) = (1.9, 0.137, 1.997, 0.0892, 0.716, 60, 2.09):
-# a pair 1.2887, 1.3573 below the largest root 1.3684, reported as `not_converged` (a
-# Newton failure, not a wrong count).
+# A known limit: random examples still show narrow pairs missed by the scan, e.g. (a, b,
+# beta, alpha0, z0, H, dtheta) = (1.0, 0.17374, 2.91414, 0.12280, 0.74844, 55.046, 5.3404):
+# roots 1.2709, 1.4032, 1.5026 in one interval whose cliff the refinement does not reach;
+# the second look adds the stable 1.5026 and `every_root_sought` is False (honest, but this
+# test asks for every root).
 # Run with JAXCHUTE_FUZZ=1 (new random examples; not in CI until the scan is fixed).
 @pytest.mark.skipif(not FUZZ, reason="a known limit of the root scan: set JAXCHUTE_FUZZ=1")
 @settings(SLOW_EXAMPLES, max_examples=20)

@@ -33,10 +33,11 @@ def _oracle_state_at(tH, H, theta_deg, par=POULIQUEN, rel=1e-9):
 
 
 # (H, theta): points where single shooting's scan found no stable state, though one exists
-# (found by a random 64-point phase diagram; 22 of its 64 verdicts were wrong). 33.84 is
-# a thin layer, solved by following the branch from its fold; the others are continued by
-# multiple shooting from H = 40.
-MISSED = [(33.84, 22.459), (56.4, 22.055), (73.37, 21.579), (68.8, 21.738)]
+# (found by random 64-point phase diagrams; 22 of the first one's 64 verdicts were wrong).
+# 34.82 is a thin layer, solved by following the branch from its fold; the others are
+# continued by multiple shooting from H = 40. (33.84, 22.459) was the thin one until the
+# scan refined its cliffs: `test_a_pair_in_a_cliff_is_found_by_the_scan`.
+MISSED = [(34.82, 22.502), (56.4, 22.055), (73.37, 21.579), (68.8, 21.738)]
 
 
 def test_phase_diagram_finds_the_states_the_scan_misses():
@@ -81,6 +82,24 @@ def test_flowing_states_and_solve_report_the_state_found():
     # than nothing (a flowing layer)
     np.testing.assert_allclose(float(sol.t[-1]), tH[-1], rtol=1e-12)
     assert float(sol.t[0]) > 0 and np.all(np.asarray(sol.phi) < 1)
+
+
+def test_a_pair_in_a_cliff_is_found_by_the_scan():
+    """At (33.84, 22.459 deg) one interval of the uniform scan, tH 0.658-0.811, holds three
+    roots (0.6614, 0.7545, 0.7629): F falls across it 57 times faster than across its left
+    neighbour. Refined as a cliff (`_shooting._suspicion`), the scan finds all three: every
+    root the oracle's 600-point scan finds above 0.3, the largest stable, the count complete
+    (the second look used to add the stable state alone)."""
+    H, theta = 33.84, 22.459
+    states = jc.flowing_states(H, theta, PARAMS)
+    assert states.result == jc.RESULTS.successful and bool(states.every_root_sought)
+    n = int(states.n_roots)
+    tH = np.asarray(states.tH[:n])
+    expected = oracle.roots(H, math.radians(theta), POULIQUEN, n=600, lo=0.3, hi=1.2)
+    assert len(expected) == 4 and n == 6
+    for r in expected:
+        assert np.min(np.abs(tH / r - 1)) < 1e-9, r
+    assert np.asarray(states.stable).sum() == 1 and bool(states.stable[n - 1])
 
 
 @pytest.mark.parametrize("side", [1, -1])
