@@ -283,7 +283,7 @@ def _scan_options(options: Options) -> Options:
     )
 
 
-_CLIFF = 2.0  # a sign change this many times steeper than either neighbour is refined
+_CLIFF = 2.0  # a sign change more than this many times steeper than both neighbours is refined
 
 
 def _suspicion(xs, f, ok):

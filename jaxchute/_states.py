@@ -254,7 +254,8 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int,
     descending order, by a `lax.while_loop`) only while no stable one has been found. The
     stable state is the largest root almost everywhere, so a flowing point costs one Newton
     solve and one eigenvalue problem instead of `max_roots` of each. `n_roots` counts the
-    sign changes of the (continuous) residual.
+    brackets of roots (`_brackets.root_brackets`: the sign changes of the continuous
+    residual and the pairs at the tops of its dips).
 
     With `thick_path` (static), a layer thicker than `Options.H_switch` is solved as in
     `flowing_states`: the stable state found so at the single-shooting start is continued by
