@@ -56,7 +56,9 @@ def hump_top(lo, hi, H, theta, params, options: Options, xtol=1e-12, active=True
     there the scan sees only the hump of F dipping towards zero. Its top decides: where F at
     the extremum has crossed zero the hump holds a pair, one root on either side of it,
     however narrow the pair is. (Regula falsi rather than Newton on dF/dx: Newton would
-    need F'', the kernel's second order, compiled into every census for this one use.)
+    need F'', the kernel's second order, compiled into every census for this one use. A
+    hand-written loop, as `bracketed_newton`: optimistix has no bracketed secant method,
+    and its `Bisection` converges linearly.)
     `converged` is False where dF/dx does not change sign on [lo, hi] or an integration
     fails; where not `active` nothing is evaluated."""
     lo, hi = jax.lax.stop_gradient((lo, hi))

@@ -161,7 +161,7 @@ class _Bisection(eqx.Module):
 
 
 def _grid(fixed, params, options, mode, H_last):
-    """The ascending grid of y, the number of its values swept, and y -> `_top_pair`."""
+    """The ascending grid of y (log H, or theta) and the number of its values swept."""
     n = n_sweep = options.fold_grid
     if mode == "H":
         # single shooting up to twice fold_H_switch: a fold at exactly fold_H_switch must
