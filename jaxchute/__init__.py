@@ -37,6 +37,8 @@ from ._threshold import hstop_curve as hstop_curve
 from ._threshold import theta_c as theta_c
 from ._threshold import theta_inf as theta_inf
 from ._threshold import theta_stop as theta_stop
+from ._threshold_curve import ThresholdCurve as ThresholdCurve
+from ._threshold_curve import threshold_curve as threshold_curve
 
 try:
     __version__ = importlib.metadata.version("jaxchute")

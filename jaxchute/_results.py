@@ -34,6 +34,11 @@ class RESULTS(eqx.Enumeration):
         "no linearly stable flowing state for any H <= Options.H_max: H_stop is infinite "
         "(theta at or below the thick-layer limit theta_c) or beyond Options.H_max"
     )
+    fold_curve_turns = (
+        "the stable branch's fold curve has a cusp or a turning point (or turns back to "
+        "thinner layers) within the range walked: theta_stop(H) is not single-valued there; "
+        "see the curve's `cusp`, `theta_turn` and `H_turn` flags"
+    )
     invalid_input = (
         "invalid input: theta outside (0, 90) deg, H <= 0, NaN, or a parameter out of range"
     )

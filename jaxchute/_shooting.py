@@ -143,25 +143,29 @@ def _fold_residual_jvp(momentum, options, primals, tangents):
 
 
 class FoldJet(eqx.Module):
-    """The fold system G = (F, dF/dx) at (x, y) and its Jacobian in (x, y)."""
+    """The fold system G = (F, dF/dx) at (x, y) and its Jacobian in (x, y...)."""
 
     G: Float[Array, " 2"]
-    J: Float[Array, "2 2"]
+    J: Float[Array, "2 k"]  # columns: d/dx, then one per direction
     ok: Bool[Array, ""]  # the trajectory reached the bottom
+
+
+def fold_jacobian(x, H, theta, params, options: Options, directions) -> FoldJet:
+    """G and its derivatives along x and along each row of `directions` (d(inputs)/dy per
+    unknown y), in one integration: J = [[F_x, F_y...], [F_xx, F_xy...]]."""
+    U = jnp.concatenate([jnp.eye(N_INPUTS)[X][None], directions], axis=0)
+    jet = integrate(_top(params), pack(x, H, theta, params), U, 0.0, 1.0, options, order=2)
+    return FoldJet(
+        G=jnp.stack([jet.y[2], jet.first[0, 2]]),
+        J=jnp.stack([jet.first[:, 2], jet.second[:, 2]]),
+        ok=jet.reached,
+    )
 
 
 def fold_jet(x, H, theta, params, options: Options, y_direction) -> FoldJet:
     """G and dG/d(x, y) in one integration; `y_direction` is d(inputs)/dy (e.g. H e_H for
     y = log H, e_theta for y = theta)."""
-    U = jnp.stack([jnp.eye(N_INPUTS)[X], y_direction])
-    jet = integrate(_top(params), pack(x, H, theta, params), U, 0.0, 1.0, options, order=2)
-    F_x, F_y = jet.first[0, 2], jet.first[1, 2]
-    F_xx, F_xy = jet.second[0, 2], jet.second[1, 2]
-    return FoldJet(
-        G=jnp.stack([jet.y[2], F_x]),
-        J=jnp.array([[F_x, F_y], [F_xx, F_xy]]),
-        ok=jet.reached,
-    )
+    return fold_jacobian(x, H, theta, params, options, y_direction[None])
 
 
 # --- roots ----------------------------------------------------------------------------

@@ -510,6 +510,14 @@ def hstop_curve(
     return out if full_output else out.H_stop
 
 
+def theta_stop_chain(H, params, options) -> Threshold:
+    """theta_stop at the ascending thicknesses H (each > fold_H_switch), one chain of
+    multiple shooting from the fold at fold_H_switch (`_theta_stop`), through its stored
+    program: `theta_c`'s, and `threshold_curve`'s beyond fold_H_switch."""
+    args, static = (H, params), (options, True)
+    return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
+
+
 class ThickLayerLimit(eqx.Module):
     """theta_c = lim theta_stop(H), H -> infinity (see `theta_c`)."""
 
@@ -551,8 +559,7 @@ def theta_c(
             f"Options.fold_H_switch = {options.fold_H_switch}"
         )
     check_H(H)
-    args, static = (H, params), (options, True)
-    out = programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
+    out = theta_stop_chain(H, params, options)
     good = out.result == RESULTS.successful
     th = jnp.where(good, out.theta_stop_deg, jnp.nan)
     ok = jnp.all(good)

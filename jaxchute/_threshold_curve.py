@@ -1,0 +1,266 @@
+r"""The jamming threshold as one curve: the stable branch's fold followed by pseudo-arclength.
+
+`h_stop(theta)` and `theta_stop(H)` each solve the fold system G = (F, dF/dx) = 0
+(x = log tH) at one value of theta or of H. Together they describe one curve in
+(x, log H, theta), and `threshold_curve` follows that curve itself:
+
+- it starts from `theta_stop` at a thin layer (`H[0]`), where the stable branch's fold is
+  unambiguous (the bracketing search of `_folds.solve_fold`);
+- it walks the curve in its arclength (`_arclength.trace`; the unknowns x, log H and
+  theta / `_THETA_SCALE`) up to `Options.fold_H_switch`, by single shooting: the 2x3
+  Jacobian of G comes from one integration with the kernel's second variational
+  equations (`fold_jacobian` along x, log H and theta);
+- beyond `fold_H_switch` the fold is continued in H by multiple shooting, through
+  `theta_stop`'s own program (its chain of thicknesses, `_threshold._theta_stop`), so that
+  each point there is `theta_stop`'s answer.
+
+Along the walk every point records F_xx, F_logH and F_theta. On the stable branch's birth
+fold F_xx < 0 (a maximum of F: the pair is born as F's hump crosses zero), F_logH > 0 and
+F_theta > 0 (the pair exists above the fold in H and in theta). Where one of them changes
+sign the curve has a feature that a continuation in H or theta alone cannot pass:
+
+- F_xx: a **cusp** (two folds meet; the curve's projection on (H, theta) stops and turns
+  back, its tangent along x alone);
+- F_logH: a **turning point in theta** (theta_stop(H) has an extremum; beyond it the fold is
+  where the stable state dies as H grows: the stable window in H closes);
+- F_theta: a **turning point in H** (H_stop(theta) has an extremum).
+
+Since J t = 0 and F_x = 0 on the curve, F_logH t_logH + F_theta t_theta = 0: a sign change of
+F_logH comes with one of the tangent's theta component, and of F_theta with its log H
+component, which is what the names say. The walk goes on through them; the status
+`fold_curve_turns` says that one was found (theta_stop(H) is not single-valued there).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float
+
+from . import _programs as programs
+from ._arclength import CurveJet, trace
+from ._inputs import check_H, prepare_params
+from ._options import Options
+from ._params import Params
+from ._results import RESULTS, raise_if_failed
+from ._shooting import H_IN, N_INPUTS, THETA, fold_jacobian
+from ._threshold import theta_stop, theta_stop_chain
+
+_THETA_SCALE = 0.05  # radians per unit of the walk's theta coordinate (about 2.9 degrees)
+_FIRST_STEP = 0.05  # arclength steps, in (log tH, log H, theta / _THETA_SCALE)
+_MAX_STEP = 0.5
+_MIN_STEP = 1e-7
+_MAX_POINTS = 256
+_MAX_TRIES = 600
+_CHUNK = 3  # thicknesses per call of theta_stop's program (its chain: theta_c's length)
+
+
+class ThresholdCurve(eqx.Module):
+    """The stable branch's fold curve, point by point in the order walked (see
+    `threshold_curve`). Flags that describe a feature (`cusp`, `theta_turn`, `H_turn`) are
+    set at the first point past it."""
+
+    H: Float[Array, " n"]
+    theta_stop_deg: Float[Array, " n"]
+    tH: Float[Array, " n"]
+    birth: Bool[Array, " n"]  # F_xx < 0, F_logH > 0, F_theta > 0: the stable pair's birth
+    cusp: Bool[Array, " n"]  # F_xx changed sign since the previous point
+    theta_turn: Bool[Array, " n"]  # theta_stop(H) turned (F_logH changed sign)
+    H_turn: Bool[Array, " n"]  # H_stop(theta) turned (F_theta changed sign)
+    multiple_shooting: Bool[Array, " n"]  # the point is theta_stop's multiple-shooting fold
+    result: RESULTS
+
+
+def _fold_curve_jet(params, options):
+    """The fold system's jet in the walk's coordinates v = (x, log H, theta / scale)."""
+
+    def jet_of(v):
+        H, theta = jnp.exp(v[1]), _THETA_SCALE * v[2]
+        e = jnp.eye(N_INPUTS)
+        directions = jnp.stack([H * e[H_IN], _THETA_SCALE * e[THETA]])
+        jet = fold_jacobian(v[0], H, theta, params, options, directions)
+        watch = jnp.stack([jet.J[1, 0], jet.J[0, 1], jet.J[0, 2]])  # F_xx, F_logH, F_theta
+        return CurveJet(G=jet.G, J=jet.J, ok=jet.ok, watch=watch)
+
+    return jet_of
+
+
+class _Walked(eqx.Module):
+    """The single-shooting part of the curve (a fixed-size program output)."""
+
+    v: Float[Array, "p 3"]
+    watch: Float[Array, "p 3"]
+    n: Array
+    reached_end: Array
+    below_floor: Array
+    failed: Array
+
+
+def _walk(x0, H_start, theta0, H_end, params, options) -> _Walked:
+    """The arclength walk from the fold (x0, theta0) at H_start to H_end (see the module
+    docstring)."""
+    v0 = jnp.stack([x0, jnp.log(H_start), theta0 / _THETA_SCALE])
+    e_H = jnp.eye(3)[1]
+    curve = trace(
+        _fold_curve_jet(params, options),
+        v0,
+        e_H,
+        _FIRST_STEP,
+        _MAX_STEP,
+        _MIN_STEP,
+        e_H,
+        jnp.log(H_end),
+        jnp.log(H_start) - jnp.log(2.0),
+        _MAX_POINTS,
+        _MAX_TRIES,
+    )
+    return _Walked(
+        v=curve.u,
+        watch=curve.watch,
+        n=curve.n,
+        reached_end=curve.reached_end,
+        below_floor=curve.below_floor,
+        failed=curve.failed,
+    )
+
+
+_walk_jit = eqx.filter_jit(_walk)
+
+
+def _sign_changes(a):
+    """Whether each entry's sign differs from the previous entry's (False for the first)."""
+    s = np.sign(a)
+    return np.concatenate([[False], s[1:] != s[:-1]])
+
+
+def _walked_curve(w: _Walked) -> ThresholdCurve:
+    """The points of the walk, their flags (see the module docstring) and its status."""
+    n = int(w.n)
+    v, watch = np.asarray(w.v)[:n], np.asarray(w.watch)[:n]
+    cusp, theta_turn, H_turn = (_sign_changes(watch[:, i]) for i in range(3))
+    turns = cusp.any() | theta_turn.any() | H_turn.any() | bool(w.below_floor)
+    finished = (bool(w.reached_end) or bool(w.below_floor)) and not bool(w.failed)
+    if not finished:
+        result = RESULTS.not_converged
+    else:
+        result = RESULTS.fold_curve_turns if turns else RESULTS.successful
+    return ThresholdCurve(
+        H=np.exp(v[:, 1]),
+        theta_stop_deg=np.rad2deg(_THETA_SCALE * v[:, 2]),
+        tH=np.exp(v[:, 0]),
+        birth=(watch[:, 0] < 0) & (watch[:, 1] > 0) & (watch[:, 2] > 0),
+        cusp=cusp,
+        theta_turn=theta_turn,
+        H_turn=H_turn,
+        multiple_shooting=np.zeros(n, bool),
+        result=result,
+    )
+
+
+def _with_thick(curve: ThresholdCurve, H, theta_deg, tH, ok) -> ThresholdCurve:
+    """`curve` followed by multiple shooting's points (birth folds by construction:
+    `continue_fold` checks that each is); `not_converged` where the chain broke off."""
+    yes = np.ones(H.shape[0], bool)
+
+    def join(a, b):
+        return np.concatenate([np.asarray(a), b])
+
+    return ThresholdCurve(
+        H=join(curve.H, H),
+        theta_stop_deg=join(curve.theta_stop_deg, theta_deg),
+        tH=join(curve.tH, tH),
+        birth=join(curve.birth, yes),
+        cusp=join(curve.cusp, ~yes),
+        theta_turn=join(curve.theta_turn, ~yes),
+        H_turn=join(curve.H_turn, ~yes),
+        multiple_shooting=join(curve.multiple_shooting, yes),
+        result=curve.result if ok else RESULTS.not_converged,
+    )
+
+
+def _thick_part(H_from, H_end, n_thick, params, options):
+    """theta_stop at n_thick thicknesses geometric from H_from (excluded) to H_end, through
+    theta_stop's stored program in chains of `_CHUNK`. Returns (H, theta_deg, tH, ok) up to
+    the first failure."""
+    Hs = np.geomspace(H_from, H_end, n_thick + 1)[1:]
+    out_H, out_th, out_tH = [], [], []
+    for i in range(0, n_thick, _CHUNK):
+        chunk = jnp.asarray(Hs[i : i + _CHUNK])
+        out = theta_stop_chain(chunk, params, options)
+        good = np.asarray(out.result._value) == RESULTS.successful._value
+        for k in range(chunk.shape[0]):
+            if not good[k]:
+                return np.array(out_H), np.array(out_th), np.array(out_tH), False
+            out_H.append(float(chunk[k]))
+            out_th.append(float(out.theta_stop_deg[k]))
+            out_tH.append(float(out.tH[k]))
+    return np.array(out_H), np.array(out_th), np.array(out_tH), True
+
+
+def _failed_start(result, throw) -> ThresholdCurve:
+    """The curve of a start that failed: no point, the start's status."""
+    if throw:
+        raise_if_failed(result, (RESULTS.not_converged, RESULTS.invalid_input), "threshold_curve")
+    empty = jnp.zeros(0)
+    no = jnp.zeros(0, bool)
+    return ThresholdCurve(empty, empty, empty, no, no, no, no, no, result)
+
+
+def _check_range(H):
+    H = np.asarray(H, dtype=float)
+    if H.shape != (2,) or not np.all(np.isfinite(H)) or not H[0] < H[1]:
+        raise ValueError(
+            f"Argument `H` must be (H_first, H_last) with 0 < H_first < H_last, got {H.tolist()}"
+        )
+    check_H(jnp.asarray(H))
+    return float(H[0]), float(H[1])
+
+
+def threshold_curve(
+    params: Params = Params(),
+    *,
+    H: tuple[float, float] = (2.0, 1000.0),
+    n_thick: int = 6,
+    options: Options = Options(),
+    throw: bool = True,
+) -> ThresholdCurve:
+    """The jamming threshold theta_stop(H), equivalently H_stop(theta), as one curve from
+    the thin layer `H[0]` to `H[1]` grain diameters: the stable branch's fold followed by
+    pseudo-arclength continuation (single shooting, up to `Options.fold_H_switch`), then by
+    multiple shooting at `n_thick` thicknesses geometric up to `H[1]` (each
+    `theta_stop`'s own answer).
+
+    Turning points and cusps do not stop the walk: they are flagged (`cusp`, `theta_turn`,
+    `H_turn`; see `jaxchute._threshold_curve`) and the status is then
+    `fold_curve_turns`. The walk also ends where the curve turns back below `H[0] / 2`.
+    Multiple shooting continues the curve only from a birth fold reached at
+    `fold_H_switch`.
+
+    **Returns:** a `ThresholdCurve` (arrays of the points walked, single shooting's first)
+    with status `successful` when the curve reached `H[1]` without a feature,
+    `fold_curve_turns` when it has one, `not_converged` when the walk or a
+    multiple-shooting step failed (the points before it are kept), or the start's own
+    status. With `throw` a `not_converged` or `invalid_input` curve raises.
+
+    Points are computed, not differentiated: for gradients use `theta_stop` or `h_stop`,
+    which agree with this curve. Not for use under `jax.jit`.
+    """
+    params = prepare_params(params)
+    H_first, H_last = _check_range(H)
+    if not (isinstance(n_thick, int) and n_thick >= 1):
+        raise ValueError(f"Argument `n_thick` must be a positive integer, got {n_thick!r}")
+    single_end = min(H_last, options.fold_H_switch)
+    # the start: theta_stop's own answer (its stored program), where the fold is unambiguous
+    start = theta_stop(H_first, params, options=options, full_output=True, throw=False)
+    if start.result != RESULTS.successful:
+        return _failed_start(start.result, throw)
+    theta0 = jnp.deg2rad(start.theta_stop_deg)
+    args = (jnp.log(start.tH), jnp.asarray(H_first), theta0, jnp.asarray(single_end), params)
+    w = programs.run("threshold_curve", _walk, _walk_jit, args, (options,))
+    curve = _walked_curve(w)
+    if H_last > single_end and bool(w.reached_end) and bool(curve.birth[-1]):
+        curve = _with_thick(curve, *_thick_part(single_end, H_last, n_thick, params, options))
+    if throw:
+        failed = (RESULTS.not_converged, RESULTS.invalid_input)
+        raise_if_failed(curve.result, failed, "threshold_curve")
+    return jax.tree_util.tree_map(jnp.asarray, curve)
