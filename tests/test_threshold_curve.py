@@ -1,0 +1,153 @@
+"""The threshold as one curve (`threshold_curve`): pseudo-arclength continuation of the fold
+system. The walk is checked on analytic curves with known cusps and turning points, then
+at the paper's parameters against the independent oracle's thresholds from scratch and
+against `h_stop` / `theta_stop` / `theta_c`, and at a parameter set whose threshold curve
+has a swallowtail (two cusps), whose fold points and curvature signs the oracle
+confirms."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import oracle
+import pytest
+
+import jaxchute as jc
+from jaxchute._arclength import CurveJet, trace
+
+# found by a random search over the region that fits explore: two cusps near H = 15, where
+# theta_stop(H) is three-valued over 0.14 grain diameters
+SWALLOWTAIL = dict(a=1.178, b=0.9057, beta=2.9133, z0=0.6459, alpha0=0.0423)
+
+
+def _walk(jet, u0, direction, end_row, end):
+    run = jax.jit(lambda: trace(jet, u0, direction, 0.05, 0.3, 1e-8, end_row, end, -10.0, 64, 200))
+    return run()
+
+
+def _cusp_catastrophe(u):
+    """F = -x^3 + a x + b: its folds are (x, 3 x^2, -2 x^3), with a cusp at x = 0."""
+    x, a, b = u
+    G = jnp.stack([-(x**3) + a * x + b, -3 * x**2 + a])
+    J = jnp.array([[-3 * x**2 + a, x, 1.0], [-6 * x, 1.0, 0.0]])
+    return CurveJet(G=G, J=J, ok=jnp.asarray(True), watch=jnp.stack([-6 * x]))
+
+
+def _circle(u):
+    """F = 1 - a^2 - b^2 - x^2: its folds are x = 0 on the unit circle in (a, b)."""
+    x, a, b = u
+    G = jnp.stack([1 - a**2 - b**2 - x**2, -2 * x])
+    J = jnp.array([[-2 * x, -2 * a, -2 * b], [-2.0, 0.0, 0.0]])
+    return CurveJet(G=G, J=J, ok=jnp.asarray(True), watch=jnp.stack([-2 * a]))
+
+
+def test_the_walk_passes_a_cusp_and_lands_on_the_end_plane():
+    c = _walk(_cusp_catastrophe, jnp.array([-1.0, 3.0, 2.0]), jnp.eye(3)[0], -jnp.eye(3)[2], 2.0)
+    n = int(c.n)
+    assert bool(c.reached_end) and not bool(c.failed) and 10 < n < 64
+    x, a, b = np.asarray(c.u[:n]).T
+    np.testing.assert_allclose(a, 3 * x**2, atol=1e-12)
+    np.testing.assert_allclose(b, -2 * x**3, atol=1e-12)
+    assert np.all(np.diff(x) > 0)  # through the cusp, where the (a, b) projection stops
+    np.testing.assert_allclose(c.u[n - 1], [1.0, 3.0, -2.0], atol=1e-12)  # on b = -2
+    signs = np.sign(np.asarray(c.watch[:n, 0]))
+    assert np.count_nonzero(signs[1:] != signs[:-1]) == 1  # F_xx changes sign once
+
+
+def test_the_walk_passes_a_turning_point():
+    c = _walk(_circle, jnp.array([0.0, 0.0, 1.0]), jnp.eye(3)[1], jnp.eye(3)[2], -0.5)
+    n = int(c.n)
+    assert bool(c.reached_end) and not bool(c.failed)
+    x, a, b = np.asarray(c.u[:n]).T
+    np.testing.assert_allclose(a**2 + b**2, 1.0, atol=1e-12)
+    np.testing.assert_allclose(x, 0.0, atol=1e-12)
+    np.testing.assert_allclose([a[-1], b[-1]], [math.sqrt(0.75), -0.5], atol=1e-12)
+    # a grows to 1 and turns back: the tangent's a component changes sign once
+    t_a = np.sign(np.asarray(c.tangent[:n, 1]))
+    assert np.count_nonzero(t_a[1:] != t_a[:-1]) == 1
+
+
+@pytest.fixture(scope="module")
+def paper_curve(paper):
+    return jc.threshold_curve(paper, H=(2.0, 40.0))
+
+
+def test_the_paper_curve_is_the_oracles_threshold(paper_curve):
+    c = paper_curve
+    assert c.result == jc.RESULTS.successful
+    assert bool(jnp.all(c.birth)) and not bool(jnp.any(c.cusp | c.theta_turn | c.H_turn))
+    assert np.all(np.diff(np.asarray(c.H)) > 0) and np.all(np.diff(c.theta_stop_deg) < 0)
+    assert float(c.H[0]) == 2.0 and float(c.H[-1]) == 40.0
+    # from scratch: the oracle's H_stop at three of the curve's angles
+    for i in (0, len(c.H) // 2, len(c.H) - 1):
+        tH_ref, H_ref = oracle.h_stop(math.radians(float(c.theta_stop_deg[i])))
+        np.testing.assert_allclose(float(c.H[i]), H_ref, rtol=1e-9, err_msg=str(i))
+        # the oracle's tH at a fold is good to ~1e-6 (test_threshold.py)
+        np.testing.assert_allclose(float(c.tH[i]), tH_ref, rtol=1e-5, err_msg=str(i))
+
+
+def test_the_paper_curve_agrees_with_h_stop_theta_stop_and_hstop_curve(paper_curve, paper):
+    c = paper_curve
+    picked = [3, len(c.H) // 2, len(c.H) - 3]
+    for i in picked:
+        H, th = float(c.H[i]), float(c.theta_stop_deg[i])
+        # the fold solve's own tolerance is 1e-10 (relative, a Newton step below it)
+        np.testing.assert_allclose(float(jc.h_stop(th, paper)), H, rtol=1e-9)
+        np.testing.assert_allclose(float(jc.theta_stop(H, paper)), th, rtol=1e-10)
+    # hstop_curve's continuation in theta, at every point of the walk
+    np.testing.assert_allclose(jc.hstop_curve(c.theta_stop_deg, paper), c.H, rtol=1e-9)
+
+
+def test_thick_layers_continue_the_curve_to_theta_c(paper):
+    c = jc.threshold_curve(paper, H=(2.0, 1000.0), n_thick=3)
+    assert c.result == jc.RESULTS.successful
+    ms = np.asarray(c.multiple_shooting)
+    np.testing.assert_allclose(np.asarray(c.H)[ms], np.geomspace(40.0, 1000.0, 4)[1:])
+    assert np.all(np.diff(np.asarray(c.theta_stop_deg)) < 1e-12)
+    # another chain of thicknesses (250, 500, 1000) to the same fold at H = 1000
+    lim = jc.theta_c(paper)
+    np.testing.assert_allclose(float(c.theta_stop_deg[-1]), float(lim.theta_c_deg), atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def swallowtail():
+    return jc.threshold_curve(jc.Params(**SWALLOWTAIL), H=(2.0, 40.0), throw=False)
+
+
+def test_a_swallowtail_is_walked_through_and_reported(swallowtail):
+    c = swallowtail
+    assert c.result == jc.RESULTS.fold_curve_turns
+    assert float(c.H[-1]) == 40.0
+    cusps = np.nonzero(np.asarray(c.cusp))[0]
+    assert cusps.size == 2 and np.all((c.H[cusps] > 14.5) & (c.H[cusps] < 15.5))
+    # between the cusps the fold is a minimum of F (F_xx > 0), not a birth
+    birth = np.asarray(c.birth)
+    assert not birth[cusps[0] : cusps[1]].any() and birth[: cusps[0]].all()
+    assert birth[cusps[1] :].all()
+
+
+def test_the_oracle_confirms_the_swallowtail(swallowtail):
+    """At each point around the cusps, the oracle's F and dF/dlog tH vanish (another
+    integrator) and its F_xx (central differences) has the sign the curve reports."""
+    c = swallowtail
+    cusps = np.nonzero(np.asarray(c.cusp))[0]
+    for i in range(cusps[0] - 1, cusps[1] + 1):
+        H, th, x = float(c.H[i]), math.radians(float(c.theta_stop_deg[i])), math.log(c.tH[i])
+        f = lambda x: oracle.residual(math.exp(x), H, th, SWALLOWTAIL, rtol=1e-13)  # noqa: E731,B023
+        h, scale = 1e-3, abs(f(x - 0.5))
+        f0, fp, fm = f(x), f(x + h), f(x - h)
+        assert abs(f0) < 1e-6 * scale, i
+        assert abs(fp - fm) / (2 * h) < 1e-3 * scale, i
+        F_xx = (fp - 2 * f0 + fm) / h**2
+        assert (F_xx < 0) == bool(c.birth[i]), i
+        assert abs(F_xx) > 1.0 * scale, i  # well away from zero: the sign is certain
+
+
+def test_bad_arguments_are_refused_before_any_computation(paper):
+    with pytest.raises(ValueError, match=r"Argument `H`.*\[40.0, 2.0\]"):
+        jc.threshold_curve(paper, H=(40.0, 2.0))
+    with pytest.raises(ValueError, match="Argument `H`"):
+        jc.threshold_curve(paper, H=(-1.0, 2.0))
+    with pytest.raises(ValueError, match="n_thick"):
+        jc.threshold_curve(paper, n_thick=0)
