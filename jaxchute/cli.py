@@ -498,6 +498,8 @@ def _threshold_outputs(jc, plot, params, thetas, out_dir, stem):
     _progress(f"  done in {t_curve:.1f} s; thick-layer limit theta_c...")
     lim = jc.theta_c(params)
     t_inf = float(jc.theta_inf(params))
+    _progress("  the fold curve from H = 2 to 1000 (arclength continuation)...")
+    fold = jc.threshold_curve(params, throw=False)
     _write_csv(
         os.path.join(out_dir, stem + ".csv"),
         {"theta_deg": thetas, "H_stop": curve.H_stop, "tH": curve.tH},
@@ -505,15 +507,41 @@ def _threshold_outputs(jc, plot, params, thetas, out_dir, stem):
     with open(os.path.join(out_dir, stem + "_status.txt"), "w") as f:
         for th, st in zip(thetas, jc.result_names(curve.result)):
             f.write(f"{th:g}\t{st}\n")
+    _write_csv(os.path.join(out_dir, stem + "_fold_curve.csv"), _fold_columns(fold))
     plot.hstop_figure(
-        thetas, curve.H_stop, t_inf, float(lim.theta_c_deg), os.path.join(out_dir, stem + ".png")
+        thetas,
+        curve.H_stop,
+        t_inf,
+        float(lim.theta_c_deg),
+        os.path.join(out_dir, stem + ".png"),
+        fold_curve=fold,
     )
-    return curve, lim, t_inf, t_curve
+    return curve, lim, t_inf, t_curve, fold
+
+
+def _fold_columns(fold):
+    """The columns of a `ThresholdCurve` for its CSV (flags as 0/1)."""
+    names = ("H", "theta_stop_deg", "tH", "birth", "cusp", "theta_turn", "H_turn")
+    columns = {n: np.asarray(getattr(fold, n), dtype=float) for n in names}
+    columns["multiple_shooting"] = np.asarray(fold.multiple_shooting, dtype=float)
+    return columns
+
+
+def _fold_summary(jc, fold):
+    """What the JSON summary says about the threshold curve."""
+    return {
+        "status": jc.result_names(fold.result)[0],
+        "n_points": int(fold.H.shape[0]),
+        "H_last": float(fold.H[-1]) if fold.H.shape[0] else None,
+        "theta_stop_deg_last": float(fold.theta_stop_deg[-1]) if fold.H.shape[0] else None,
+        "n_cusps": int(np.sum(np.asarray(fold.cusp))),
+        "n_turning_points": int(np.sum(np.asarray(fold.theta_turn | fold.H_turn))),
+    }
 
 
 def _reproduce_threshold(jc, plot, params, out_dir):
     thetas = _parse_values("20.2:30:0.2", "theta", "theta")
-    curve, lim, t_inf, t_curve = _threshold_outputs(
+    curve, lim, t_inf, t_curve, fold = _threshold_outputs(
         jc, plot, params, thetas, out_dir, "fig1_hstop"
     )
     H_stop = dict(zip(np.round(thetas, 6), np.asarray(curve.H_stop)))
@@ -564,6 +592,7 @@ def _reproduce_threshold(jc, plot, params, out_dir):
             "n_finite": int(fin.sum()),
             "wall_time_s": t_curve,
         },
+        "threshold_curve": _fold_summary(jc, fold),
         "velocity_scaling": rows_json,
     }
 
@@ -574,7 +603,7 @@ def cmd_phase_diagram(args):
 
     params, thetas = args.params, args.thetas
     os.makedirs(args.out, exist_ok=True)
-    curve, lim, t_inf, _ = _threshold_outputs(jc, plot, params, thetas, args.out, "hstop")
+    curve, lim, t_inf, _, fold = _threshold_outputs(jc, plot, params, thetas, args.out, "hstop")
     H_stop = np.asarray(curve.H_stop)
     result = {
         "params": _values(params),
@@ -586,6 +615,7 @@ def cmd_phase_diagram(args):
             "H_stop": H_stop.tolist(),
             "status": jc.result_names(curve.result),
         },
+        "threshold_curve": _fold_summary(jc, fold),
     }
     failed = _failures(curve.result)
     if args.H:
@@ -629,7 +659,8 @@ def cmd_phase_diagram(args):
             n = int(np.sum(columns["flowing"]))
             print(f"phase diagram: {n} of {HH.size} points flow")
     _progress(
-        f"wrote {args.out}/hstop.csv, hstop.png" + (" and phase_diagram.*" if args.H else "")
+        f"wrote {args.out}/hstop.csv, hstop.png, hstop_fold_curve.csv"
+        + (" and phase_diagram.*" if args.H else "")
     )
     if failed:
         raise _Failed(

@@ -104,15 +104,22 @@ def _laws_on(ax, theta_deg):
         ax.plot(fine[ok], h[ok], style, color="k", lw=1.2, label=f"experiment: {name}")
 
 
-def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title="", laws=True):
+def hstop_figure(
+    theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title="", laws=True, fold_curve=None
+):
     """H_stop(theta) (the paper's Fig. 1) with theta_inf and theta_c marked, beside the
-    published laws of glass beads (`laws=True`; in grain diameters, d = 0.5 mm)."""
+    published laws of glass beads (`laws=True`; in grain diameters, d = 0.5 mm). With
+    `fold_curve` (a `ThresholdCurve`), the curve walked by arclength continuation is drawn
+    through the points, its multiple-shooting part and any cusp or turning point marked."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     th = np.asarray(theta_deg)
     H = np.asarray(H_stop)
     fin = np.isfinite(H)
-    ax.plot(th[fin], H[fin], "o-", ms=3, label="model H_stop(theta)")
+    ax.plot(th[fin], H[fin], "o" if fold_curve is not None else "o-", ms=3,
+            label="model H_stop(theta) (hstop_curve)")  # fmt: skip
+    if fold_curve is not None:
+        _fold_curve_on(ax, fold_curve)
     if laws:
         _laws_on(ax, th)
     ax.axvline(theta_inf_deg, color="r", ls="--", label=f"theta_inf = {theta_inf_deg:.3f} deg")
@@ -122,6 +129,8 @@ def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title="", 
     ax.set_ylabel("H_stop (grain diameters)")
     ax.set_yscale("log")
     top = np.nanmax(H[fin]) if fin.any() else 100.0
+    if fold_curve is not None and fold_curve.H.shape[0]:
+        top = max(top, float(np.max(fold_curve.H)) / 2)
     ax.set_ylim(0.5, 3 * top)
     ax.set_title(title or "Jamming threshold (cf. paper Fig. 1)")
     ax.legend(fontsize=7)
@@ -129,6 +138,19 @@ def hstop_figure(theta_deg, H_stop, theta_inf_deg, theta_c_deg, path, title="", 
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _fold_curve_on(ax, curve):
+    """The threshold curve (theta_stop, H): single shooting's walk as a line, multiple
+    shooting's points as squares, cusps and turning points as crosses."""
+    H, th = np.asarray(curve.H), np.asarray(curve.theta_stop_deg)
+    ms = np.asarray(curve.multiple_shooting)
+    ax.plot(th, H, "-", color="C1", lw=1, label="fold curve (threshold_curve)")
+    if ms.any():
+        ax.plot(th[ms], H[ms], "s", color="C1", ms=3, mfc="none", label="  multiple shooting")
+    feature = np.asarray(curve.cusp | curve.theta_turn | curve.H_turn)
+    if feature.any():
+        ax.plot(th[feature], H[feature], "x", color="k", ms=6, label="cusp / turning point")
 
 
 def phase_map_figure(H, theta_deg, n_roots, flowing, path, hstop=None, every_root_sought=None):

@@ -151,3 +151,23 @@ def test_bad_arguments_are_refused_before_any_computation(paper):
         jc.threshold_curve(paper, H=(-1.0, 2.0))
     with pytest.raises(ValueError, match="n_thick"):
         jc.threshold_curve(paper, n_thick=0)
+
+
+def test_the_figure_draws_the_walk_and_marks_its_cusps(swallowtail):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxchute.plot import _fold_curve_on
+
+    fig, ax = plt.subplots()
+    _fold_curve_on(ax, swallowtail)
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    plt.close(fig)
+    walk = lines["fold curve (threshold_curve)"]
+    np.testing.assert_array_equal(walk.get_xdata(), swallowtail.theta_stop_deg)
+    np.testing.assert_array_equal(walk.get_ydata(), swallowtail.H)
+    crosses = lines["cusp / turning point"]
+    np.testing.assert_array_equal(crosses.get_ydata(), swallowtail.H[swallowtail.cusp])
+    assert "  multiple shooting" not in lines  # a walk to H = 40: single shooting only
