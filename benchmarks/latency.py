@@ -47,6 +47,9 @@ ENTRY_POINTS = {
     "theta_stop": "jc.theta_stop(20.0)",
     "hstop_curve": "jc.hstop_curve([22.0, 23.0, 25.0])",
     "phase_diagram": "jc.phase_diagram([20.0, 30.0, 60.0], [22.0, 23.0, 21.0]).flowing",
+    # the walk to H = 40 (theta_stop's program starts it), then to 1000 (theta_c's program)
+    "threshold_curve": "jc.threshold_curve(H=(2.0, 40.0)).H",
+    "threshold_curve to 1000": "jc.threshold_curve().H",
     "fit (1 step)": ("jc.fit(jc.load_hstop_csv(DATA), free=('a', 'b'), max_steps=1).params.a"),
 }
 

@@ -15,4 +15,6 @@ CALLS = {
     "hstop_curve": lambda: jc.hstop_curve([30.0, 22.0, 21.0, 19.0]),
     # a grid of 4 points: one chunk of 4, the program of test_scan
     "phase_diagram": lambda: jc.phase_diagram([[5.0], [40.0]], [21.0, 22.5]).flowing,
+    # the walk to H = 40 (its start: theta_stop's program)
+    "threshold_curve": lambda: jc.threshold_curve(jc.Params(), H=(2.0, 40.0)).H,
 }

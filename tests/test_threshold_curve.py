@@ -95,8 +95,10 @@ def test_the_paper_curve_agrees_with_h_stop_theta_stop_and_hstop_curve(paper_cur
         # the fold solve's own tolerance is 1e-10 (relative, a Newton step below it)
         np.testing.assert_allclose(float(jc.h_stop(th, paper)), H, rtol=1e-9)
         np.testing.assert_allclose(float(jc.theta_stop(H, paper)), th, rtol=1e-10)
-    # hstop_curve's continuation in theta, at every point of the walk
-    np.testing.assert_allclose(jc.hstop_curve(c.theta_stop_deg, paper), c.H, rtol=1e-9)
+    # hstop_curve's continuation in theta (4 angles: the program of its other tests)
+    four = np.asarray([0] + picked)
+    H = jc.hstop_curve(c.theta_stop_deg[four], paper)
+    np.testing.assert_allclose(H, c.H[four], rtol=1e-9)
 
 
 def test_thick_layers_continue_the_curve_to_theta_c(paper):
