@@ -18,7 +18,8 @@ continuation):
   tangent turns by less than `_MAX_TURN`; it then grows by 1.5 (fast convergence) or
   stays, and a rejected step is cut by 4. A step below `min_step` stops the walk as failed.
 - the walk ends exactly on the plane c . u = `end` (the corrector bordered by that plane
-  instead), at the first step that would cross it.
+  instead), at the first step whose prediction would cross it; a step whose corrected
+  point crosses it is rejected (and retried shorter, it lands).
 
 Every accepted point keeps the caller's `watch` quantities: sign changes between
 consecutive points locate turning points and cusps (see `_threshold_curve`).
@@ -161,6 +162,10 @@ def trace(
             & jnp.all(jnp.isfinite(t))
             & (jnp.linalg.norm(u - u_pred) <= _DRIFT * step)
             & (t @ w.t > _MAX_TURN)
+            # a step that was not a landing must not end past the end plane (the corrector
+            # moves across the tangent plane, and can carry the point over): retried
+            # shorter, it lands
+            & (crosses | ((end - end_row @ u) * (end - end_row @ w.u) > 0))
         )
         ds = jnp.where(good, jnp.where(iters <= _FAST, 1.5, 1.0) * w.ds, 0.25 * w.ds)
         ds = jnp.minimum(ds, max_step)

@@ -6,12 +6,15 @@ has a swallowtail (two cusps), whose fold points and curvature signs the oracle
 confirms."""
 
 import math
+import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
 
 import jaxchute as jc
 from jaxchute._arclength import CurveJet, trace
@@ -19,6 +22,12 @@ from jaxchute._arclength import CurveJet, trace
 # found by a random search over the region that fits explore: two cusps near H = 15, where
 # theta_stop(H) is three-valued over 0.14 grain diameters
 SWALLOWTAIL = dict(a=1.178, b=0.9057, beta=2.9133, z0=0.6459, alpha0=0.0423)
+
+
+# a corrector step once carried the walk past H = 40 (31.1 -> 40.04) without a landing,
+# and it walked on into layers single shooting cannot resolve (F_xx ~ -4e7 at H = 117),
+# where sign changes of noise read as cusps
+OVERSHOT = dict(a=3.8097, b=0.1662, beta=1.903, z0=0.0904, alpha0=0.2652)
 
 
 def _walk(jet, u0, direction, end_row, end):
@@ -146,6 +155,15 @@ def test_the_oracle_confirms_the_swallowtail(swallowtail):
         assert abs(F_xx) > 1.0 * scale, i  # well away from zero: the sign is certain
 
 
+def test_the_walk_lands_on_the_switch_even_where_a_corrector_step_crosses_it():
+    c = jc.threshold_curve(jc.Params(**OVERSHOT), H=(2.0, 40.0))
+    assert c.result == jc.RESULTS.successful and bool(jnp.all(c.birth))
+    assert float(c.H[-1]) == 40.0 and float(jnp.max(c.H)) == 40.0
+    np.testing.assert_allclose(
+        float(c.theta_stop_deg[-1]), float(jc.theta_stop(40.0, jc.Params(**OVERSHOT))), rtol=1e-10
+    )
+
+
 def test_bad_arguments_are_refused_before_any_computation(paper):
     with pytest.raises(ValueError, match=r"Argument `H`.*\[40.0, 2.0\]"):
         jc.threshold_curve(paper, H=(40.0, 2.0))
@@ -173,3 +191,48 @@ def test_the_figure_draws_the_walk_and_marks_its_cusps(swallowtail):
     crosses = lines["cusp / turning point"]
     np.testing.assert_array_equal(crosses.get_ydata(), swallowtail.H[swallowtail.cusp])
     assert "  multiple shooting" not in lines  # a walk to H = 40: single shooting only
+
+
+def _loguniform(lo, hi):
+    return st.floats(math.log(lo), math.log(hi)).map(math.exp)
+
+
+# The region that fits of experimental H_stop laws explore (log-uniform draws). Of 180
+# random draws (2026-12-18) 176 walked to H = 40 without a feature, 4 through cusps.
+@pytest.mark.slow
+@settings(
+    max_examples=int(os.environ.get("JAXCHUTE_REGION_EXAMPLES", "20")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    phases=[Phase.explicit, Phase.reuse, Phase.generate],
+)
+@given(
+    a=_loguniform(0.3, 10.0),
+    b=_loguniform(0.02, 1.0),
+    beta=st.floats(1.1, 4.0),
+    alpha0=_loguniform(0.005, 0.3),
+    z0=_loguniform(0.05, 2.0),
+)
+def test_the_walk_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
+    """The walk from H = 2 reaches H = 40 (successful, or through features it reports), and
+    where it has none its end is theta_stop(40) from scratch."""
+    params = jc.Params(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
+    c = jc.threshold_curve(params, H=(2.0, 40.0), throw=False)
+    start = jc.theta_stop(2.0, params, full_output=True, throw=False)
+    if start.result != jc.RESULTS.successful:
+        assert c.result == start.result and c.H.shape[0] == 0
+        return
+    assert c.result in (jc.RESULTS.successful, jc.RESULTS.fold_curve_turns)
+    assert float(c.H[-1]) == 40.0
+    feature = np.asarray(c.cusp | c.theta_turn | c.H_turn)
+    first = int(np.argmax(feature)) if feature.any() else len(feature)
+    assert np.asarray(c.birth)[:first].all()
+    if c.result == jc.RESULTS.successful:
+        assert not feature.any() and bool(jnp.all(c.birth))
+        # (where the search from scratch fails, honestly, the walk still answers: seen at
+        # a = 6.61, b = 1, beta = 1.1, alpha0 = 0.005, z0 = 1)
+        end = jc.theta_stop(40.0, params, full_output=True, throw=False)
+        if end.result == jc.RESULTS.successful:
+            np.testing.assert_allclose(c.theta_stop_deg[-1], end.theta_stop_deg, rtol=1e-9)
+        else:
+            assert end.result == jc.RESULTS.not_converged
