@@ -4,7 +4,9 @@
 
 For each dataset with a fit in fits/results/<dataset>/fit.json, on a grid of (H, theta):
 jammed or flowing and the number of steady states (`jc.phase_diagram`), compared with
-- the model's own threshold curve theta_stop(H) (the fold of the stable branch, up to H = 200),
+- the model's own threshold: theta_stop(H) point by point (the fold of the stable branch,
+  up to H = 200) and the same fold followed as one curve (`jc.threshold_curve`, arclength
+  continuation, its cusps and turning points marked),
 - the digitised data the model was fitted to,
 - the verdicts of the root scan alone (`second_look=False`): the points where the scan missed
   the stable state are marked.
@@ -30,12 +32,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 N_H, N_THETA = 24, 24
 
 
-def threshold_curve(params, H):
+def theta_stop_points(params, H):
     out = [jc.theta_stop(h, params, full_output=True, throw=False) for h in H]
     return np.array([float(o.theta_stop_deg) for o in out])
 
 
-def figure(name, H, theta, pd, scan, curve_H, curve_theta, data, path):
+def figure(name, H, theta, pd, scan, curve_H, curve_theta, walk, data, path):
     plt = _plt()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5), sharey=True)
     flowing = np.asarray(pd.flowing)
@@ -61,8 +63,13 @@ def figure(name, H, theta, pd, scan, curve_H, curve_theta, data, path):
     bad = np.asarray(pd.result._value) == jc.RESULTS.not_converged._value
     if bad.any():
         ax1.plot(TH[bad], HH[bad], "ms", ms=5, label=f"not_converged ({int(bad.sum())})")
+    feature = np.asarray(walk.cusp | walk.theta_turn | walk.H_turn)
     for ax in (ax1, ax2):
-        ax.plot(curve_theta, curve_H, "k-", lw=1.5, label="model theta_stop(H)")
+        ax.plot(walk.theta_stop_deg, walk.H, "k-", lw=1.2, label="threshold curve (arclength)")
+        ax.plot(curve_theta, curve_H, "k.", ms=4, label="theta_stop(H), point by point")
+        if feature.any():
+            ax.plot(walk.theta_stop_deg[feature], walk.H[feature], "r*", ms=8,
+                    label="cusp / turning point")  # fmt: skip
         ax.plot(data.theta_deg, data.H_stop, "o", mfc="w", mec="k", label="data (fitted)")
         ax.set_yscale("log")
         ax.set_xlabel("theta (deg)")
@@ -95,8 +102,11 @@ def run(fit_json):
     H_lo = float(np.min(data.H_stop)) / 1.5  # the grid spans the data
     curve_H = np.geomspace(H_lo, 200.0, 28)
     H_grid = np.geomspace(H_lo, 120.0, N_H)
-    curve_theta = threshold_curve(params, curve_H)
+    curve_theta = theta_stop_points(params, curve_H)
     t_curve = time.time() - t0
+    t0 = time.time()
+    walk = jc.threshold_curve(params, H=(H_lo, 200.0), throw=False)
+    t_walk = time.time() - t0
     lo = float(np.nanmin(curve_theta)) - 0.3
     hi = max(float(np.max(data.theta_deg)), float(np.nanmax(curve_theta))) + 0.5
     theta = np.linspace(lo, hi, N_THETA)
@@ -115,6 +125,7 @@ def run(fit_json):
         scan,
         curve_H,
         curve_theta,
+        walk,
         data,
         os.path.join(out_dir, "phase_diagram.png"),
     )
@@ -146,7 +157,19 @@ def run(fit_json):
         not_converged=int((codes == jc.RESULTS.not_converged._value).sum()),
         threshold_H=curve_H.tolist(),
         threshold_theta_deg=curve_theta.tolist(),
-        wall_s=dict(threshold_curve=t_curve, scan_alone=t_scan, with_second_look=t_pd),
+        threshold_walk=dict(
+            status=jc.result_names(walk.result)[0],
+            H=np.asarray(walk.H).tolist(),
+            theta_stop_deg=np.asarray(walk.theta_stop_deg).tolist(),
+            cusps=int(np.sum(np.asarray(walk.cusp))),
+            turning_points=int(np.sum(np.asarray(walk.theta_turn | walk.H_turn))),
+        ),
+        wall_s=dict(
+            threshold_points=t_curve,
+            threshold_walk=t_walk,
+            scan_alone=t_scan,
+            with_second_look=t_pd,
+        ),
     )
     with open(os.path.join(out_dir, "phase_diagram.json"), "w") as f:
         json.dump(summary, f, indent=1)
