@@ -118,12 +118,13 @@ def trace(
     floor,
     max_points: int,
     max_tries: int,
+    active=True,
 ) -> Curve:
     """Walk the curve G = 0 from its point u0, first along `direction` (the tangent is
     oriented to have a positive component on it), until `end_row . u` reaches `end` (the
     last point lands on that plane) or falls below `floor` (the curve turned back), until
     `max_points` points are stored, or until the step falls below `min_step` (`failed`). At
-    most `max_tries` steps are tried."""
+    most `max_tries` steps are tried. Where not `active` nothing is walked (`failed`)."""
     jet0 = jet_of(u0)
     t0 = unit_tangent(jet0.J, direction)
     m = jet0.watch.shape[0]
@@ -140,7 +141,7 @@ def trace(
         watch=watch,
         reached_end=jnp.asarray(False),
         below_floor=jnp.asarray(False),
-        failed=~(jet0.ok & jnp.all(jnp.isfinite(t0))),
+        failed=~(active & jet0.ok & jnp.all(jnp.isfinite(t0))),
     )
 
     def cond(w: _Walk):

@@ -9,6 +9,7 @@ from jaxtyping import Array, Float
 from . import _programs as programs
 from ._bulk import theta_inf_rad
 from ._config import as_float64, is_concrete
+from ._fold_walk import THETA_SCALE, is_birth, walk
 from ._folds import fold_curve, implicit_fold, solve_fold
 from ._implicit import implicit_solution
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params, safe_inputs
@@ -242,6 +243,8 @@ def _theta_stop(H, params, options, thick_path=True):
     each, stacked. Single shooting at min(H[0], fold_H_switch) (or at a thinner layer where
     it fails there, `_anchor_fold`), then continuation in H along the fold curve by
     multiple shooting through the thicker H in turn (`_fold_chain`)."""
+    if thick_path == "walk":  # static: the last resort of a thin layer
+        return _theta_stop_by_walk(H, params, options)
     valid = jnp.all(inputs_valid(H, jnp.asarray(45.0), params))
     H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
     n = H.shape[0]
@@ -269,6 +272,38 @@ def _theta_stop(H, params, options, thick_path=True):
         return _finish(u_, ok & ok_ms_, found, result_, H_, u_[1], jnp.asarray(False), valid)
 
     out = jax.vmap(finish)(u_ms, ok_ms, thick, H)
+    return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
+
+
+_WALK_FROM = 8.0  # theta_stop's last resort walks the fold curve from a layer this much thinner
+
+
+def _theta_stop_by_walk(H, params, options):
+    """theta_stop at H[0] (<= fold_H_switch) as the end of the fold curve walked from a layer
+    `_WALK_FROM` times thinner (`_fold_walk`): theta_stop's last resort where the bracketing
+    search at H[0] fails, and so does the rescue by multiple shooting from a thinner layer
+    (where the fold's tH falls towards the root scan's lower end, 1e-10). The answer counts
+    only if every point of the walk is a birth fold (no cusp or turning point on the way)."""
+    valid = jnp.all(inputs_valid(H, jnp.asarray(45.0), params))
+    H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
+    H_start = H[0] / _WALK_FROM
+    u0, ok0, found, result0 = solve_fold(H_start, params, options, "theta")
+    u0 = jnp.where(ok0, u0, 0.0)
+    w = walk(u0[0], H_start, u0[1], H[0], params, options, active=ok0)
+    walked = jnp.arange(w.v.shape[0]) < w.n
+    births = jnp.all(jnp.where(walked, is_birth(w.watch), True))
+    ok = ok0 & w.reached_end & ~w.failed & births
+    last = w.v[w.n - 1]
+    u = jnp.where(ok, jnp.stack([last[0], THETA_SCALE * last[2]]), 0.0)
+    u = implicit_fold(u, H[0], params, options, "theta", ok)
+    result = RESULTS.where(
+        ok0, RESULTS.where(ok, RESULTS.successful, RESULTS.not_converged), result0
+    )
+
+    def finish(H_):
+        return _finish(u, ok, found, result, H_, u[1], jnp.asarray(False), valid)
+
+    out = jax.vmap(finish)(H)
     return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
 
 
@@ -420,9 +455,11 @@ def theta_stop(
 
     def statics_of(args):  # no multiple shooting compiled for a known thin layer
         thick = may_be_thick(args[0], options, options.fold_H_switch)
-        # single shooting failed at a thin layer: the fold followed from a thinner one
+        # single shooting failed at a thin layer: the fold followed from a thinner one by
+        # multiple shooting, and if that fails too, walked there by single shooting
         rescue = options.fold_H_switch != float("inf") and not thick
-        return ((options, thick),) + (((options, True),) if rescue else ())
+        walk = () if thick else ((options, "walk"),)
+        return ((options, thick),) + (((options, True),) if rescue else ()) + walk
 
     def accept(out):
         return bool(out.result._value[0] != RESULTS.not_converged._value)
@@ -440,7 +477,7 @@ def theta_stop(
             args,
             statics_of,
             accept,
-            {(options, False): _theta_stop_at},
+            {(options, False): _theta_stop_at, (options, "walk"): _theta_stop_at},
         )
     out = jax.tree_util.tree_map(lambda a: a[0], out)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))

@@ -7,7 +7,7 @@ r"""The jamming threshold as one curve: the stable branch's fold followed by pse
 - it starts from `theta_stop` at a thin layer (`H[0]`), where the stable branch's fold is
   unambiguous (the bracketing search of `_folds.solve_fold`);
 - it walks the curve in its arclength (`_arclength.trace`; the unknowns x, log H and
-  theta / `_THETA_SCALE`) up to `Options.fold_H_switch`, by single shooting: the 2x3
+  theta / `THETA_SCALE`) up to `Options.fold_H_switch`, by single shooting: the 2x3
   Jacobian of G comes from one integration with the kernel's second variational
   equations (`fold_jacobian` along x, log H and theta);
 - beyond `fold_H_switch` the fold is continued in H by multiple shooting, through
@@ -38,20 +38,13 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from . import _programs as programs
-from ._arclength import CurveJet, trace
+from ._fold_walk import THETA_SCALE, Walked, is_birth, walk
 from ._inputs import check_H, prepare_params
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS, raise_if_failed
-from ._shooting import H_IN, N_INPUTS, THETA, fold_jacobian
 from ._threshold import theta_stop, theta_stop_chain
 
-_THETA_SCALE = 0.05  # radians per unit of the walk's theta coordinate (about 2.9 degrees)
-_FIRST_STEP = 0.05  # arclength steps, in (log tH, log H, theta / _THETA_SCALE)
-_MAX_STEP = 0.5
-_MIN_STEP = 1e-7
-_MAX_POINTS = 256
-_MAX_TRIES = 600
 _CHUNK = 3  # thicknesses per call of theta_stop's program (its chain: theta_c's length)
 
 
@@ -71,60 +64,7 @@ class ThresholdCurve(eqx.Module):
     result: RESULTS
 
 
-def _fold_curve_jet(params, options):
-    """The fold system's jet in the walk's coordinates v = (x, log H, theta / scale)."""
-
-    def jet_of(v):
-        H, theta = jnp.exp(v[1]), _THETA_SCALE * v[2]
-        e = jnp.eye(N_INPUTS)
-        directions = jnp.stack([H * e[H_IN], _THETA_SCALE * e[THETA]])
-        jet = fold_jacobian(v[0], H, theta, params, options, directions)
-        watch = jnp.stack([jet.J[1, 0], jet.J[0, 1], jet.J[0, 2]])  # F_xx, F_logH, F_theta
-        return CurveJet(G=jet.G, J=jet.J, ok=jet.ok, watch=watch)
-
-    return jet_of
-
-
-class _Walked(eqx.Module):
-    """The single-shooting part of the curve (a fixed-size program output)."""
-
-    v: Float[Array, "p 3"]
-    watch: Float[Array, "p 3"]
-    n: Array
-    reached_end: Array
-    below_floor: Array
-    failed: Array
-
-
-def _walk(x0, H_start, theta0, H_end, params, options) -> _Walked:
-    """The arclength walk from the fold (x0, theta0) at H_start to H_end (see the module
-    docstring)."""
-    v0 = jnp.stack([x0, jnp.log(H_start), theta0 / _THETA_SCALE])
-    e_H = jnp.eye(3)[1]
-    curve = trace(
-        _fold_curve_jet(params, options),
-        v0,
-        e_H,
-        _FIRST_STEP,
-        _MAX_STEP,
-        _MIN_STEP,
-        e_H,
-        jnp.log(H_end),
-        jnp.log(H_start) - jnp.log(2.0),
-        _MAX_POINTS,
-        _MAX_TRIES,
-    )
-    return _Walked(
-        v=curve.u,
-        watch=curve.watch,
-        n=curve.n,
-        reached_end=curve.reached_end,
-        below_floor=curve.below_floor,
-        failed=curve.failed,
-    )
-
-
-_walk_jit = eqx.filter_jit(_walk)
+_walk_jit = eqx.filter_jit(walk)
 
 
 def _sign_changes(a):
@@ -133,7 +73,7 @@ def _sign_changes(a):
     return np.concatenate([[False], s[1:] != s[:-1]])
 
 
-def _walked_curve(w: _Walked) -> ThresholdCurve:
+def _walked_curve(w: Walked) -> ThresholdCurve:
     """The points of the walk, their flags (see the module docstring) and its status."""
     n = int(w.n)
     v, watch = np.asarray(w.v)[:n], np.asarray(w.watch)[:n]
@@ -146,9 +86,9 @@ def _walked_curve(w: _Walked) -> ThresholdCurve:
         result = RESULTS.fold_curve_turns if turns else RESULTS.successful
     return ThresholdCurve(
         H=np.exp(v[:, 1]),
-        theta_stop_deg=np.rad2deg(_THETA_SCALE * v[:, 2]),
+        theta_stop_deg=np.rad2deg(THETA_SCALE * v[:, 2]),
         tH=np.exp(v[:, 0]),
-        birth=(watch[:, 0] < 0) & (watch[:, 1] > 0) & (watch[:, 2] > 0),
+        birth=np.asarray(is_birth(watch)),
         cusp=cusp,
         theta_turn=theta_turn,
         H_turn=H_turn,
@@ -256,7 +196,7 @@ def threshold_curve(
         return _failed_start(start.result, throw)
     theta0 = jnp.deg2rad(start.theta_stop_deg)
     args = (jnp.log(start.tH), jnp.asarray(H_first), theta0, jnp.asarray(single_end), params)
-    w = programs.run("threshold_curve", _walk, _walk_jit, args, (options,))
+    w = programs.run("threshold_curve", walk, _walk_jit, args, (options,))
     curve = _walked_curve(w)
     if H_last > single_end and bool(w.reached_end) and bool(curve.birth[-1]):
         curve = _with_thick(curve, *_thick_part(single_end, H_last, n_thick, params, options))

@@ -164,6 +164,29 @@ def test_the_walk_lands_on_the_switch_even_where_a_corrector_step_crosses_it():
     )
 
 
+# the fold's tH falls to 1e-9 by H = 40: the root scan's lower end (1e-10) is near, and the
+# bracketing search from scratch fails there (from H = 39.8 on), as does the rescue by
+# multiple shooting from a thinner layer
+SCAN_FLOOR = dict(a=6.605759344440733, b=1.0, beta=1.1, alpha0=0.005, z0=1.0)
+
+
+@pytest.mark.slow  # theta_stop's last resort is a program of its own (about 20 s)
+def test_theta_stop_walks_the_fold_curve_where_its_search_fails():
+    params = jc.Params(**SCAN_FLOOR)
+    out = jc.theta_stop(40.0, params, full_output=True)
+    assert out.result == jc.RESULTS.successful and float(out.tH) < 2e-9
+    c = jc.threshold_curve(params, H=(2.0, 40.0))  # another walk, from H = 2 (not 5)
+    np.testing.assert_allclose(float(out.theta_stop_deg), c.theta_stop_deg[-1], rtol=1e-10)
+    # its derivatives are the implicit function theorem's at that fold
+    g = jax.grad(lambda p: jc.theta_stop(40.0, p))(params)
+    e = 1e-6
+
+    def at(b):
+        return float(jc.theta_stop(40.0, jc.Params(**{**SCAN_FLOOR, "b": b})))
+
+    np.testing.assert_allclose(float(g.b), (at(1.0 + e) - at(1.0 - e)) / (2 * e), rtol=1e-6)
+
+
 def test_bad_arguments_are_refused_before_any_computation(paper):
     with pytest.raises(ValueError, match=r"Argument `H`.*\[40.0, 2.0\]"):
         jc.threshold_curve(paper, H=(40.0, 2.0))
