@@ -217,6 +217,15 @@ def test_theta_c(thick_thresholds, paper):
     assert not bool(jc.solve(1000.0, th_c - 2e-3, paper, n_points=401, throw=False).flowing)
     with pytest.raises(ValueError, match="fold_H_switch"):
         jc.theta_c(paper, H=(30.0, 1000.0))
+    # the threshold curve walked from H = 2 (`test_threshold_curve.py`) goes on through
+    # theta_c's program (here, where it is compiled: a second worker compiling it at the
+    # same time cost the suite tens of seconds) along another chain, (117, 342, 1000)
+    curve = jc.threshold_curve(paper, H=(2.0, 1000.0), n_thick=3)
+    assert curve.result == jc.RESULTS.successful
+    ms = np.asarray(curve.multiple_shooting)
+    np.testing.assert_allclose(np.asarray(curve.H)[ms], np.geomspace(40.0, 1000.0, 4)[1:])
+    assert np.all(np.diff(np.asarray(curve.theta_stop_deg)) < 1e-12)
+    np.testing.assert_allclose(float(curve.theta_stop_deg[-1]), th_c, atol=1e-9)
 
 
 @pytest.mark.slow  # a new program (the gradient of theta_c), about a minute

@@ -1,7 +1,8 @@
 """The threshold as one curve (`threshold_curve`): pseudo-arclength continuation of the fold
 system. The walk is checked on analytic curves with known cusps and turning points, then
 at the paper's parameters against the independent oracle's thresholds from scratch and
-against `h_stop` / `theta_stop` / `theta_c`, and at a parameter set whose threshold curve
+against `h_stop` / `theta_stop` / `hstop_curve` (and `theta_c`: in `test_thick_layers.py`,
+where its program is compiled), and at a parameter set whose threshold curve
 has a swallowtail (two cusps), whose fold points and curvature signs the oracle
 confirms."""
 
@@ -108,17 +109,6 @@ def test_the_paper_curve_agrees_with_h_stop_theta_stop_and_hstop_curve(paper_cur
     four = np.asarray([0] + picked)
     H = jc.hstop_curve(c.theta_stop_deg[four], paper)
     np.testing.assert_allclose(H, c.H[four], rtol=1e-9)
-
-
-def test_thick_layers_continue_the_curve_to_theta_c(paper):
-    c = jc.threshold_curve(paper, H=(2.0, 1000.0), n_thick=3)
-    assert c.result == jc.RESULTS.successful
-    ms = np.asarray(c.multiple_shooting)
-    np.testing.assert_allclose(np.asarray(c.H)[ms], np.geomspace(40.0, 1000.0, 4)[1:])
-    assert np.all(np.diff(np.asarray(c.theta_stop_deg)) < 1e-12)
-    # another chain of thicknesses (250, 500, 1000) to the same fold at H = 1000
-    lim = jc.theta_c(paper)
-    np.testing.assert_allclose(float(c.theta_stop_deg[-1]), float(lim.theta_c_deg), atol=1e-9)
 
 
 @pytest.fixture(scope="module")
