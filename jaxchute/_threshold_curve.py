@@ -189,6 +189,11 @@ def threshold_curve(
     H_first, H_last = _check_range(H)
     if not (isinstance(n_thick, int) and n_thick >= 1):
         raise ValueError(f"Argument `n_thick` must be a positive integer, got {n_thick!r}")
+    if not H_first < options.fold_H_switch:
+        raise ValueError(
+            f"Argument `H` = {[H_first, H_last]}: the walk starts by single shooting, so "
+            f"H[0] must be below Options.fold_H_switch = {options.fold_H_switch}"
+        )
     single_end = min(H_last, options.fold_H_switch)
     # the start: theta_stop's own answer (its stored program), where the fold is unambiguous
     start = theta_stop(H_first, params, options=options, full_output=True, throw=False)
@@ -198,8 +203,11 @@ def threshold_curve(
     args = (jnp.log(start.tH), jnp.asarray(H_first), theta0, jnp.asarray(single_end), params)
     w = programs.run("threshold_curve", walk, _walk_jit, args, (options,))
     curve = _walked_curve(w)
-    if H_last > single_end and bool(w.reached_end) and bool(curve.birth[-1]):
-        curve = _with_thick(curve, *_thick_part(single_end, H_last, n_thick, params, options))
+    if H_last > single_end:
+        if bool(w.reached_end) and bool(curve.birth[-1]):
+            curve = _with_thick(curve, *_thick_part(single_end, H_last, n_thick, params, options))
+        elif curve.result == RESULTS.successful:  # not continued to H[1]: never successful
+            curve = eqx.tree_at(lambda c: c.result, curve, RESULTS.not_converged)
     if throw:
         failed = (RESULTS.not_converged, RESULTS.invalid_input)
         raise_if_failed(curve.result, failed, "threshold_curve")

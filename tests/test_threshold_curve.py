@@ -182,6 +182,8 @@ def test_bad_arguments_are_refused_before_any_computation(paper):
         jc.threshold_curve(paper, H=(40.0, 2.0))
     with pytest.raises(ValueError, match="Argument `H`"):
         jc.threshold_curve(paper, H=(-1.0, 2.0))
+    with pytest.raises(ValueError, match=r"Argument `H` = \[50.0, 1000.0\].*fold_H_switch"):
+        jc.threshold_curve(paper, H=(50.0, 1000.0))
     with pytest.raises(ValueError, match="n_thick"):
         jc.threshold_curve(paper, n_thick=0)
 
