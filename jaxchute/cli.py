@@ -655,6 +655,14 @@ def cmd_phase_diagram(args):
                 f"  theta = {th:7.3f} deg   H_stop = {h:.8g}"
                 + ("" if st == "successful" else f"   ({st})")
             )
+        tc = result["threshold_curve"]
+        if tc["n_points"]:
+            print(
+                f"threshold curve (arclength): {tc['n_points']} points to H = "
+                f"{tc['H_last']:g}, theta_stop there {tc['theta_stop_deg_last']:.7f} deg, "
+                f"{tc['n_cusps']} cusps, {tc['n_turning_points']} turning points "
+                f"({tc['status']})"
+            )
         if args.H:
             n = int(np.sum(columns["flowing"]))
             print(f"phase diagram: {n} of {HH.size} points flow")

@@ -261,6 +261,8 @@ def test_phase_diagram_writes_the_curve_and_the_map(tmp_path, capsys):
     np.testing.assert_allclose(fold[[0, -1], 0], [2.0, 1000.0])
     np.testing.assert_allclose(fold[-1, 1], 20.0010319, atol=1e-7)
     assert np.all(fold[:, 3] == 1) and not fold[:, 4:7].any()  # births; no cusp, no turn
+    line = f"threshold curve (arclength): {len(fold)} points to H = 1000, theta_stop there "
+    assert line + "20.0010319 deg, 0 cusps, 0 turning points (successful)" in out
 
 
 @pytest.mark.slow  # a fit and its curves: new programs (about 2 minutes)
