@@ -194,6 +194,12 @@ def threshold_curve(
             f"Argument `H` = {[H_first, H_last]}: the walk starts by single shooting, so "
             f"H[0] must be below Options.fold_H_switch = {options.fold_H_switch}"
         )
+    if options.fold_H_switch == float("inf") and H_last > options.H_switch:
+        raise ValueError(
+            f"Argument `H` = {[H_first, H_last]}: with Options.fold_H_switch = inf (no "
+            "multiple shooting) the walk is single shooting throughout, which thick layers "
+            f"defeat: H[1] must be at most Options.H_switch = {options.H_switch}"
+        )
     single_end = min(H_last, options.fold_H_switch)
     # the start: theta_stop's own answer (its stored program), where the fold is unambiguous
     start = theta_stop(H_first, params, options=options, full_output=True, throw=False)

@@ -184,6 +184,9 @@ def test_bad_arguments_are_refused_before_any_computation(paper):
         jc.threshold_curve(paper, H=(-1.0, 2.0))
     with pytest.raises(ValueError, match=r"Argument `H` = \[50.0, 1000.0\].*fold_H_switch"):
         jc.threshold_curve(paper, H=(50.0, 1000.0))
+    no_ms = jc.Options(fold_H_switch=float("inf"))
+    with pytest.raises(ValueError, match=r"fold_H_switch = inf.*H_switch = 80.0"):
+        jc.threshold_curve(paper, H=(2.0, 200.0), options=no_ms)
     with pytest.raises(ValueError, match="n_thick"):
         jc.threshold_curve(paper, n_thick=0)
 
