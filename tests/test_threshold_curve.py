@@ -254,3 +254,41 @@ def test_the_walk_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
             np.testing.assert_allclose(c.theta_stop_deg[-1], end.theta_stop_deg, rtol=1e-9)
         else:
             assert end.result == jc.RESULTS.not_converged
+
+
+def _failed_threshold(result, n=None):
+    """A Threshold of status `result` (n of them, stacked, if n is given)."""
+    nan = jnp.asarray(jnp.nan)
+    one = jc.Threshold(H_stop=nan, theta_stop_deg=nan, tH=nan, result=result)
+    return one if n is None else jax.vmap(lambda _: one)(jnp.arange(n))
+
+
+def test_a_start_that_fails_gives_no_point_and_its_status(monkeypatch, paper):
+    """(No input found where theta_stop fails at a thin layer of a valid model: the branch
+    is forced.) The start's status is the curve's; `not_converged` raises."""
+    import jaxchute._threshold_curve as tc
+
+    failed = _failed_threshold(jc.RESULTS.beyond_range)
+    monkeypatch.setattr(tc, "theta_stop", lambda *a, **k: failed)
+    c = jc.threshold_curve(paper, throw=False)
+    assert c.result == jc.RESULTS.beyond_range and c.H.shape == (0,)
+    failed = _failed_threshold(jc.RESULTS.not_converged)
+    monkeypatch.setattr(tc, "theta_stop", lambda *a, **k: failed)
+    with pytest.raises(RuntimeError, match="threshold_curve: the Newton iteration"):
+        jc.threshold_curve(paper)
+
+
+def test_a_multiple_shooting_link_that_fails_ends_the_curve_not_converged(
+    monkeypatch, paper, paper_curve
+):
+    """(Forced, as above.) The points walked are kept, none of the chain's, and the status
+    says the curve did not reach H[1]."""
+    import jaxchute._threshold_curve as tc
+
+    monkeypatch.setattr(
+        tc, "theta_stop_chain", lambda H, *a: _failed_threshold(jc.RESULTS.not_converged, 3)
+    )
+    c = jc.threshold_curve(paper, H=(2.0, 1000.0), n_thick=3, throw=False)
+    assert c.result == jc.RESULTS.not_converged
+    np.testing.assert_array_equal(c.H, paper_curve.H)  # the walk to H = 40 alone
+    assert not bool(jnp.any(c.multiple_shooting))
