@@ -6,13 +6,12 @@ which births two unstable states) lie within 0.003 deg of the stable branch's fo
 against the independent oracle, which decides stability on its own."""
 
 import math
-import os
 
 import numpy as np
 import oracle
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
+from fit_region import FIT_REGION, region_settings
+from hypothesis import given
 
 import jaxchute as jc
 
@@ -170,10 +169,6 @@ def test_theta_stop_of_a_thin_layer_where_single_shooting_fails():
     assert not _oracle_has_stable_state(40.0, th * (1 - 2e-5), par)
 
 
-def _loguniform(lo, hi):
-    return st.floats(math.log(lo), math.log(hi)).map(math.exp)
-
-
 def _oracle_stable_near(H, theta_deg, par, tH):
     """Whether the oracle finds a stable state at (H, theta): its roots from a 400-point
     scan over all of tH and a 600-point scan of tH x [0.7, 1.4] (where the marginal state
@@ -189,19 +184,8 @@ def _oracle_stable_near(H, theta_deg, par, tH):
 # example costs four thresholds (the thick ones follow the fold curve to H = 80 and 300)
 # and the oracle's checks of the thin ones.
 @pytest.mark.slow
-@settings(
-    max_examples=int(os.environ.get("JAXCHUTE_REGION_EXAMPLES", "10")),
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow],
-    phases=[Phase.explicit, Phase.reuse, Phase.generate],
-)
-@given(
-    a=_loguniform(0.3, 10.0),
-    b=_loguniform(0.02, 1.0),
-    beta=st.floats(1.1, 4.0),
-    alpha0=_loguniform(0.005, 0.3),
-    z0=_loguniform(0.05, 2.0),
-)
+@region_settings(10)
+@given(**FIT_REGION)
 def test_theta_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
     """theta_stop at H = 5, 20, 80 and 300: finite with a good status, or NaN with an
     honest one; falling with H and above theta_inf; at H = 5 and 20 the birth of the

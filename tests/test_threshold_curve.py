@@ -7,15 +7,14 @@ has a swallowtail (two cusps), whose fold points and curvature signs the oracle
 confirms."""
 
 import math
-import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
+from fit_region import FIT_REGION, region_settings
+from hypothesis import given
 
 import jaxchute as jc
 from jaxchute._arclength import CurveJet, trace
@@ -211,26 +210,11 @@ def test_the_figure_draws_the_walk_and_marks_its_cusps(swallowtail):
     assert "  multiple shooting" not in lines  # a walk to H = 40: single shooting only
 
 
-def _loguniform(lo, hi):
-    return st.floats(math.log(lo), math.log(hi)).map(math.exp)
-
-
 # The region that fits of experimental H_stop laws explore (log-uniform draws). Of 180
 # random draws (2026-12-18) 176 walked to H = 40 without a feature, 4 through cusps.
 @pytest.mark.slow
-@settings(
-    max_examples=int(os.environ.get("JAXCHUTE_REGION_EXAMPLES", "20")),
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow],
-    phases=[Phase.explicit, Phase.reuse, Phase.generate],
-)
-@given(
-    a=_loguniform(0.3, 10.0),
-    b=_loguniform(0.02, 1.0),
-    beta=st.floats(1.1, 4.0),
-    alpha0=_loguniform(0.005, 0.3),
-    z0=_loguniform(0.05, 2.0),
-)
+@region_settings(20)
+@given(**FIT_REGION)
 def test_the_walk_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
     """The walk from H = 2 reaches H = 40 (successful, or through features it reports), and
     where it has none its end is theta_stop(40) from scratch."""
