@@ -49,10 +49,13 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> pathlib.P
     """
     path = pathlib.Path(default_cache_dir() if path is None else path).expanduser()
     path.mkdir(parents=True, exist_ok=True)
+    unchanged = jax.config.jax_compilation_cache_dir == str(path)
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     set_program_dir(path / "programs")
+    if unchanged:  # on already, in this directory: nothing to re-read
+        return path
     try:  # a cache already initialised by an earlier compilation is re-read from `path`
         from jax.experimental.compilation_cache import compilation_cache
 

@@ -58,9 +58,13 @@ def compiler_options() -> dict:
 
 
 def set_program_dir(path):
-    """Where programs are kept (`None` switches the store off)."""
-    _state["dir"] = None if path is None else pathlib.Path(path)
-    _loaded.clear()
+    """Where programs are kept (`None` switches the store off). The programs already
+    loaded stay loaded when the directory does not change (loading one again costs about
+    a second: deserialising, lowering and a persistent-cache read)."""
+    new = None if path is None else pathlib.Path(path)
+    if new != _state["dir"]:
+        _loaded.clear()
+    _state["dir"] = new
 
 
 def _source_hash():

@@ -2,11 +2,11 @@
 independent answer (a dense scipy scan of the shooting residual, a scipy fold, the bulk
 bound) or an invariant; and property-based tests over random valid parameter sets.
 
-The matrix runs as one batched (`lax.map`) call: one compilation for every case."""
+The matrix runs through the concrete `flowing_states`: the default program, compiled once
+per test run."""
 
 import os
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 import jaxchute as jc
-from jaxchute._states import all_states
+from jaxchute import _states
 
 DEFAULT = dict(a=1.3, b=0.111, beta=1.5, alpha0=0.05, z0=0.5)
 
@@ -48,28 +48,22 @@ MATRIX = [
     ("six roots", 40.0, 26.5, {}),
     ("four roots", 40.0, 22.5, {}),
 ]
-# invalid lanes in the same batch (one compilation): NaN, H <= 0, theta outside (0, 90)
-INVALID = [(float("nan"), 22.5), (-1.0, 22.5), (40.0, 95.0)]
-
-
-def _stack(params_list):
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params_list)
-
-
-@eqx.filter_jit
-def _batched_states(H, theta, params):
-    # every H of the matrix is single-shooting (thick_path=False: under vmap, lax.cond would
-    # run the multiple-shooting branch on every lane only to discard it)
-    f = lambda h, th, p: all_states(h, th, p, jc.Options(), 8, thick_path=False)  # noqa: E731
-    return jax.vmap(f)(H, theta, params)
 
 
 @pytest.fixture(scope="module")
 def matrix_states():
-    H = jnp.array([c[1] for c in MATRIX] + [c[0] for c in INVALID])
-    th = jnp.array([c[2] for c in MATRIX] + [c[1] for c in INVALID])
-    plist = [jc.Params(**{**DEFAULT, **c[3]}) for c in MATRIX] + [jc.Params()] * len(INVALID)
-    return _batched_states(H, th, _stack(plist))
+    """Every case by the concrete `flowing_states`, stacked as one batch: its stored default
+    program, which the other tests compile too (a batch of its own under `vmap` cost a
+    15-20 s compilation; invalid lanes in a batch: test_states.py's vmap test). The scan's
+    verdict, as under `vmap`: the second look at a jammed verdict is switched off here (it
+    is test_second_look.py's; at beta = 1, where no fold exists, it tries every fallback)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_states, "_second_look", lambda states, *args: (states, None))
+        out = [
+            jc.flowing_states(H, th, jc.Params(**{**DEFAULT, **over}), throw=False)
+            for _, H, th, over in MATRIX
+        ]
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *out)
 
 
 @pytest.mark.parametrize("i", range(len(MATRIX)), ids=[c[0] for c in MATRIX])
@@ -152,15 +146,12 @@ def test_a_pair_narrower_than_the_scan_is_found_at_its_hump_top(fold_22):
     assert np.all(np.asarray(pd.every_root_sought))
 
 
-def test_nan_never_escapes_in_a_batch(matrix_states):
-    """Invalid points (NaN, H <= 0, theta outside (0, 90)) in the matrix's batch carry a
-    status and no roots; every valid lane has a finite status-consistent answer."""
+def test_roots_are_finite_up_to_n_roots_and_nan_beyond(matrix_states):
+    """Every case of the matrix has a finite, status-consistent answer: roots up to
+    n_roots, NaN padding beyond (NaN never escapes into a reported root)."""
     n = len(MATRIX)
     res = jc.result_messages(matrix_states.result)
-    assert all(r == jc.RESULTS[jc.RESULTS.invalid_input] for r in res[n:])
-    assert np.all(np.asarray(matrix_states.n_roots[n:]) == 0)
-    assert np.all(np.isnan(np.asarray(matrix_states.tH[n:])))
-    assert all(r != jc.RESULTS[jc.RESULTS.invalid_input] for r in res[:n])
+    assert all(r != jc.RESULTS[jc.RESULTS.invalid_input] for r in res)
     k = np.asarray(matrix_states.n_roots[:n])
     tH = np.asarray(matrix_states.tH[:n])
     for i in range(n):  # finite up to n_roots, NaN padding beyond
@@ -301,7 +292,7 @@ def test_every_root_found_at_random_parameter_sets(a, b, beta, alpha0, z0, H, dt
 # random draws run in CI again (more with JAXCHUTE_FUZZ=1).
 @settings(
     SLOW_EXAMPLES,
-    max_examples=100 if FUZZ else 10,  # two theta_stop solves (about 0.5 s) per example
+    max_examples=100 if FUZZ else 5,  # two theta_stop solves (about 0.5 s) per example
 )
 @given(
     a=st.floats(0.8, 2.0),

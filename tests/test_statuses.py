@@ -42,6 +42,10 @@ def test_ill_conditioned_single_shooting_is_flagged_and_raises():
         jc.flowing_states(STEEP_H, STEEP_THETA, STEEP)
 
 
+# slow (15-20 s in CI: the census compiled again for STARVED); `not_converged` is produced
+# in CI by test_second_look.py and test_threshold_curve.py, the raise path by the tests of
+# `ill_conditioned` above and of `jammed` (never raised) in test_second_look.py
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "H,theta,status",
     [(40.0, 22.5, jc.RESULTS.integration_failed), (2.0, 40.0, jc.RESULTS.not_converged)],

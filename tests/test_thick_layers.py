@@ -67,6 +67,9 @@ def test_a_narrow_stable_pair_that_coarse_scans_step_over(paper):
     assert abs(float(sol.tH) / root - 1) < 1e-10
 
 
+# slow (10-15 s, a program of its own): an internal check of the fold Newton's Jacobian; in
+# CI a wrong one shows in the thick thresholds against the oracle (below, test_fold_curve.py)
+@pytest.mark.slow
 def test_thick_fold_jacobian_matches_differences_of_the_exact_system(paper):
     """The Jacobian Newton uses on the thick fold's extended system (assembled from each
     segment's second derivatives along the null vector only, `_thick_fold._expansion`, and

@@ -146,7 +146,19 @@ def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
     assert float(g_H) < 0
 
 
-def test_vmap_and_curve_equal_pointwise(thresholds, paper):
+def test_curve_equals_pointwise(thresholds, paper):
+    """`hstop_curve` (the continuation along its angles) equals `h_stop` from scratch at
+    each angle; below theta_inf (19.79 deg) it is infinite."""
+    curve = jc.hstop_curve(jnp.array([30.0, 22.0, 21.0, 19.0]), paper)
+    for i, th in enumerate((30.0, 22.0, 21.0)):
+        np.testing.assert_allclose(float(curve[i]), float(thresholds[th].H_stop), rtol=1e-9)
+    assert np.isinf(float(curve[3]))
+
+
+# slow (30 s in CI: a program of its own for the caller's vmap); in CI the batched
+# thresholds are `hstop_curve`'s (above) and `jax.vmap` is test_states.py's (of `solve`)
+@pytest.mark.slow
+def test_vmap_equals_pointwise(thresholds, paper):
     ths = jnp.array([30.0, 22.0, 21.0, 19.0])
     # H_max = fold_H_switch: single shooting alone, as every H_stop here is below 40 (under
     # vmap the default options compile the thick layers' fold curve too, 2 min)
@@ -154,16 +166,13 @@ def test_vmap_and_curve_equal_pointwise(thresholds, paper):
     full = jax.vmap(lambda th: jc.h_stop(th, paper, options=thin, full_output=True, throw=False))
     out = full(jnp.append(ths, 20.1))
     batched = out.H_stop
-    curve = jc.hstop_curve(ths, paper)
     for i, th in enumerate((30.0, 22.0, 21.0)):
         np.testing.assert_allclose(float(batched[i]), float(thresholds[th].H_stop), rtol=1e-9)
-        np.testing.assert_allclose(float(curve[i]), float(thresholds[th].H_stop), rtol=1e-9)
     # 19 deg is below theta_inf (19.79): jammed at every H; H_stop(20.1) = 60.36 (the
     # curve's continuation reaches it) is beyond H_max = 40: `beyond_range`, H_stop = inf
     # (the thick layers' beyond_range, between theta_inf and theta_c: test_fold_curve.py)
     assert jc.result_names(out.result) == ["successful"] * 3 + ["jammed", "beyond_range"]
     assert np.all(np.isinf(np.asarray(batched[3:])))
-    assert np.isinf(float(batched[3])) and np.isinf(float(curve[3]))
 
 
 @pytest.mark.slow  # 9 s of scipy: the benchmark's baseline, not the package
