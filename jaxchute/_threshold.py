@@ -503,11 +503,46 @@ def _hstop_curve(theta_deg, params, options):
     us, oks, founds, results = fold_curve(theta, params, options, "H")
     us = jax.vmap(lambda u, th: implicit_fold(u, th, params, options, "H"))(us, theta)
     lim = theta_inf_rad(params)
-    return jax.vmap(
+    out = jax.vmap(
         lambda u, ok, found, result, th: _finish(
             u, ok, found, result, jnp.exp(u[1]), th, th <= lim, valid
         )
     )(us, oks, founds, results, theta)
+    if options.fold_H_switch < options.H_max:  # static: the fold curve exists
+        # Beyond fold_H_switch single shooting's fold may be another branch's (paper's
+        # parameters, 20.1 deg after 21 deg: 63.12 where H_stop is 60.36): such an answer
+        # is not this program's to give (`hstop_curve` asks `h_stop`, whose fold curve
+        # follows the stable branch's fold by multiple shooting)
+        out = jax.vmap(lambda t: _unanswered_beyond(t, options.fold_H_switch))(out)
+    return out
+
+
+def _unanswered_beyond(t: Threshold, H_last) -> Threshold:
+    """`t` as `not_converged` (NaN) where it answered successfully beyond H_last."""
+    thick = (t.result == RESULTS.successful) & (t.H_stop > H_last)
+    nan = jnp.asarray(jnp.nan)
+    return Threshold(
+        H_stop=jnp.where(thick, nan, t.H_stop),
+        theta_stop_deg=jnp.where(thick, nan, t.theta_stop_deg),
+        tH=jnp.where(thick, nan, t.tH),
+        result=RESULTS.where(thick, RESULTS.not_converged, t.result),
+    )
+
+
+def _by_h_stop(out: Threshold, theta_deg, params, options) -> Threshold:
+    """`out` (the continuation's answers) where every angle it left `not_converged` is
+    `h_stop`'s own answer (single shooting's search, then the fold curve beyond
+    fold_H_switch: a second program, compiled only where such an angle occurs)."""
+    redo = np.flatnonzero(np.asarray(out.result._value) == RESULTS.not_converged._value)
+    if redo.size == 0:
+        return out
+    H, th, tH = (np.array(x, dtype=float) for x in (out.H_stop, out.theta_stop_deg, out.tH))
+    res = np.array(out.result._value)
+    for i in redo:
+        r = h_stop(float(theta_deg[i]), params, options=options, full_output=True, throw=False)
+        H[i], th[i], tH[i], res[i] = r.H_stop, r.theta_stop_deg, r.tH, r.result._value
+    result = eqx.tree_at(lambda e: e._value, out.result, jnp.asarray(res))
+    return Threshold(jnp.asarray(H), jnp.asarray(th), jnp.asarray(tH), result)
 
 
 _hstop_curve_jit = eqx.filter_jit(_hstop_curve)
@@ -523,7 +558,10 @@ def hstop_curve(
 ) -> CurveResult | Threshold:
     """H_stop at many angles in one jitted call, by continuation (`lax.scan`) from the
     steepest angle, where the fold is easy to find, towards theta_c; a step whose Newton
-    fails or jumps branch falls back to the full bracketing search.
+    fails or jumps branch falls back to the full bracketing search. Single shooting answers
+    up to `Options.fold_H_switch`; an angle whose H_stop lies beyond it (or where the
+    continuation fails) is answered by `h_stop` (its fold curve, by multiple shooting) on
+    concrete inputs, and is `not_converged` (NaN) under `jax.jit` or `jax.vmap`.
 
     **Arguments:** `theta_deg`, an array of angles in degrees (any shape); others as in
     `h_stop`. **Returns:** an array of H_stop of the same shape (or a `Threshold`).
@@ -534,6 +572,8 @@ def hstop_curve(
     shape = theta_deg.shape
     args = (theta_deg.ravel(), params)
     out = programs.run("hstop_curve", _hstop_curve, _hstop_curve_jit, args, (options,))
+    if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        out = _by_h_stop(out, np.asarray(args[0]), params, options)
     out = jax.tree_util.tree_map(lambda a: a.reshape(shape), out)
     if throw:
         res = np.asarray(out.result._value)

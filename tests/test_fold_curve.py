@@ -71,8 +71,10 @@ def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
     assert float(lim.theta_inf_deg) < float(lim.theta_c_deg) < th80
 
 
-# in CI again since h_stop's sweep was cut (2026-12-17, night: the suite 4 min 47 s): the
-# only CI test of a thick layer's h_stop (about 30 s, compiling its program)
+# slow (30-45 s in CI, compiling the thick h_stop program; in CI since 2026-12-17 and out
+# again on 2026-12-18, when the suite passed 6 minutes): in CI the thick thresholds are
+# theta_stop's and theta_c's (below, and test_thick_layers.py)
+@pytest.mark.slow
 def test_h_stop_of_a_thick_layer_follows_the_fold_curve():
     """Above H = fold_H_switch, h_stop follows the fold curve (single shooting found no
     fold there at these parameters): checked against the oracle, a stable state 1.5 %
@@ -129,8 +131,9 @@ def test_h_stop_under_jit_equals_the_concrete_calls():
     assert b.result == jc.RESULTS.beyond_range and np.isinf(float(b.H_stop))
 
 
-# (about 10 s: the thick h_stop program is compiled by the test above, in the same worker;
-# the one CI test of `beyond_range`)
+# slow: the thick h_stop program, as above; in CI `beyond_range` is the second look's
+# (test_second_look.py: a failed threshold certifies nothing)
+@pytest.mark.slow
 def test_beyond_range_between_theta_inf_and_theta_c():
     """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg), paper's parameters: the fold
     curve never reaches the angle up to H_max = 1000, so H_stop is infinite, with the status

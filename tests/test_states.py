@@ -84,6 +84,10 @@ def test_profiles_match_the_oracle(theta, fig2_solutions, paper):
     assert float(sol.v[0]) == 0.0
 
 
+# slow (35-50 s in CI: the reverse-mode program of `solve` is a compilation of its own);
+# in CI the implicit-function-theorem derivatives are those of the folds (test_threshold.py,
+# test_fit.py), and this one runs with `pytest -m slow`
+@pytest.mark.slow
 def test_gradients_match_finite_differences(paper):
     """Reverse-mode derivatives of tH (implicit function theorem at the root), of profile
     values (vmax, phi(0), t(0)) and of another root of F w.r.t. H, theta and every

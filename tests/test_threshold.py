@@ -146,13 +146,44 @@ def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
     assert float(g_H) < 0
 
 
-def test_curve_equals_pointwise(thresholds, paper):
+def test_curve_equals_pointwise(thresholds, paper, monkeypatch):
     """`hstop_curve` (the continuation along its angles) equals `h_stop` from scratch at
-    each angle; below theta_inf (19.79 deg) it is infinite."""
-    curve = jc.hstop_curve(jnp.array([30.0, 22.0, 21.0, 19.0]), paper)
+    each angle; below theta_inf (19.79 deg) it is `jammed`, between theta_inf and theta_c
+    (20.001) `beyond_range`, both infinite. An angle whose answer lies beyond fold_H_switch
+    (20.1 deg, H_stop 60.36) is not single shooting's to give: it is `h_stop`'s (here a
+    stand-in, which records the call; the real one, its thick program, in the slow test
+    below)."""
+    from jaxchute import _threshold
+
+    asked = []
+
+    def stand_in(theta_deg, *args, **kwargs):
+        asked.append(theta_deg)
+        return _threshold.Threshold(
+            jnp.asarray(60.0), jnp.asarray(theta_deg), jnp.asarray(0.65), jc.RESULTS.successful
+        )
+
+    monkeypatch.setattr(_threshold, "h_stop", stand_in)
+    ths = np.array([30.0, 22.0, 21.0, 20.1, 19.9, 19.0])
+    curve = jc.hstop_curve(ths, paper, full_output=True, throw=False)
     for i, th in enumerate((30.0, 22.0, 21.0)):
-        np.testing.assert_allclose(float(curve[i]), float(thresholds[th].H_stop), rtol=1e-9)
-    assert np.isinf(float(curve[3]))
+        np.testing.assert_allclose(float(curve.H_stop[i]), float(thresholds[th].H_stop), rtol=1e-9)
+    assert asked == [20.1] and float(curve.H_stop[3]) == 60.0
+    names = jc.result_names(curve.result)
+    assert names == ["successful"] * 4 + ["beyond_range", "jammed"]
+    assert np.all(np.isinf(np.asarray(curve.H_stop[4:])))
+
+
+@pytest.mark.slow  # the thick h_stop program
+def test_curve_beyond_the_switch_is_the_fold_curves(paper):
+    """At 20.1 deg after 21 deg, single shooting's continuation and search found 63.12, a
+    fold of another branch (theta_stop(63.12) = 20.084 deg), with `successful`: the angle is
+    now `h_stop`'s, 60.359, where theta_stop is the angle."""
+    curve = jc.hstop_curve(np.array([21.0, 20.1]), paper, full_output=True)
+    H = float(curve.H_stop[1])
+    np.testing.assert_allclose(H, float(jc.h_stop(20.1, paper)), rtol=1e-12)
+    np.testing.assert_allclose(H, 60.359, rtol=1e-4)
+    np.testing.assert_allclose(float(jc.theta_stop(H, paper)), 20.1, rtol=0, atol=1e-10)
 
 
 # slow (30 s in CI: a program of its own for the caller's vmap); in CI the batched
