@@ -175,10 +175,15 @@ RANDOM_PARAMS = dict(
 )
 
 
-def _solve_at(a, b, beta, alpha0, z0, H, dtheta):
+def _solve_at(a, b, beta, alpha0, z0, H, dtheta, second_look=True):
+    """`solve` (the default program, shared) at theta_inf + dtheta; without the second
+    look at a jammed verdict where `second_look` is False (the scan's verdict)."""
     params = jc.Params(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
     theta = float(jc.theta_inf(params)) + dtheta
-    sol = jc.solve(H, theta, params, throw=False)  # the default program, shared
+    with pytest.MonkeyPatch.context() as mp:
+        if not second_look:
+            mp.setattr(_states, "_second_look", lambda states, *args: (states, None))
+        sol = jc.solve(H, theta, params, throw=False)
     return sol, np.deg2rad(theta), dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
 
 
@@ -188,13 +193,16 @@ def _solve_at(a, b, beta, alpha0, z0, H, dtheta):
 # programs (25 and 30 s to compile) the thick-layer tests compile, likely on the other
 # worker (all of 5-60 with JAXCHUTE_FUZZ=1). 3 examples in CI (15 before the second look,
 # which costs a threshold at every jammed draw, 8 until the fit tests grew, 4 until the
-# CLI and documentation tests; about 9 s each; 50 with JAXCHUTE_FUZZ=1).
+# CLI and documentation tests; about 9 s each; 50 with JAXCHUTE_FUZZ=1). The second look
+# runs with JAXCHUTE_FUZZ=1 only: at a random draw it may need theta_stop's last resorts
+# (multiple shooting from a thinner layer, the walk), whose compilations (20-35 s) made the
+# suite's time a draw (test_second_look.py checks the second look at chosen points).
 @settings(SLOW_EXAMPLES, max_examples=50 if FUZZ else 3)
 @given(**dict(RANDOM_PARAMS, H=st.floats(5.0, 60.0 if FUZZ else 40.0)))
 def test_invariants_of_random_parameter_sets(a, b, beta, alpha0, z0, H, dtheta):
-    sol, th, par = _solve_at(a, b, beta, alpha0, z0, H, dtheta)
+    sol, th, par = _solve_at(a, b, beta, alpha0, z0, H, dtheta, second_look=FUZZ)
     flagged = (jc.RESULTS.ill_conditioned, jc.RESULTS.too_many_roots)
-    if beta == 1.0:
+    if beta == 1.0 and FUZZ:
         # Enskog-like: the flowing branch is born from t = 0, not at a fold, so theta_stop
         # (a fold) finds no threshold and a jammed verdict cannot be certified: not_converged
         flagged += (jc.RESULTS.not_converged,)
