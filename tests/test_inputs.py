@@ -60,8 +60,8 @@ def test_float32_is_refused():
 
 
 # Under the user's jit and vmap, bad lanes get `invalid_input` and poison nothing: checked
-# in test_states.py's `test_vmap_equals_single_calls_and_traces_once` (one compiled batch
-# for both checks), and for the internal batched census in test_hard_cases.py.
+# in test_states.py, for `profiles` (CI) and `solve` (`-m slow`: one compiled batch for
+# this and the no-retrace check).
 
 
 def test_public_signatures_are_checked_at_run_time():

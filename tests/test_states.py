@@ -131,6 +131,10 @@ def test_gradients_match_finite_differences(paper):
     np.testing.assert_allclose(float(jac[2].k[1]), float(obs(H, theta, paper)[1]), rtol=1e-12)
 
 
+# slow (30-35 s in CI: the caller's jit of a vmapped `solve` is a compilation of its own);
+# in CI, vmapped lanes and invalid lanes are `profiles`' (below), and new values that
+# compile nothing are test_compilation_cache.py's (a fresh process, a random input)
+@pytest.mark.slow
 def test_vmap_equals_single_calls_and_traces_once(paper):
     """Under the user's jit and vmap: good lanes equal the single calls, bad lanes (H < 0,
     theta = 95 deg, a < 0, H = NaN) get `invalid_input` and poison nothing, and new values
