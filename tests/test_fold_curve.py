@@ -131,8 +131,8 @@ def test_h_stop_under_jit_equals_the_concrete_calls():
     assert b.result == jc.RESULTS.beyond_range and np.isinf(float(b.H_stop))
 
 
-# slow: the thick h_stop program, as above; in CI `beyond_range` is the second look's
-# (test_second_look.py: a failed threshold certifies nothing)
+# slow: the thick h_stop program, as above; in CI `beyond_range` between theta_inf and
+# theta_c is hstop_curve's (test_threshold.py::test_curve_equals_pointwise, 19.9 deg)
 @pytest.mark.slow
 def test_beyond_range_between_theta_inf_and_theta_c():
     """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg), paper's parameters: the fold

@@ -1,8 +1,8 @@
 """Every status of `jc.RESULTS` produced by a real input, and the `throw=True` errors.
 
 `invalid_input` inside jit is in test_inputs.py (concrete bad values raise `ValueError`
-before any compilation there too); `beyond_range` in test_threshold.py (H_stop beyond
-Options.H_max) and, for thick layers, in test_fold_curve.py (`-m slow`)."""
+before any compilation there too); `beyond_range` in test_threshold.py (`hstop_curve`
+between theta_inf and theta_c) and, for h_stop, in test_fold_curve.py (`-m slow`)."""
 
 import numpy as np
 import oracle
