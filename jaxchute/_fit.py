@@ -35,7 +35,13 @@ from ._inputs import prepare_params
 from ._newton import Step, newton
 from ._options import Options
 from ._params import Params
-from ._threshold import theta_c, theta_inf_rad
+from ._threshold import (
+    THETA_C_H,
+    theta_c,
+    theta_inf_rad,
+    theta_stop_from_anchor,
+    thick_layer_limit,
+)
 
 # name -> (to unconstrained, from unconstrained): every optimiser step stays in range
 _TRANSFORMS = {
@@ -554,9 +560,24 @@ def _solve_all(fixed, params, options, mode, limit=False):
     u, ok = _full(fixed, params, options, mode, bracket_every_point=limit)
     bounds = (float("nan"), float("nan"))
     if limit:
-        lim = theta_c(params, options=options)
+        lim = _theta_c(fixed, params, options, mode)
         bounds = (float(lim.theta_c_deg), float(lim.error_deg))
     return u, np.asarray(ok), bounds
+
+
+def _theta_c(fixed, params, options, mode):
+    """`theta_c` of the fitted model. With residual "theta" the fit's own fold program
+    (`_full`, every lane at fold_H_switch) gives the single-shooting fold from which
+    `theta_c`'s chain starts: the same fold as `theta_c`'s own start (the same bracketing
+    search), without compiling theta_stop's program for it (about 11 s of a cold fit)."""
+    switch = options.fold_H_switch
+    if mode == "theta" and switch < float("inf"):
+        u, ok = _full(jnp.full_like(fixed, switch), params, options, mode, True)
+        if bool(ok[0]):
+            H = jnp.asarray(THETA_C_H, dtype=float)
+            out = theta_stop_from_anchor(u[0], switch, H, params, options)
+            return thick_layer_limit(out, H, params)
+    return theta_c(params, options=options)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -141,7 +141,13 @@ def _thick_h_stop(theta, params, options, active):
     theta_, params_ = jax.lax.stop_gradient((theta, params))
     H0 = jnp.asarray(options.fold_H_switch, dtype=float)
     a = _anchor_fold(H0, params_, options, theta_below=theta_)
-    H_a, u_a, ok_a = a.H, a.u, a.ok
+    return _thick_h_stop_from(theta, a.u, a.H, a.ok, params, options, active)
+
+
+def _thick_h_stop_from(theta, u_a, H_a, ok_a, params, options, active):
+    """`_thick_h_stop` from its anchor, the single-shooting fold u_a = (x, theta) at H_a
+    (converged where `ok_a`)."""
+    theta_, params_ = jax.lax.stop_gradient((theta, params))
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
     # (`active`: under vmap both branches of the caller's `cond` run; an inactive lane's
     # search stops at once)
@@ -195,9 +201,17 @@ def _h_stop(theta_deg, params, options, stage="both"):
     return out
 
 
-def _on_fold_curve(theta, params, options, active, below_inf, valid):
-    """The Threshold of a thick layer (`_thick_h_stop`), with its status."""
-    x, H, ok, beyond, determined = _thick_h_stop(theta, params, options, active)
+def _on_fold_curve(theta, params, options, active, below_inf, valid, anchor=None):
+    """The Threshold of a thick layer (`_thick_h_stop`, or `_thick_h_stop_from` a known
+    `anchor` (u_a, H_a)), with its status."""
+    if anchor is None:
+        x, H, ok, beyond, determined = _thick_h_stop(theta, params, options, active)
+    else:
+        u_a, H_a = anchor
+        yes = jnp.asarray(True)
+        x, H, ok, beyond, determined = _thick_h_stop_from(
+            theta, u_a, H_a, yes, params, options, active
+        )
     result = RESULTS.where(
         ok,
         RESULTS.where(determined, RESULTS.successful, RESULTS.ill_conditioned),
@@ -249,30 +263,81 @@ def _theta_stop(H, params, options, thick_path=True):
     H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
     n = H.shape[0]
     if not thick_path:  # static: H <= fold_H_switch is known (no MS compiled); H[0] alone
-        H_a = H[0]
-        u, ok, found, result = solve_fold(H_a, params, options, "theta")
+        u, ok, found, result = solve_fold(H[0], params, options, "theta")
         u_ms, ok_ms, thick = jnp.broadcast_to(u, (n, 2)), jnp.full(n, True), jnp.full(n, False)
-    else:
-        H0 = jnp.minimum(H[0], options.fold_H_switch)
-        a = _anchor_fold(H0, params, options)
-        # H0 itself where the first try held (the loop carries no derivative w.r.t. H)
-        H_a = jnp.where(a.k == 1, H0, a.H)
-        ok, found, result = a.ok, a.found, a.result
-        u = implicit_fold(a.u, H_a, params, options, "theta", ok)  # the derivatives
-        thick = H > H_a
-        u_ms, ok_ms = jax.lax.cond(
-            jnp.any(thick) & ok,
-            lambda: _fold_chain(u, H_a, H, params, options),
-            lambda: (jnp.broadcast_to(u, (n, 2)), jnp.full(n, True)),
-        )
+        return _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid)
+    H0 = jnp.minimum(H[0], options.fold_H_switch)
+    a = _anchor_fold(H0, params, options)
+    # H0 itself where the first try held (the loop carries no derivative w.r.t. H)
+    H_a = jnp.where(a.k == 1, H0, a.H)
+    u = implicit_fold(a.u, H_a, params, options, "theta", a.ok)  # the derivatives
+    return _chained(u, a.ok, a.found, a.result, H_a, H, params, options, valid)
 
-    def finish(u_ms_, ok_ms_, thick_, H_):  # one thickness
+
+def _chained(u, ok, found, result, H_a, H, params, options, valid):
+    """`_theta_stop` from its anchor, the fold u = (x, theta) at H_a (converged where
+    `ok`): the fold followed by multiple shooting through each H > H_a in turn."""
+    n = H.shape[0]
+    thick = H > H_a
+    u_ms, ok_ms = jax.lax.cond(
+        jnp.any(thick) & ok,
+        lambda: _fold_chain(u, H_a, H, params, options),
+        lambda: (jnp.broadcast_to(u, (n, 2)), jnp.full(n, True)),
+    )
+    return _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid)
+
+
+def _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid):
+    """The Threshold at each thickness: the anchor's fold u where not `thick`, else the
+    chain's u_ms (`not_converged` where the chain broke off before it: not `ok_ms`)."""
+
+    def finish(u_ms_, ok_ms_, thick_, H_):
         u_ = jnp.where(thick_, u_ms_, u)
         result_ = RESULTS.where(thick_ & ok & ~ok_ms_, RESULTS.not_converged, result)
         return _finish(u_, ok & ok_ms_, found, result_, H_, u_[1], jnp.asarray(False), valid)
 
     out = jax.vmap(finish)(u_ms, ok_ms, thick, H)
     return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
+
+
+def _theta_stop_from_anchor(u_a, H_a, H, params, options):
+    """theta_stop at the ascending thicknesses H > H_a from a known single-shooting fold
+    u_a = (x, theta) at H_a (converged: a successful theta_stop(H_a)): `_theta_stop`'s
+    multiple-shooting part alone, its own stored program. Computed, not differentiated
+    (the caller's values are concrete)."""
+    valid = jnp.all(inputs_valid(H, jnp.asarray(45.0), params))
+    H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
+    yes = jnp.asarray(True)
+    return _chained(u_a, yes, yes, RESULTS.successful, H_a, H, params, options, valid)
+
+
+_from_anchor_jit = eqx.filter_jit(_theta_stop_from_anchor)
+
+
+def _run_theta_stop(args, static):
+    """`_theta_stop(*args, *static)` on concrete values, by stored programs. A thick chain
+    (every H > fold_H_switch) is composed here of two programs: single shooting's fold at
+    fold_H_switch (the thin layers' own program) and the multiple-shooting chain from it,
+    instead of the one program that embeds both (`_theta_stop` with `thick_path` True),
+    which costs more than the two together (jax 0.10.2, 2-core CPU: 10 s tracing + 19 s
+    compiling, against 5 + 6 s and 5 + 6 s) and all of it again where the thin program is
+    compiled anyway (a fresh `jaxchute reproduce`: 135-143 s -> 88-92 s with h_stop's
+    composed the same way; a fresh fit 59-76 s -> 43-54 s). Where the anchor fails at
+    fold_H_switch, the one program decides (it also tries thinner layers)."""
+    H, params = args
+    options, thick_path = static
+    if thick_path is True and float(H[0]) > options.fold_H_switch:
+        anchor = _anchor_at_switch(params, options)
+        if anchor is not None:
+            return theta_stop_from_anchor(*anchor, H, params, options)
+    return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
+
+
+def theta_stop_from_anchor(u_a, H_a, H, params, options) -> Threshold:
+    """`_theta_stop_from_anchor` through its stored program (concrete values)."""
+    args = (u_a, jnp.asarray(H_a, dtype=float), H, params)
+    name = "theta_stop_from_anchor"
+    return programs.run(name, _theta_stop_from_anchor, _from_anchor_jit, args, (options,))
 
 
 _WALK_FROM = 8.0  # theta_stop's last resort walks the fold curve from a layer this much thinner
@@ -353,6 +418,52 @@ _h_stop_jit = eqx.filter_jit(_h_stop)
 _theta_stop_jit = eqx.filter_jit(_theta_stop)
 
 
+def _h_stop_from_anchor(theta_deg, u_a, H_a, params, options):
+    """`_h_stop`'s "curve" stage from a known single-shooting fold u_a = (x, theta) at
+    H_a (a successful theta_stop(H_a) above theta): the fold curve's part alone, its own
+    stored program (see `_run_theta_stop`)."""
+    valid = inputs_valid(jnp.asarray(1.0), theta_deg, params)
+    _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
+    theta = jnp.deg2rad(theta_deg)
+    below_inf = theta <= theta_inf_rad(params)
+    active = valid & ~below_inf
+    return _on_fold_curve(theta, params, options, active, below_inf, valid, (u_a, H_a))
+
+
+_h_stop_from_anchor_jit = eqx.filter_jit(_h_stop_from_anchor)
+
+
+def _anchor_at_switch(params, options):
+    """The single-shooting fold (x, theta) at fold_H_switch by the thin layers' theta_stop
+    program (concrete values), or None where that search fails there."""
+    H_a = jnp.asarray(options.fold_H_switch, dtype=float)
+    out = _run_theta_stop((jnp.full(_CHAIN, H_a), params), (options, False))
+    first = jax.tree_util.tree_map(lambda a: a[0], out)
+    if int(first.result._value) != int(RESULTS.successful._value):
+        return None
+    return jnp.stack([jnp.log(first.tH), jnp.deg2rad(first.theta_stop_deg)]), H_a
+
+
+def _run_h_stop(args, static):
+    """`_h_stop(*args, *static)` on concrete values, by stored programs: the "curve" stage
+    composed of the thin layers' theta_stop program at fold_H_switch and the fold curve
+    from there (`_h_stop_from_anchor`), as `_run_theta_stop` composes theta_stop's chain
+    (measured in a fresh `jaxchute reproduce`: the "curve" program 28 s, the composed
+    one's own 11 s after the thin program). Where that fold fails or lies at or below
+    theta (a missed narrow pair: `_thick_h_stop`), the one program decides (it tries
+    thinner layers)."""
+    theta_deg, params = args
+    options, stage = static
+    if stage == "curve" and options.fold_H_switch < float("inf"):
+        anchor = _anchor_at_switch(params, options)
+        if anchor is not None and float(jnp.rad2deg(anchor[0][1])) > float(theta_deg):
+            u_a, H_a = anchor
+            args_ = (theta_deg, u_a, H_a, params)
+            fn, jitted = _h_stop_from_anchor, _h_stop_from_anchor_jit
+            return programs.run("h_stop_from_anchor", fn, jitted, args_, (options,))
+    return programs.run("h_stop", _h_stop, _h_stop_jit, args, static)
+
+
 def _check(result, throw, where):
     if throw:
         return raise_if_failed(result, (RESULTS.not_converged, RESULTS.invalid_input), where)
@@ -409,7 +520,10 @@ def h_stop(
         return not _needs_thick(out, options)
 
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        out = programs.run_first("h_stop", _h_stop, _h_stop_jit, args, statics_of(args), accept)
+        for static in statics_of(args):
+            out = _run_h_stop(args, static)
+            if accept(out):
+                break
     else:
         out = programs.run_differentiable(
             "h_stop",
@@ -466,9 +580,10 @@ def theta_stop(
 
     args = (jnp.full(_CHAIN, H), params)  # the chain (H, H, H): theta_c's program
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        out = programs.run_first(
-            "theta_stop", _theta_stop, _theta_stop_jit, args, statics_of(args), accept
-        )
+        for static in statics_of(args):
+            out = _run_theta_stop(args, static)
+            if accept(out):
+                break
     else:
         out = programs.run_differentiable(
             "theta_stop",
@@ -589,9 +704,12 @@ def hstop_curve(
 
 def theta_stop_chain(H, params, options) -> Threshold:
     """theta_stop at the ascending thicknesses H (each > fold_H_switch), one chain of
-    multiple shooting from the fold at fold_H_switch (`_theta_stop`), through its stored
-    program: `theta_c`'s, and `threshold_curve`'s beyond fold_H_switch."""
+    multiple shooting from the fold at fold_H_switch (`_theta_stop`): `theta_c`'s, and
+    `threshold_curve`'s beyond fold_H_switch. On concrete values by two stored programs
+    (`_run_theta_stop`), under a trace as one."""
     args, static = (H, params), (options, True)
+    if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        return _run_theta_stop(args, static)
     return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
 
 
@@ -636,7 +754,11 @@ def theta_c(
             f"Options.fold_H_switch = {options.fold_H_switch}"
         )
     check_H(H)
-    out = theta_stop_chain(H, params, options)
+    return thick_layer_limit(theta_stop_chain(H, params, options), H, params)
+
+
+def thick_layer_limit(out: Threshold, H, params) -> ThickLayerLimit:
+    """`theta_c`'s answer from theta_stop at its ascending thicknesses H (`out`)."""
     good = out.result == RESULTS.successful
     th = jnp.where(good, out.theta_stop_deg, jnp.nan)
     ok = jnp.all(good)

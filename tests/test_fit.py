@@ -190,6 +190,11 @@ def test_synthetic_recovery_noise_free(exact_fit):
     assert float(r.params.alpha0) == 0.05 and float(r.params.k) == 1.0
     assert r.params.momentum == "consistent"
     assert not r.unreachable.any() and r.theta_c_deg > r.theta_inf_deg
+    # the fit's theta_c starts its chain from the fit's own fold at fold_H_switch
+    # (`_fit._theta_c`), theta_c from theta_stop's: the same limit
+    lim = jc.theta_c(r.params)
+    np.testing.assert_allclose(r.theta_c_deg, float(lim.theta_c_deg), rtol=1e-11)
+    np.testing.assert_allclose(r.theta_c_error_deg, float(lim.error_deg), rtol=1e-3, atol=1e-12)
     # the Gauss-Newton matrix is positive definite, and its eigen-directions (in relative
     # parameters) and the errors describe one matrix: cov is proportional to
     # diag(p) (J_rel^T J_rel)^-1 diag(p); a mismatch of scaling or of parameter order fails
@@ -310,7 +315,7 @@ class _NoLimit:
 
 
 def _without_theta_c(monkeypatch):
-    monkeypatch.setattr(_fit, "theta_c", lambda *a, **k: _NoLimit())
+    monkeypatch.setattr(_fit, "_theta_c", lambda *a, **k: _NoLimit())
 
 
 @pytest.fixture(scope="module")

@@ -233,7 +233,10 @@ def test_theta_c(thick_thresholds, paper):
 
 @pytest.mark.slow  # a new program (the gradient of theta_c), about a minute
 def test_theta_c_gradient_matches_central_differences(paper):
-    g = jax.grad(lambda p: jc.theta_c(p).theta_c_deg)(paper)
+    value, g = jax.value_and_grad(lambda p: jc.theta_c(p).theta_c_deg)(paper)
+    # traced, theta_c is one program (its single-shooting start and the chain); on concrete
+    # values two stored programs (the thin layers' theta_stop, then the chain): one answer
+    np.testing.assert_allclose(float(value), float(jc.theta_c(paper).theta_c_deg), rtol=1e-12)
     for name in ("a", "b", "beta", "alpha0", "z0"):
         v0 = float(getattr(paper, name))
         e = 1e-5 * v0
