@@ -568,14 +568,16 @@ def _solve_all(fixed, params, options, mode, limit=False):
 def _theta_c(fixed, params, options, mode):
     """`theta_c` of the fitted model. With residual "theta" the fit's own fold program
     (`_full`, every lane at fold_H_switch) gives the single-shooting fold from which
-    `theta_c`'s chain starts: the same fold as `theta_c`'s own start (the same bracketing
-    search), without compiling theta_stop's program for it (about 11 s of a cold fit)."""
+    `theta_c`'s chain starts: the same fold as `theta_c`'s own start (the first lane is
+    the bracketing search's, the others continue from it at once), without compiling
+    theta_stop's program for it (about 11 s of a cold fit)."""
     switch = options.fold_H_switch
     if mode == "theta" and switch < float("inf"):
-        u, ok = _full(jnp.full_like(fixed, switch), params, options, mode, True)
-        if bool(ok[0]):
-            H = jnp.asarray(THETA_C_H, dtype=float)
-            out = theta_stop_from_anchor(u[0], switch, H, params, options)
+        # (numpy on the host: each eager jax operation would be a compilation of its own)
+        u, ok = _full(np.full(np.shape(fixed), switch), params, options, mode)
+        if bool(np.asarray(ok)[0]):
+            H = np.asarray(THETA_C_H, dtype=float)
+            out = theta_stop_from_anchor(np.asarray(u)[0], switch, H, params, options)
             return thick_layer_limit(out, H, params)
     return theta_c(params, options=options)
 

@@ -335,7 +335,7 @@ def _run_theta_stop(args, static):
 
 def theta_stop_from_anchor(u_a, H_a, H, params, options) -> Threshold:
     """`_theta_stop_from_anchor` through its stored program (concrete values)."""
-    args = (u_a, jnp.asarray(H_a, dtype=float), H, params)
+    args = (u_a, np.float64(H_a), H, params)
     name = "theta_stop_from_anchor"
     return programs.run(name, _theta_stop_from_anchor, _from_anchor_jit, args, (options,))
 
@@ -436,12 +436,13 @@ _h_stop_from_anchor_jit = eqx.filter_jit(_h_stop_from_anchor)
 def _anchor_at_switch(params, options):
     """The single-shooting fold (x, theta) at fold_H_switch by the thin layers' theta_stop
     program (concrete values), or None where that search fails there."""
-    H_a = jnp.asarray(options.fold_H_switch, dtype=float)
-    out = _run_theta_stop((jnp.full(_CHAIN, H_a), params), (options, False))
-    first = jax.tree_util.tree_map(lambda a: a[0], out)
-    if int(first.result._value) != int(RESULTS.successful._value):
+    # (numpy on the host: each eager jax operation would be a compilation of its own)
+    H_a = np.float64(options.fold_H_switch)
+    out = _run_theta_stop((np.full(_CHAIN, H_a), params), (options, False))
+    if int(np.asarray(out.result._value)[0]) != int(RESULTS.successful._value):
         return None
-    return jnp.stack([jnp.log(first.tH), jnp.deg2rad(first.theta_stop_deg)]), H_a
+    tH, theta_deg = np.asarray(out.tH)[0], np.asarray(out.theta_stop_deg)[0]
+    return np.array([np.log(tH), np.deg2rad(theta_deg)]), H_a
 
 
 def _run_h_stop(args, static):
@@ -456,7 +457,7 @@ def _run_h_stop(args, static):
     options, stage = static
     if stage == "curve" and options.fold_H_switch < float("inf"):
         anchor = _anchor_at_switch(params, options)
-        if anchor is not None and float(jnp.rad2deg(anchor[0][1])) > float(theta_deg):
+        if anchor is not None and np.rad2deg(anchor[0][1]) > float(theta_deg):
             u_a, H_a = anchor
             args_ = (theta_deg, u_a, H_a, params)
             fn, jitted = _h_stop_from_anchor, _h_stop_from_anchor_jit
