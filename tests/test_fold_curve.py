@@ -71,10 +71,9 @@ def test_theta_c_and_thick_thresholds_at_fitted_parameters(name):
     assert float(lim.theta_inf_deg) < float(lim.theta_c_deg) < th80
 
 
-# slow (30-45 s in CI, compiling the thick h_stop program; in CI since 2026-12-17 and out
-# again on 2026-12-18, when the suite passed 6 minutes): in CI the thick thresholds are
-# theta_stop's and theta_c's (below, and test_thick_layers.py)
-@pytest.mark.slow
+# In CI since 2026-12-17, out again on 2026-12-18 (30-45 s, when the suite passed 6
+# minutes), back the same day once the thick h_stop started from the thin layers' theta_stop
+# program (`_threshold._run_h_stop`: one program of its own, about 11 s to compile)
 def test_h_stop_of_a_thick_layer_follows_the_fold_curve():
     """Above H = fold_H_switch, h_stop follows the fold curve (single shooting found no
     fold there at these parameters): checked against the oracle, a stable state 1.5 %
