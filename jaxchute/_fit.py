@@ -35,10 +35,13 @@ from ._inputs import prepare_params
 from ._newton import Step, newton
 from ._options import Options
 from ._params import Params
+from ._results import RESULTS
 from ._threshold import (
     THETA_C_H,
+    h_stop,
     theta_c,
     theta_inf_rad,
+    theta_stop,
     theta_stop_from_anchor,
     thick_layer_limit,
 )
@@ -551,35 +554,91 @@ def check_free(free):
     return free
 
 
-def _solve_all(fixed, params, options, mode, limit=False):
-    """The folds at every data point and, with `limit` (the final check), theta_c by
-    multiple shooting. Without `limit` the folds come from `fold_curve` (continuation along
-    the data); with it, from the bracketing search at every point (the definition of the
-    stable branch's fold, which the check must not take from a continuation). Returns
-    (u, ok, (theta_c, error)) as numpy (NaN without `limit`)."""
-    u, ok = _full(fixed, params, options, mode, bracket_every_point=limit)
-    bounds = (float("nan"), float("nan"))
-    if limit:
-        lim = _theta_c(fixed, params, options, mode)
-        bounds = (float(lim.theta_c_deg), float(lim.error_deg))
-    return u, np.asarray(ok), bounds
+def _solve_all(fixed, params, options, mode):
+    """The folds at every data point by `fold_curve` (continuation along the data, the
+    bracketing search as the fallback): (u, ok), ok as numpy. (The final check brackets
+    every point: `_check_branch`.)"""
+    u, ok = _full(fixed, params, options, mode)
+    return u, np.asarray(ok)
 
 
-def _theta_c(fixed, params, options, mode):
-    """`theta_c` of the fitted model. With residual "theta" the fit's own fold program
-    (`_full`, every lane at fold_H_switch) gives the single-shooting fold from which
-    `theta_c`'s chain starts: the same fold as `theta_c`'s own start (the first lane is
-    the bracketing search's, the others continue from it at once), without compiling
-    theta_stop's program for it (about 11 s of a cold fit)."""
+def _anchor(fixed, params, options, mode):
+    """The single-shooting fold (x, theta) at fold_H_switch from which `theta_c`'s chain
+    starts, by the fit's own fold program (`_full`, every lane at fold_H_switch: the first
+    lane is the bracketing search's, the same as `theta_c`'s own start, and the others
+    continue from it at once), so that a fit compiles no theta_stop program for it (about
+    11 s of a cold fit). None with residual "H" (another program) or where it fails."""
     switch = options.fold_H_switch
-    if mode == "theta" and switch < float("inf"):
-        # (numpy on the host: each eager jax operation would be a compilation of its own)
-        u, ok = _full(np.full(np.shape(fixed), switch), params, options, mode)
-        if bool(np.asarray(ok)[0]):
-            H = np.asarray(THETA_C_H, dtype=float)
-            out = theta_stop_from_anchor(np.asarray(u)[0], switch, H, params, options)
-            return thick_layer_limit(out, H, params)
-    return theta_c(params, options=options)
+    if mode != "theta" or switch == float("inf"):
+        return None
+    # (numpy on the host: each eager jax operation would be a compilation of its own)
+    u, ok = _full(np.full(np.shape(fixed), switch), params, options, mode)
+    return np.asarray(u)[0] if bool(np.asarray(ok)[0]) else None
+
+
+def _theta_c(anchor, params, options):
+    """`theta_c` of the fitted model, its chain started from the fit's `anchor`."""
+    if anchor is None:
+        return theta_c(params, options=options)
+    H = np.asarray(THETA_C_H, dtype=float)
+    out = theta_stop_from_anchor(anchor, options.fold_H_switch, H, params, options)
+    return thick_layer_limit(out, H, params)
+
+
+def _fold_curve_gap(problem: "_Problem", params, u, ok, anchor):
+    """Single shooting is trusted only up to `Options.fold_H_switch` (as in `h_stop` and
+    `hstop_curve`); the fit's folds are single shooting's at every point. At the points
+    beyond it the fold curve's threshold (multiple shooting: theta_stop's chain from the
+    anchor with residual "theta", `h_stop` with "H") is computed and compared. At the
+    first fitted parameter set of fits/README, H = 75, the bracketing search's fold was
+    `ok` and 1.5 deg off. Returns (points beyond, points that differ, largest gap in the
+    fit's variable (theta in rad, or log H))."""
+    switch = problem.options.fold_H_switch
+    u, ok = np.asarray(u), np.asarray(ok) & (np.asarray(problem.weight) > 0)
+    fixed = np.asarray(problem.fixed)
+    beyond = ok & ((fixed if problem.mode == "theta" else np.exp(u[:, 1])) > switch)
+    idx = np.flatnonzero(beyond)
+    if idx.size == 0:
+        return 0, 0, 0.0
+    ref = _fold_curve_values(problem, params, fixed[idx], anchor)
+    gap = np.abs(u[idx, 1] - ref)
+    differ = ~(gap <= 1e-8 * np.maximum(1.0, np.abs(ref)))  # NaN (no answer) differs
+    return idx.size, int(differ.sum()), float(np.max(np.where(np.isnan(gap), np.inf, gap)))
+
+
+def _fold_curve_values(problem: "_Problem", params, fixed, anchor):
+    """The fold curve's theta_stop (rad) at thicknesses `fixed` (residual "theta") or
+    log H_stop at angles `fixed` (rad, residual "H"); NaN where it has no answer."""
+    options = problem.options
+    if problem.mode == "H":
+        outs = [h_stop(np.rad2deg(t), params, options=options, throw=False) for t in fixed]
+        return np.log(np.array([float(h) for h in outs]))
+    if anchor is None:  # theta_stop itself: its own start (or a thinner layer's)
+        outs = [
+            theta_stop(h, params, options=options, full_output=True, throw=False) for h in fixed
+        ]
+        good = [o.result == RESULTS.successful for o in outs]
+        return np.array(
+            [np.deg2rad(float(o.theta_stop_deg)) if g else np.nan for o, g in zip(outs, good)]
+        )
+    return _chained_theta_stop(anchor, fixed, params, options)
+
+
+def _chained_theta_stop(anchor, H, params, options):
+    """theta_stop (rad; NaN where not successful) at the thicknesses H > fold_H_switch by
+    chains from `anchor` of theta_c's length (its stored program), in ascending order."""
+    order, n = np.argsort(H), len(THETA_C_H)
+    values = np.empty(H.shape)
+    for i in range(0, order.size, n):
+        chunk = order[i : i + n]
+        pad = np.full(n - chunk.size, H[chunk[-1]])  # ascending still
+        out = theta_stop_from_anchor(
+            anchor, options.fold_H_switch, np.concatenate([H[chunk], pad]), params, options
+        )
+        good = np.asarray(out.result._value) == RESULTS.successful._value
+        theta = np.where(good, np.deg2rad(np.asarray(out.theta_stop_deg)), np.nan)
+        values[chunk] = theta[: chunk.size]
+    return values
 
 
 @dataclasses.dataclass(frozen=True)
@@ -671,7 +730,7 @@ def _problem_of(data, free, residual, prior, base, optimizer, options):
 
 def _start(problem: _Problem, data):
     """The folds at the starting parameters, and which points take part."""
-    us, ok, _ = _solve_all(problem.fixed, problem.base, problem.options, problem.mode)
+    us, ok = _solve_all(problem.fixed, problem.base, problem.options, problem.mode)
     if problem.mode == "theta" and not ok.all():
         i = int(np.argmin(ok))
         raise RuntimeError(
@@ -784,7 +843,7 @@ def _admit(problem: _Problem, d: _Descent):
     """Residual "H": points without a finite H_stop at the start join the fit once the
     model reaches them. Returns the problem with their weight (None if none joined)."""
     params = problem.params(d.z)
-    us_full, ok_full, _ = _solve_all(problem.fixed, params, problem.options, problem.mode)
+    us_full, ok_full = _solve_all(problem.fixed, params, problem.options, problem.mode)
     new = ok_full & (np.asarray(problem.weight) == 0)
     if not new.any():
         return None
@@ -797,12 +856,13 @@ def _check_branch(problem: _Problem, d: _Descent):
     """The folds at the answer, tracked, and the bracketing solve there: are the tracked
     folds still the stable branch's? Returns the step's output at the answer (residuals
     and Jacobian; its update is discarded) and theta_c."""
-    params = problem.params(d.z)
+    params, options, mode = problem.params(d.z), problem.options, problem.mode
     out = problem.step(d.z, d.opt_state, d.us)
-    us_full, ok_full, limit = _solve_all(
-        problem.fixed, params, problem.options, problem.mode, limit=True
-    )
-    gap = np.max(np.abs(np.asarray(us_full - out[2])), axis=1)
+    us_full, ok_full = _full(problem.fixed, params, options, mode, bracket_every_point=True)
+    us_full, ok_full = np.asarray(us_full), np.asarray(ok_full)
+    anchor = _anchor(problem.fixed, params, options, mode)
+    lim = _theta_c(anchor, params, options)
+    gap = np.max(np.abs(us_full - np.asarray(out[2])), axis=1)
     switched = ok_full & (gap > 1e-7) & (np.asarray(problem.weight) > 0)
     if switched.any() or not bool(out[5]):
         out = problem.step(d.z, d.opt_state, us_full)
@@ -811,7 +871,16 @@ def _check_branch(problem: _Problem, d: _Descent):
             f"; at {int(switched.sum())} point(s) the stable branch's fold is not the one "
             f"tracked from the start (largest gap {float(np.max(gap[switched], initial=0)):.1e})"
         )
-    return out, limit
+    ok = ok_full | bool(out[5])  # (every weighted point's fold where all_ok; else bracketed)
+    n_beyond, n_differ, worst = _fold_curve_gap(problem, params, out[2], ok, anchor)
+    if n_differ:
+        d.converged = False
+        d.message += (
+            f"; at {n_differ} of the {n_beyond} point(s) beyond Options.fold_H_switch = "
+            f"{options.fold_H_switch:g} single shooting's fold is not the fold curve's "
+            f"(largest gap {worst:.1e}): the fit's folds there are not the model's threshold"
+        )
+    return out, (float(lim.theta_c_deg), float(lim.error_deg))
 
 
 def _check_prior(prior, free):

@@ -191,7 +191,7 @@ def _repair(problem, lanes, failed):
     """A lane that lost a fold: its folds re-solved from scratch (as `fit` repairs);
     stopped, and lost, if that fails or the next step loses a fold again."""
     for i in failed:
-        u, ok, _ = _solve_all(problem.fixed, problem.params(lanes.z[i]), problem.options,
+        u, ok = _solve_all(problem.fixed, problem.params(lanes.z[i]), problem.options,
                               problem.mode)  # fmt: skip
         if lanes.repaired[i] or not ok[np.asarray(lanes.weight[i]) > 0].all():
             lanes.active[i], lanes.lost[i], lanes.loss[i] = False, True, np.inf

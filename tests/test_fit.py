@@ -161,7 +161,7 @@ def test_fold_curve_equals_bracketed_theta_stop_and_the_oracle(synthetic_exact):
     the fallback) are the folds the bracketing search finds from scratch at each point,
     and the oracle's (to 1e-11 relative, measured 5e-12)."""
     H = synthetic_exact.H_stop
-    u, ok, _ = _fit._solve_all(jnp.asarray(H), TRUTH, Options(), "theta")
+    u, ok = _fit._solve_all(jnp.asarray(H), TRUTH, Options(), "theta")
     assert ok.all()
     np.testing.assert_allclose(np.rad2deg(u[:, 1]), synthetic_exact.theta_deg, rtol=1e-11)
     for i in (0, 4, 9):  # H = 1.5 (the chain's bracketed start), 6.45, 40
@@ -226,7 +226,7 @@ def test_loss_gradient_matches_finite_differences(synthetic_exact):
     opt = _fit._wrapped(None)
     fixed, target = jnp.asarray(d.H_stop), jnp.asarray(d.theta_deg)
     ones = jnp.ones(len(d))
-    us, ok, _ = _fit._solve_all(fixed, base, Options(), "theta")
+    us, ok = _fit._solve_all(fixed, base, Options(), "theta")
     free = jnp.asarray([float(n in FREE) for n in _fit.FITTABLE])  # alpha0 is not
     z = jnp.stack([_fit._TRANSFORMS[n][0](getattr(base, n)) for n in _fit.FITTABLE])
     state = _fit._strong(opt.init(z))
@@ -639,3 +639,36 @@ def test_levenberg_marquardt_ends_where_the_residuals_are_orthogonal_to_the_jaco
     s2 = np.sum(np.asarray(residuals(jnp.asarray(ref))) ** 2) / (3 - 2)
     stderr = np.sqrt(np.diag(np.linalg.inv(J.T @ J)) * s2)
     assert np.max(np.abs(np.asarray(z) - ref) / stderr) < 1e-3
+
+
+def _gap_problem(fixed, mode):
+    """What `_fit._fold_curve_gap` reads of a fit's problem."""
+    import types
+
+    weight = np.ones(len(fixed))
+    return types.SimpleNamespace(options=Options(), fixed=fixed, weight=weight, mode=mode)
+
+
+def test_folds_beyond_the_switch_are_checked_against_the_fold_curve():
+    """The fit's folds are single shooting's everywhere, which is trusted up to
+    fold_H_switch = 40 only. At the issue's first fitted parameter set, H = 75, the
+    bracketing search's fold is `ok` and 1.5 deg off the fold curve's theta_stop (measured
+    2026-12-18): the final check must see it (and the fit then does not converge). At the
+    paper's parameters single shooting is right at H = 60 (to 1e-9 deg), and the check
+    agrees."""
+    cases = [
+        (jc.Params(a=4.70, b=0.587, beta=2.49, z0=0.107, alpha0=0.05), [20.0, 75.0], 1),
+        (jc.Params(), [20.0, 60.0], 0),
+    ]
+    for params, H, wrong in cases:
+        H = np.array(H)
+        u, ok = _fit._full(H, params, Options(), "theta", True)
+        assert np.asarray(ok).all()
+        anchor = _fit._anchor(H, params, Options(), "theta")
+        problem = _gap_problem(H, "theta")
+        n_beyond, n_differ, worst = _fit._fold_curve_gap(problem, params, u, ok, anchor)
+        assert (n_beyond, n_differ) == (1, wrong)
+        reference = float(jc.theta_stop(H[1], params))  # the chain, from theta_stop's start
+        gap = abs(np.rad2deg(float(u[1, 1])) - reference)
+        np.testing.assert_allclose(np.rad2deg(worst), gap, rtol=1e-6, atol=1e-9)
+        assert gap > 1.0 if wrong else gap < 1e-9
