@@ -322,15 +322,22 @@ def _run_theta_stop(args, static):
     which costs more than the two together (jax 0.10.2, 2-core CPU: 10 s tracing + 19 s
     compiling, against 5 + 6 s and 5 + 6 s) and all of it again where the thin program is
     compiled anyway (a fresh `jaxchute reproduce`: 135-143 s -> 88-92 s with h_stop's
-    composed the same way; a fresh fit 59-76 s -> 43-54 s). Where the anchor fails at
-    fold_H_switch, the one program decides (it also tries thinner layers)."""
+    composed the same way; a fresh fit 59-76 s -> 43-54 s). Where the thin search fails
+    at fold_H_switch, layers 4 and 16 times thinner are tried, as the one program does
+    (`_anchor_of`; the fitted parameter sets of fits/README need it), and where every try
+    fails the answer is the one program's: the first try's status. Answers identical to
+    the one program's (to the last bit at both fitted sets, measured 2026-12-18)."""
     H, params = args
     options, thick_path = static
-    if thick_path is True and float(H[0]) > options.fold_H_switch:
-        anchor = _anchor_at_switch(params, options)
-        if anchor is not None:
-            return theta_stop_from_anchor(*anchor, H, params, options)
-    return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
+    if thick_path is not True:
+        return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
+    anchor, first = _anchor_of(min(float(H[0]), options.fold_H_switch), params, options)
+    if anchor is not None:
+        return theta_stop_from_anchor(*anchor, H, params, options)
+    # every try failed: the one program's answer, the first try's status at every H
+    valid = int(np.asarray(first.result._value)[0]) != int(RESULTS.invalid_input._value)
+    H_stop = jnp.asarray(np.where(valid, np.asarray(H), np.nan))  # (a transfer, no compilation)
+    return eqx.tree_at(lambda t: t.H_stop, first, H_stop)
 
 
 def theta_stop_from_anchor(u_a, H_a, H, params, options) -> Threshold:
@@ -433,16 +440,27 @@ def _h_stop_from_anchor(theta_deg, u_a, H_a, params, options):
 _h_stop_from_anchor_jit = eqx.filter_jit(_h_stop_from_anchor)
 
 
-def _anchor_at_switch(params, options):
-    """The single-shooting fold (x, theta) at fold_H_switch by the thin layers' theta_stop
-    program (concrete values), or None where that search fails there."""
-    # (numpy on the host: each eager jax operation would be a compilation of its own)
-    H_a = np.float64(options.fold_H_switch)
-    out = _run_theta_stop((np.full(_CHAIN, H_a), params), (options, False))
-    if int(np.asarray(out.result._value)[0]) != int(RESULTS.successful._value):
-        return None
-    tH, theta_deg = np.asarray(out.tH)[0], np.asarray(out.theta_stop_deg)[0]
-    return np.array([np.log(tH), np.deg2rad(theta_deg)]), H_a
+def _anchor_of(H0, params, options, theta_below_deg=-np.inf):
+    """`_anchor_fold` on concrete values, each try by the thin layers' theta_stop program
+    (H traced: one program for every try): ((u_a, H_a), the first try's output), or (None,
+    the first try's output) where every try fails."""
+    first = None
+    for k in range(_ANCHOR_TRIES):
+        # (numpy on the host: each eager jax operation would be a compilation of its own)
+        H_a = np.float64(H0 / _ANCHOR_THINNING**k)
+        out = programs.run(
+            "theta_stop",
+            _theta_stop,
+            _theta_stop_jit,
+            (np.full(_CHAIN, H_a), params),
+            (options, False),
+        )
+        first = out if first is None else first
+        ok = int(np.asarray(out.result._value)[0]) == int(RESULTS.successful._value)
+        tH, theta_deg = np.asarray(out.tH)[0], np.asarray(out.theta_stop_deg)[0]
+        if ok and theta_deg > theta_below_deg:
+            return (np.array([np.log(tH), np.deg2rad(theta_deg)]), H_a), first
+    return None, first
 
 
 def _run_h_stop(args, static):
@@ -450,14 +468,14 @@ def _run_h_stop(args, static):
     composed of the thin layers' theta_stop program at fold_H_switch and the fold curve
     from there (`_h_stop_from_anchor`), as `_run_theta_stop` composes theta_stop's chain
     (measured in a fresh `jaxchute reproduce`: the "curve" program 28 s, the composed
-    one's own 11 s after the thin program). Where that fold fails or lies at or below
-    theta (a missed narrow pair: `_thick_h_stop`), the one program decides (it tries
-    thinner layers)."""
+    one's own 11 s after the thin program). The anchor is tried at layers 4 and 16 times
+    thinner where the fold at fold_H_switch fails or lies at or below theta (a missed
+    narrow pair: `_thick_h_stop`); where every try fails, the one program decides."""
     theta_deg, params = args
     options, stage = static
     if stage == "curve" and options.fold_H_switch < float("inf"):
-        anchor = _anchor_at_switch(params, options)
-        if anchor is not None and np.rad2deg(anchor[0][1]) > float(theta_deg):
+        anchor, _ = _anchor_of(options.fold_H_switch, params, options, float(theta_deg))
+        if anchor is not None:
             u_a, H_a = anchor
             args_ = (theta_deg, u_a, H_a, params)
             fn, jitted = _h_stop_from_anchor, _h_stop_from_anchor_jit

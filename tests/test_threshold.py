@@ -220,3 +220,45 @@ def test_scipy_baseline_h_stop_from_scratch(thresholds):
     for i, th in enumerate((21.0, 22.0)):
         np.testing.assert_allclose(H[i], float(thresholds[th].H_stop), rtol=1e-7)
         np.testing.assert_allclose(tH[i], float(thresholds[th].tH), rtol=1e-4)
+
+
+def test_a_thick_chain_starts_from_the_thin_program_and_its_thinner_tries(monkeypatch):
+    """On concrete values a thick theta_stop runs the thin layers' program at
+    fold_H_switch, then at layers 4 and 16 times thinner where that fails (the one traced
+    program's `_anchor_fold`, here by the host), and the chain from the first that holds.
+    Where every try fails, the answer is the one program's: the first try's status at
+    every thickness, H_stop = H, no angle. Stand-ins record the calls (nothing compiles)."""
+    from jaxchute import _threshold
+
+    asked, chained = [], []
+
+    def stacked(tH, theta_deg, result):  # the thin program's output: three lanes
+        one = jc.Threshold(jnp.asarray(jnp.nan), jnp.asarray(theta_deg), jnp.asarray(tH), result)
+        return jax.vmap(lambda _: one)(jnp.arange(3))
+
+    def run(name, fn, jitted, args, static):
+        assert name == "theta_stop" and static[1] is False  # only the thin program
+        asked.append(float(args[0][0]))
+        if asked[-1] == 2.5 and succeed:  # the third try holds
+            return stacked(0.9, 21.0, jc.RESULTS.successful)
+        return stacked(jnp.nan, jnp.nan, jc.RESULTS.not_converged)
+
+    def from_anchor(u_a, H_a, H, params, options):
+        chained.append((np.asarray(u_a).tolist(), float(H_a)))
+        return "the chain"
+
+    monkeypatch.setattr(_threshold.programs, "run", run)
+    monkeypatch.setattr(_threshold, "theta_stop_from_anchor", from_anchor)
+    H = jnp.array([100.0, 200.0, 300.0])
+    params, options = prepare_params(jc.Params()), jc.Options()
+    succeed = True
+    assert _threshold._run_theta_stop((H, params), (options, True)) == "the chain"
+    assert asked == [40.0, 10.0, 2.5]
+    np.testing.assert_allclose(chained[0][0], [np.log(0.9), np.deg2rad(21.0)], rtol=1e-15)
+    assert chained[0][1] == 2.5
+    succeed, asked[:] = False, []
+    out = _threshold._run_theta_stop((H, params), (options, True))
+    assert asked == [40.0, 10.0, 2.5] and len(chained) == 1
+    assert jc.result_names(out.result) == ["not_converged"] * 3
+    np.testing.assert_array_equal(np.asarray(out.H_stop), np.asarray(H))
+    assert np.all(np.isnan(np.asarray(out.theta_stop_deg)))
