@@ -130,9 +130,7 @@ def test_h_stop_under_jit_equals_the_concrete_calls():
     assert b.result == jc.RESULTS.beyond_range and np.isinf(float(b.H_stop))
 
 
-# slow: the thick h_stop program, as above; in CI `beyond_range` between theta_inf and
-# theta_c is hstop_curve's (test_threshold.py::test_curve_equals_pointwise, 19.9 deg)
-@pytest.mark.slow
+# (back in CI with the test above: 1 s, its programs compiled)
 def test_beyond_range_between_theta_inf_and_theta_c():
     """theta_inf (19.79 deg) < 19.9 deg < theta_c (20.001 deg), paper's parameters: the fold
     curve never reaches the angle up to H_max = 1000, so H_stop is infinite, with the status
@@ -143,9 +141,8 @@ def test_beyond_range_between_theta_inf_and_theta_c():
     assert below.result == jc.RESULTS.jammed and np.isinf(float(below.H_stop))
 
 
-# slow (18 s of thick-layer computation on the loaded CI machine): `ill_conditioned` is
-# produced in CI by test_statuses.py (single shooting's slope)
-@pytest.mark.slow
+# (back in CI with the tests above: 3 s, 18 s when every threshold compiled its own copy
+# of the thin layers' search)
 def test_h_stop_near_theta_c_says_how_well_it_is_determined():
     """Near theta_c theta_stop(H) is flat (paper's parameters: 4e-11 rad per e-fold of H
     at H = 300), so theta_stop's own error (about 5e-14 rad) leaves H_stop undetermined
