@@ -45,6 +45,12 @@ ENTRY_POINTS = {
     # the fold (`h_stop-tangent`) to the value's program
     "h_stop then grad": "(jc.h_stop(21.0), jax.grad(jc.h_stop)(22.0))[1]",
     "theta_stop": "jc.theta_stop(20.0)",
+    # a thick layer at the parameters of the four-parameter forterre fit (fits/README), where
+    # single shooting's fold at H = 40 fails and the chain starts from H = 10
+    "theta_stop thick (fitted)": (
+        "jc.theta_stop(80.0, jc.Params(a=4.704, b=0.5872, beta=2.488, alpha0=0.05, z0=0.1068))"
+    ),
+    "theta_c": "jc.theta_c().theta_c_deg",
     "hstop_curve": "jc.hstop_curve([22.0, 23.0, 25.0])",
     "phase_diagram": "jc.phase_diagram([20.0, 30.0, 60.0], [22.0, 23.0, 21.0]).flowing",
     # the walk to H = 40 (theta_stop's program starts it), then to 1000 (theta_c's program)
