@@ -331,7 +331,9 @@ def _run_theta_stop(args, static):
     options, thick_path = static
     if thick_path is not True:
         return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
-    anchor, first = _anchor_of(min(float(H[0]), options.fold_H_switch), params, options)
+    anchor, first = _anchor_of(
+        min(float(np.asarray(H)[0]), options.fold_H_switch), params, options
+    )
     if anchor is not None:
         return theta_stop_from_anchor(*anchor, H, params, options)
     # every try failed: the one program's answer, the first try's status at every H
@@ -765,9 +767,10 @@ def theta_c(
     """
     params = prepare_params(params)
     H = as_float64(H)
-    if H.ndim != 1 or H.shape[0] < 2 or not bool(jnp.all(jnp.diff(H) > 0)):
+    H_ = np.asarray(H)  # (the checks in numpy: each eager jax operation is a compilation)
+    if H_.ndim != 1 or H_.shape[0] < 2 or not np.all(np.diff(H_) > 0):
         raise ValueError(f"Argument `H` must hold at least 2 ascending thicknesses, got {H}")
-    if not float(H[0]) > options.fold_H_switch:
+    if not H_[0] > options.fold_H_switch:
         raise ValueError(
             f"Argument `H` = {np.asarray(H).tolist()}: every thickness must exceed "
             f"Options.fold_H_switch = {options.fold_H_switch}"
@@ -776,6 +779,7 @@ def theta_c(
     return thick_layer_limit(theta_stop_chain(H, params, options), H, params)
 
 
+@eqx.filter_jit  # one small compilation; op by op, about 45 (0.7 s in a fresh process)
 def thick_layer_limit(out: Threshold, H, params) -> ThickLayerLimit:
     """`theta_c`'s answer from theta_stop at its ascending thicknesses H (`out`)."""
     good = out.result == RESULTS.successful
