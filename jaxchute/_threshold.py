@@ -565,9 +565,11 @@ def _needs_thick(out: Threshold, options) -> bool:
     program)."""
     if not options.fold_H_switch < options.H_max:
         return False
-    unresolved = (out.result == RESULTS.beyond_range) | (out.result == RESULTS.not_converged)
-    thick = (out.result == RESULTS.successful) & (out.H_stop > options.fold_H_switch)
-    return bool(unresolved | thick)
+    # (numpy: each eager jax operation would be a compilation in every process)
+    result = int(np.asarray(out.result._value))
+    unresolved = result in (int(RESULTS.beyond_range._value), int(RESULTS.not_converged._value))
+    successful = result == int(RESULTS.successful._value)
+    return unresolved or (successful and float(out.H_stop) > options.fold_H_switch)
 
 
 def theta_stop(
@@ -597,7 +599,7 @@ def theta_stop(
         return ((options, thick),) + (((options, True),) if rescue else ()) + walk
 
     def accept(out):
-        return bool(out.result._value[0] != RESULTS.not_converged._value)
+        return int(np.asarray(out.result._value)[0]) != int(RESULTS.not_converged._value)
 
     args = (jnp.full(_CHAIN, H), params)  # the chain (H, H, H): theta_c's program
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
