@@ -37,6 +37,8 @@ from ._options import Options
 from ._params import Params
 from ._results import RESULTS
 from ._threshold import (
+    ANCHOR_THINNING,
+    ANCHOR_TRIES,
     THETA_C_H,
     h_stop,
     theta_c,
@@ -567,13 +569,18 @@ def _anchor(fixed, params, options, mode):
     starts, by the fit's own fold program (`_full`, every lane at fold_H_switch: the first
     lane is the bracketing search's, the same as `theta_c`'s own start, and the others
     continue from it at once), so that a fit compiles no theta_stop program for it (about
-    11 s of a cold fit). None with residual "H" (another program) or where it fails."""
+    11 s of a cold fit); where it fails, at layers 4 and 16 times thinner, as theta_c's own
+    start does. Returns (u, H) or None (residual "H": another program; or every try fails)."""
     switch = options.fold_H_switch
     if mode != "theta" or switch == float("inf"):
         return None
-    # (numpy on the host: each eager jax operation would be a compilation of its own)
-    u, ok = _full(np.full(np.shape(fixed), switch), params, options, mode)
-    return np.asarray(u)[0] if bool(np.asarray(ok)[0]) else None
+    for k in range(ANCHOR_TRIES):
+        H_a = switch / ANCHOR_THINNING**k
+        # (numpy on the host: each eager jax operation would be a compilation of its own)
+        u, ok = _full(np.full(np.shape(fixed), H_a), params, options, mode)
+        if bool(np.asarray(ok)[0]):
+            return np.asarray(u)[0], H_a
+    return None
 
 
 def _theta_c(anchor, params, options):
@@ -581,8 +588,7 @@ def _theta_c(anchor, params, options):
     if anchor is None:
         return theta_c(params, options=options)
     H = np.asarray(THETA_C_H, dtype=float)
-    out = theta_stop_from_anchor(anchor, options.fold_H_switch, H, params, options)
-    return thick_layer_limit(out, H, params)
+    return thick_layer_limit(theta_stop_from_anchor(*anchor, H, params, options), H, params)
 
 
 def _fold_curve_gap(problem: "_Problem", params, u, ok, anchor):
@@ -632,9 +638,7 @@ def _chained_theta_stop(anchor, H, params, options):
     for i in range(0, order.size, n):
         chunk = order[i : i + n]
         pad = np.full(n - chunk.size, H[chunk[-1]])  # ascending still
-        out = theta_stop_from_anchor(
-            anchor, options.fold_H_switch, np.concatenate([H[chunk], pad]), params, options
-        )
+        out = theta_stop_from_anchor(*anchor, np.concatenate([H[chunk], pad]), params, options)
         good = np.asarray(out.result._value) == RESULTS.successful._value
         theta = np.where(good, np.deg2rad(np.asarray(out.theta_stop_deg)), np.nan)
         values[chunk] = theta[: chunk.size]

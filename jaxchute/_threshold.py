@@ -83,8 +83,8 @@ class _Anchor(eqx.Module):
 
 
 # `_anchor_fold`: where single shooting's fold fails, try layers 4 and 16 times thinner
-_ANCHOR_TRIES = 3
-_ANCHOR_THINNING = 4.0
+ANCHOR_TRIES = 3
+ANCHOR_THINNING = 4.0
 
 
 def _anchor_fold(H0, params, options, theta_below=-jnp.inf) -> _Anchor:
@@ -99,10 +99,10 @@ def _anchor_fold(H0, params, options, theta_below=-jnp.inf) -> _Anchor:
 
     def cond(a: _Anchor):
         usable = a.ok & (a.u[1] > theta_below)
-        return ~usable & (a.k < _ANCHOR_TRIES)
+        return ~usable & (a.k < ANCHOR_TRIES)
 
     def body(a: _Anchor):
-        H = H0 / _ANCHOR_THINNING**a.k
+        H = H0 / ANCHOR_THINNING**a.k
         u, ok, found, result = solve_fold(H, params, options, "theta")
         # where every try fails, the first one's status is H0's (a thinner layer's
         # `beyond_range`, say, would not be)
@@ -447,9 +447,9 @@ def _anchor_of(H0, params, options, theta_below_deg=-np.inf):
     (H traced: one program for every try): ((u_a, H_a), the first try's output), or (None,
     the first try's output) where every try fails."""
     first = None
-    for k in range(_ANCHOR_TRIES):
+    for k in range(ANCHOR_TRIES):
         # (numpy on the host: each eager jax operation would be a compilation of its own)
-        H_a = np.float64(H0 / _ANCHOR_THINNING**k)
+        H_a = np.float64(H0 / ANCHOR_THINNING**k)
         out = programs.run(
             "theta_stop",
             _theta_stop,
