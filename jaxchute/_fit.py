@@ -37,9 +37,8 @@ from ._options import Options
 from ._params import Params
 from ._results import RESULTS
 from ._threshold import (
-    ANCHOR_THINNING,
-    ANCHOR_TRIES,
     THETA_C_H,
+    anchor_thicknesses,
     h_stop,
     theta_c,
     theta_inf_rad,
@@ -574,9 +573,7 @@ def _anchor(fixed, params, options, mode):
     switch = options.fold_H_switch
     if mode != "theta" or switch == float("inf"):
         return None
-    for k in range(ANCHOR_TRIES):
-        H_a = switch / ANCHOR_THINNING**k
-        # (numpy on the host: each eager jax operation would be a compilation of its own)
+    for H_a in anchor_thicknesses(switch):
         u, ok = _full(np.full(np.shape(fixed), H_a), params, options, mode)
         if bool(np.asarray(ok)[0]):
             return np.asarray(u)[0], H_a

@@ -225,14 +225,24 @@ _JACOBIANS: dict = {}
 _TANGENTS: dict = {}
 
 
-def _run_accepted(name: str, fn, jitted, args: tuple, statics: tuple, accept):
-    """`run` with each static configuration of `statics` in turn until one's output
-    passes `accept`: (output, the configuration that gave it; the last one otherwise)."""
+def first_accepted(runner, args: tuple, statics: tuple, accept):
+    """`runner(args, static)` with each static configuration of `statics` in turn until
+    one's output passes `accept`: (output, the configuration that gave it; the last one
+    otherwise)."""
     for static in statics[:-1]:
-        out = run(name, fn, jitted, args, static)
+        out = runner(args, static)
         if accept(out):
             return out, static
-    return run(name, fn, jitted, args, statics[-1]), statics[-1]
+    return runner(args, statics[-1]), statics[-1]
+
+
+def _run_accepted(name: str, fn, jitted, args: tuple, statics: tuple, accept):
+    """`first_accepted` by `run` of one entry point's programs."""
+
+    def runner(args_, static):
+        return run(name, fn, jitted, args_, static)
+
+    return first_accepted(runner, args, statics, accept)
 
 
 def run_first(name: str, fn, jitted, args: tuple, statics: tuple, accept):

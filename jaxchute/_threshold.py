@@ -87,6 +87,12 @@ ANCHOR_TRIES = 3
 ANCHOR_THINNING = 4.0
 
 
+def anchor_thicknesses(H0) -> list:
+    """The thicknesses `_anchor_fold` tries in turn, for the host's own tries (numpy
+    floats: each eager jax operation would be a compilation of its own)."""
+    return [np.float64(H0 / ANCHOR_THINNING**k) for k in range(ANCHOR_TRIES)]
+
+
 def _anchor_fold(H0, params, options, theta_below=-jnp.inf) -> _Anchor:
     """The single-shooting fold at thickness H0 from which the fold curve is followed or,
     where its search fails there, at a layer 4 or 16 times thinner (a thinner layer's
@@ -447,9 +453,7 @@ def _anchor_of(H0, params, options, theta_below_deg=-np.inf):
     (H traced: one program for every try): ((u_a, H_a), the first try's output), or (None,
     the first try's output) where every try fails."""
     first = None
-    for k in range(ANCHOR_TRIES):
-        # (numpy on the host: each eager jax operation would be a compilation of its own)
-        H_a = np.float64(H0 / ANCHOR_THINNING**k)
+    for H_a in anchor_thicknesses(H0):
         out = programs.run(
             "theta_stop",
             _theta_stop,
@@ -541,10 +545,7 @@ def h_stop(
         return not _needs_thick(out, options)
 
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        for static in statics_of(args):
-            out = _run_h_stop(args, static)
-            if accept(out):
-                break
+        out = programs.first_accepted(_run_h_stop, args, statics_of(args), accept)[0]
     else:
         out = programs.run_differentiable(
             "h_stop",
@@ -603,10 +604,7 @@ def theta_stop(
 
     args = (jnp.full(_CHAIN, H), params)  # the chain (H, H, H): theta_c's program
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        for static in statics_of(args):
-            out = _run_theta_stop(args, static)
-            if accept(out):
-                break
+        out = programs.first_accepted(_run_theta_stop, args, statics_of(args), accept)[0]
     else:
         out = programs.run_differentiable(
             "theta_stop",
