@@ -11,7 +11,9 @@ guess therefore comes from an ascending sweep over H (or theta): at each grid va
 largest root is refined and its linear stability computed; the first grid value with a
 stable state brackets the fold, bisection on the sign of F at the top of that stable
 pair's hump narrows the bracket, and Newton starts from the top of the hump at its upper
-end.
+end. A fold is accepted only where no stable state exists just below it (a stable pair that
+shares its run of F with a smaller pair can lead Newton to the smaller pair's fold); else
+the search brackets again below it.
 Gradients come from the implicit function theorem on the fold system.
 """
 
@@ -102,14 +104,6 @@ def implicit_fold(u_star, fixed, params, options, mode, ok=True):
     return implicit_solution(u_star, ok, FoldResidual(options, mode), (fixed, params))
 
 
-class _Bracket(eqx.Module):
-    u0: jax.Array  # Newton's start (x, y)
-    y_lo: jax.Array  # grid value below the fold (no stable state)
-    y_hi: jax.Array  # first grid value with a stable state
-    x_run: jax.Array  # (lowest, highest) x of the stable pair's positive run of F at y_hi
-    found: jax.Array
-
-
 def _top_pair(H, theta, params, options):
     """On a coarse x scan: whether the largest root is stable, the top of its hump, and the
     hump's extent (the scan points just outside its positive run of F, around both roots
@@ -182,26 +176,18 @@ def _at(y, fixed, mode):
     return (jnp.exp(y), fixed) if mode == "H" else (fixed, y)
 
 
-def _bracket(fixed, params, options, mode, active=True, H_last=None) -> _Bracket:
-    """The first value of y = log H (or theta) with a stable state, on an ascending coarse
-    grid, then narrowed by bisection (`_bisected`).
-
-    The grid is swept in ascending order and the sweep stops at the first stable state
-    (`lax.while_loop`): the thick (expensive) end of the H grid is integrated only when the
-    fold lies there, and no lane waits for the slowest grid value, as a vmapped grid did
-    (4x slower). Where not `active` (an angle at or below theta_inf, invalid input) nothing
-    is swept and no bracket is `found`. With `H_last` (mode "H", a static float) the sweep
-    ends at the first grid value >= H_last: where no stable state is found up to there, no
-    bracket is `found`.
-    """
-    ys, n_sweep = _grid(fixed, params, options, mode, H_last)
-    n = ys.shape[0]
+def _sweep(y_at, n_sweep, fixed, params, options, mode, active) -> _Sweep:
+    """The first of the values `y_at(0), ..., y_at(n_sweep - 1)` of y = log H (or theta)
+    with a stable state (`lax.while_loop`: the sweep stops there, so the thick, expensive
+    end of an ascending H grid is integrated only when the fold lies there, and no lane
+    waits for the slowest grid value, as a vmapped grid did: 4x slower). Nothing is swept
+    where not `active`."""
 
     def cond(s: _Sweep):
         return ~s.hit & (s.k < n_sweep) & active
 
     def body(s: _Sweep):
-        stable, x_top, x_run = _top_pair(*_at(ys[s.k], fixed, mode), params, options)
+        stable, x_top, x_run = _top_pair(*_at(y_at(s.k), fixed, mode), params, options)
         return _Sweep(
             k=jnp.where(stable, s.k, s.k + 1),
             hit=stable,
@@ -210,15 +196,7 @@ def _bracket(fixed, params, options, mode, active=True, H_last=None) -> _Bracket
         )
 
     init = _Sweep(jnp.asarray(0), jnp.asarray(False), jnp.asarray(0.0), jnp.zeros(2))
-    s = jax.lax.while_loop(cond, body, init)
-    # a stable state at the lowest grid value is not a bracket; without a stable grid value
-    # the bracket is the grid's last interval (not `found`)
-    found = s.hit & (s.k > 0)
-    k = jnp.where(s.hit, jnp.maximum(s.k, 1), n - 1)
-    b = _bisected(ys[k - 1], ys[k], s.x_hi, s.x_run, fixed, params, options, mode, found)
-    return _Bracket(
-        u0=jnp.stack([b.x_hi, b.y_hi]), y_lo=b.y_lo, y_hi=b.y_hi, x_run=s.x_run, found=found
-    )
+    return jax.lax.while_loop(cond, body, init)
 
 
 def _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, active) -> _Bisection:
@@ -250,33 +228,109 @@ def _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, active) -> 
     return jax.lax.while_loop(cond, body, init)
 
 
-def solve_fold(fixed, params, options, mode, active=True, H_last=None):
-    # The search and Newton carry no derivatives (under `jax.jvp` they would carry tangents
-    # through every loop); only `implicit_fold` at the answer is differentiated. Where not
-    # `active` no bracket is sought (and none `found`); `H_last`: see `_bracket`.
-    fixed_, params_ = jax.lax.stop_gradient((fixed, params))
-    br = _bracket(fixed_, params_, options, mode, active, H_last)
-    u0, y_lo, y_hi, found, x_run = br.u0, br.y_lo, br.y_hi, br.found, br.x_run
-    # (without a bracket the answer is `beyond_range` whatever Newton does: a NaN start
-    # stops it at once)
-    start = jnp.where(found, jax.lax.stop_gradient(u0), jnp.nan)
-    u, converged, J = _fold_newton(start, fixed_, params_, options, mode)
-    # The bracket's upper end is certain (a stable state was found there); its lower end is
-    # not (just above a fold the pair is too narrow for the coarse scan), so allow a margin.
-    width = y_hi - y_lo
-    inside = (u[1] >= y_lo - 4.0 * width - 1e-6) & (u[1] <= y_hi + 1e-6)
-    # A birth of the pair as H (or theta) grows: F has a maximum in x and rises with y.
+# How far below a fold found its birth is checked (relative, in H or theta): far enough
+# that a stable pair born lower is wide there, near enough that the fold's own error (1e-11)
+# never puts the probe above it.
+_BELOW = 1e-5
+_ATTEMPTS = 3  # folds tried: in the sweep's bracket, then below each that was no birth
+
+
+class _Attempt(eqx.Module):
+    """Loop state of `solve_fold`'s attempts: Newton's start `top` (the top of the stable
+    pair's hump at the bracket's upper end y = top[1]) and that hump's extent `x_run`; the
+    last fold found, whether it was accepted (`ok`), and whether a stable state lies below
+    it (`lower`: try again from there)."""
+
+    n: jax.Array
+    top: jax.Array
+    x_run: jax.Array
+    u: jax.Array
+    ok: jax.Array
+    lower: jax.Array
+
+
+def _below(y, mode):
+    """The value of y = log H (or theta) a relative `_BELOW` beneath it."""
+    return y + np.log1p(-_BELOW) if mode == "H" else y * (1.0 - _BELOW)
+
+
+def _fold_from(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mode, found):
+    """Newton from the top of the stable pair's hump, and the fold accepted only where it
+    can be the stable branch's: a birth (F has a maximum in x and rises with y), in the
+    bracket (the bisections' `b` first, then [grid_lo, top[1]], grid_lo the sweep's
+    stable-free grid value; with a margin of 4 bisected widths below: just above a fold
+    the pair is too narrow for the coarse scan), between the pair's roots (`x_run`, one
+    e-fold more; measured from the hump's top alone, this rejected the right fold of a
+    wide hump, 1.35 e-folds away), and no stable state just below it.
+
+    The last fails where the stable pair shares its positive run of F with a smaller pair:
+    the bisections' hump top can be the smaller pair's, and Newton lands on that pair's
+    fold above the stable one's (0.09 deg too high at a random draw of the region that fits
+    explore, H = 20: a = 0.301, b = 0.587, beta = 2.76, alpha0 = 0.0074, z0 = 0.305). The
+    next attempt starts from the top of the stable pair's hump found by the probe, whose
+    run of F holds no other pair."""
+    # (a NaN start stops Newton at once)
+    u, converged, J = _fold_newton(jnp.where(found, a.top, jnp.nan), fixed, params, options, mode)
+    y_lo = jnp.where(a.n == 0, b.y_lo, grid_lo)  # (a misled bisection's y_lo is too high)
+    inside = (u[1] >= y_lo - 4.0 * (b.y_hi - b.y_lo) - 1e-6) & (u[1] <= a.top[1] + 1e-6)
     birth = (J[1, 0] < 0) & (J[0, 1] > 0)
-    # The fold of the stable pair lies between its two roots at y_hi (within the hump's
-    # extent, and one e-fold more): a fold farther off is another branch's. (Measured from
-    # the hump's top alone, this rejected the right fold of a wide hump, 1.35 e-folds away.)
-    near = (u[0] > x_run[0] - 1.0) & (u[0] < x_run[1] + 1.0)
+    near = (u[0] > a.x_run[0] - 1.0) & (u[0] < a.x_run[1] + 1.0)
     ok = found & converged & inside & birth & near
-    u = implicit_fold(jnp.where(ok, u, u0), fixed, params, options, mode, ok)
-    result = RESULTS.where(
-        found, RESULTS.where(ok, RESULTS.successful, RESULTS.not_converged), RESULTS.beyond_range
+    probe = _below(u[1], mode)
+    stable, x_top, x_run = jax.lax.cond(
+        ok,
+        lambda: _top_pair(*_at(probe, fixed, mode), params, options),
+        lambda: (jnp.asarray(False), a.top[0], a.x_run),
     )
-    return u, ok, found, result
+    # a new start exists only above the sweep's stable-free grid value
+    lower = stable & (probe > grid_lo)
+    return _Attempt(
+        n=a.n + 1,
+        top=jnp.where(lower, jnp.stack([x_top, probe]), a.top),
+        x_run=jnp.where(lower, x_run, a.x_run),
+        u=jnp.where(ok, u, a.top),
+        ok=ok & ~stable,
+        lower=lower,
+    )
+
+
+def solve_fold(fixed, params, options, mode, active=True, H_last=None):
+    """The stable branch's fold at the fixed variable: an ascending sweep of a coarse grid
+    of y = log H (or theta) brackets it, bisections narrow the bracket, then attempts
+    (`_fold_from`: Newton and a probe below its fold) until a fold is accepted as the birth
+    of the stable state. Returns (u, ok, found, result), u the implicit function theorem's
+    (derivatives) where `ok`.
+
+    Where not `active` (an angle at or below theta_inf, invalid input) nothing is swept and
+    no bracket is `found` (`beyond_range`). With `H_last` (mode "H", a static float) the
+    sweep ends at the first grid value >= H_last: where no stable state is found up to
+    there, no bracket is `found`."""
+    # The search and Newton carry no derivatives (under `jax.jvp` they would carry tangents
+    # through every loop); only `implicit_fold` at the answer is differentiated.
+    fixed_, params_ = jax.lax.stop_gradient((fixed, params))
+    ys, n_sweep = _grid(fixed_, params_, options, mode, H_last)
+    sw = _sweep(lambda k: ys[k], n_sweep, fixed_, params_, options, mode, active)
+    # a stable state at the lowest grid value is not a bracket; without a stable grid value
+    # the bracket is the grid's last interval (not `found`)
+    found = sw.hit & (sw.k > 0)
+    k = jnp.where(sw.hit, jnp.maximum(sw.k, 1), ys.shape[0] - 1)
+    y_lo = ys[k - 1]
+    b = _bisected(y_lo, ys[k], sw.x_hi, sw.x_run, fixed_, params_, options, mode, found)
+    no = jnp.asarray(False)
+    top = jnp.stack([b.x_hi, b.y_hi])
+    first = _Attempt(jnp.asarray(0), top, sw.x_run, top, no, no)
+    a = jax.lax.while_loop(
+        lambda a: (a.n == 0) | (a.lower & (a.n < _ATTEMPTS)),
+        lambda a: _fold_from(a, y_lo, b, fixed_, params_, options, mode, found),
+        first,
+    )
+    u = implicit_fold(a.u, fixed, params, options, mode, a.ok)
+    result = RESULTS.where(
+        found,
+        RESULTS.where(a.ok, RESULTS.successful, RESULTS.not_converged),
+        RESULTS.beyond_range,
+    )
+    return u, a.ok, found, result
 
 
 def fold_curve(fixed, params, options, mode, bracket_every_point=False):

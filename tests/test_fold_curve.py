@@ -172,6 +172,46 @@ def test_theta_stop_of_a_thin_layer_where_single_shooting_fails():
     assert not _oracle_has_stable_state(40.0, th * (1 - 2e-5), par)
 
 
+# A draw of the region that fits explore where the stable pair shares its positive run of F
+# with a smaller pair born just above it: the bisections followed the smaller pair's hump,
+# and Newton found that pair's fold, 0.09 deg above the stable state's birth at H = 20 (and
+# at 56.5 deg an H_stop of 18.08 for 15.198), with a good status.
+SHARED_RUN = dict(
+    a=0.30093431964103246,
+    b=0.5865834404678806,
+    beta=2.7568725033690407,
+    alpha0=0.007351022790071983,
+    z0=0.30523728950397494,
+)
+
+
+def test_theta_stop_is_the_stable_pairs_birth_where_a_smaller_pair_shares_its_run():
+    """theta_stop equals the oracle's fold from its own grid of angles to 1e-10 relative
+    (the claim), and the oracle finds the stable state born there: one 2e-5 above, none
+    2e-5 below (a stable state lies below the smaller pair's fold at 56.336 deg)."""
+    out = jc.theta_stop(20.0, jc.Params(**SHARED_RUN), full_output=True)
+    assert out.result == jc.RESULTS.successful
+    th = float(out.theta_stop_deg)
+    tH_o, th_o = oracle.theta_stop(20.0, SHARED_RUN, hi=math.radians(60.0))
+    np.testing.assert_allclose(th, math.degrees(th_o), rtol=1e-10)
+    # at a fold F_x = 0: tH is determined only to about the square root of theta's error
+    np.testing.assert_allclose(float(out.tH), tH_o, rtol=1e-6)
+    assert _oracle_stable_near(20.0, th * (1 + 2e-5), SHARED_RUN, tH_o)
+    assert not _oracle_stable_near(20.0, th * (1 - 2e-5), SHARED_RUN, tH_o)
+
+
+def test_h_stop_is_the_stable_pairs_birth_where_a_smaller_pair_shares_its_run():
+    """The same landscape at fixed angle: the oracle finds a stable state 2e-5 above H_stop
+    and none 2e-5 below (its states at 16, 17 and 18 are stable, above the 15.198 found)."""
+    theta = 56.5
+    out = jc.h_stop(theta, jc.Params(**SHARED_RUN), full_output=True)
+    assert out.result == jc.RESULTS.successful
+    H, tH = float(out.H_stop), float(out.tH)
+    assert 15.0 < H < 15.4
+    assert _oracle_stable_near(H * (1 + 2e-5), theta, SHARED_RUN, tH)
+    assert not _oracle_stable_near(H * (1 - 2e-5), theta, SHARED_RUN, tH)
+
+
 def _oracle_stable_near(H, theta_deg, par, tH):
     """Whether the oracle finds a stable state at (H, theta): its roots from a 400-point
     scan over all of tH and a 600-point scan of tH x [0.7, 1.4] (where the marginal state
