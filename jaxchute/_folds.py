@@ -104,22 +104,31 @@ def implicit_fold(u_star, fixed, params, options, mode, ok=True):
     return implicit_solution(u_star, ok, FoldResidual(options, mode), (fixed, params))
 
 
-def _top_pair(H, theta, params, options):
+def _top_pair(H, theta, params, options, known=None):
     """On a coarse x scan: whether the largest root is stable, the top of its hump, and the
     hump's extent (the scan points just outside its positive run of F, around both roots
-    of the pair)."""
-    scan = scan_residual(H, theta, params, options)
+    of the pair). With `known` = (lo, hi, use): where `use`, the root refined is instead the
+    one in [lo, hi] (F > 0 at lo, < 0 at hi, in about the ratio 1 : -4: a pair's upper
+    root)."""
+    use = jnp.asarray(False) if known is None else known[2]
+    scan = jax.lax.cond(  # (no scan where the root's bracket is known)
+        use,
+        lambda: jax.tree_util.tree_map(
+            jnp.zeros_like, jax.eval_shape(scan_residual, H, theta, params, options)
+        ),
+        lambda: scan_residual(H, theta, params, options),
+    )
     xs, f = scan.x, jnp.where(scan.usable, scan.value, -jnp.inf)
     down = (f[:-1] > 0) & (f[1:] <= 0)  # + to -: the upper root of a pair
     idx = jnp.arange(xs.shape[0] - 1)
     i = jnp.max(jnp.where(down, idx, -1))
     has = i >= 0
     i = jnp.maximum(i, 0)
-    # (nothing is refined, and no spectrum computed, where the scan shows no pair: most of
-    # a sweep's grid values; under vmap both branches run, as before)
-    root = bracketed_newton(
-        xs[i], xs[i + 1], f[i], f[i + 1], H, theta, params, options, active=has
-    )
+    lo, hi, f_lo, f_hi = xs[i], xs[i + 1], f[i], f[i + 1]
+    if known is not None:
+        lo, hi = jnp.where(use, known[0], lo), jnp.where(use, known[1], hi)
+        f_lo, f_hi, has = jnp.where(use, 1.0, f_lo), jnp.where(use, -4.0, f_hi), has | use
+    root = bracketed_newton(lo, hi, f_lo, f_hi, H, theta, params, options, active=has)
     lam = jax.lax.cond(
         has & root.converged,
         lambda: leading_eigenvalue(root.x, H, theta, params, options),
@@ -228,78 +237,110 @@ def _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, active) -> 
     return jax.lax.while_loop(cond, body, init)
 
 
-# How far below a fold found its birth is checked (relative, in H or theta): far enough
-# that a stable pair born lower is wide there, near enough that the fold's own error (1e-11)
-# never puts the probe above it.
-_BELOW = 1e-5
+# How far either side of a fold found its birth is checked (relative, in H or theta): far
+# enough that a stable pair born lower is wide there, near enough that the fold's own error
+# (1e-11) never puts a probe on the wrong side.
+_PROBE = 1e-5
 _ATTEMPTS = 3  # folds tried: in the sweep's bracket, then below each that was no birth
 
 
-class _Attempt(eqx.Module):
-    """Loop state of `solve_fold`'s attempts: Newton's start `top` (the top of the stable
-    pair's hump at the bracket's upper end y = top[1]) and that hump's extent `x_run`; the
-    last fold found, whether it was accepted (`ok`), and whether a stable state lies below
-    it (`lower`: try again from there)."""
+# the stages of `solve_fold`'s search once bracketed
+_NEWTON, _ABOVE, _DONE = 0, 1, 2
 
+
+class _Attempt(eqx.Module):
+    """Loop state of `solve_fold`'s search: the `stage`, the folds tried (`n`), Newton's
+    start `top` (the top of the stable pair's hump at the bracket's upper end y = top[1])
+    and that hump's extent `x_run`; the last fold `u` found, G's Jacobian `J` there and
+    whether it is accepted so far (`ok`)."""
+
+    stage: jax.Array
     n: jax.Array
     top: jax.Array
     x_run: jax.Array
     u: jax.Array
+    J: jax.Array
     ok: jax.Array
-    lower: jax.Array
 
 
-def _below(y, mode):
-    """The value of y = log H (or theta) a relative `_BELOW` beneath it."""
-    return y + np.log1p(-_BELOW) if mode == "H" else y * (1.0 - _BELOW)
+def _shifted(y, rel, mode):
+    """The value of y = log H (or theta) moved by a relative `rel` of H (or theta)."""
+    return y + np.log1p(rel) if mode == "H" else y * (1.0 + rel)
 
 
-def _fold_from(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mode, found):
-    """Newton from the top of the stable pair's hump, and the fold accepted only where it
-    can be the stable branch's: a birth (F has a maximum in x and rises with y), in the
-    bracket (the bisections' `b` first, then [grid_lo, top[1]], grid_lo the sweep's
-    stable-free grid value; with a margin of 4 bisected widths below: just above a fold
-    the pair is too narrow for the coarse scan), between the pair's roots (`x_run`, one
-    e-fold more; measured from the hump's top alone, this rejected the right fold of a
-    wide hump, 1.35 e-folds away), and no stable state just below it.
-
-    The last fails where the stable pair shares its positive run of F with a smaller pair:
-    the bisections' hump top can be the smaller pair's, and Newton lands on that pair's
-    fold above the stable one's (0.09 deg too high at a random draw of the region that fits
-    explore, H = 20: a = 0.301, b = 0.587, beta = 2.76, alpha0 = 0.0074, z0 = 0.305). The
-    next attempt starts from the top of the stable pair's hump found by the probe, whose
-    run of F holds no other pair."""
-    # (a NaN start stops Newton at once)
-    u, converged, J = _fold_newton(jnp.where(found, a.top, jnp.nan), fixed, params, options, mode)
-    y_lo = jnp.where(a.n == 0, b.y_lo, grid_lo)  # (a misled bisection's y_lo is too high)
-    inside = (u[1] >= y_lo - 4.0 * (b.y_hi - b.y_lo) - 1e-6) & (u[1] <= a.top[1] + 1e-6)
+def _newton_tests(u, converged, J, a: _Attempt, y_lo, width):
+    """Whether Newton's answer can be the stable branch's fold: a birth (F has a maximum
+    in x and rises with y), in the bracket [y_lo, top[1]] (with a margin of 4 bisected
+    `width`s below: just above a fold the pair is too narrow for the coarse scan) and
+    between the pair's roots (`x_run`, one e-fold more; measured from the hump's top
+    alone, this rejected the right fold of a wide hump, 1.35 e-folds away)."""
+    inside = (u[1] >= y_lo - 4.0 * width - 1e-6) & (u[1] <= a.top[1] + 1e-6)
     birth = (J[1, 0] < 0) & (J[0, 1] > 0)
     near = (u[0] > a.x_run[0] - 1.0) & (u[0] < a.x_run[1] + 1.0)
-    ok = found & converged & inside & birth & near
-    probe = _below(u[1], mode)
+    return converged & inside & birth & near
+
+
+def _search_step(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mode, found):
+    """One step of the search once bracketed: Newton from `a.top` and the probe below its
+    fold (stage `_NEWTON`), or the probe above it (stage `_ABOVE`). A fold is accepted as
+    the stable state's birth only where Newton's tests pass (`_newton_tests`), no stable
+    state lies 1e-5 (relative) below it, and the pair's upper root is stable 1e-5 above.
+
+    Below: where the stable pair shares its positive run of F with a smaller pair, the
+    bisections' hump top can be the smaller pair's, and Newton lands on that pair's fold
+    above the stable one's (0.09 deg too high at a random draw of the region that fits
+    explore, H = 20: a = 0.301, b = 0.587, beta = 2.76, alpha0 = 0.0074, z0 = 0.305);
+    Newton then starts again from the top of the hump of the stable state found by the
+    probe, whose run of F holds no other pair (up to `_ATTEMPTS` folds).
+    Above: the pair's roots lie about d = sqrt(2 F_y dy / |F_xx|) either side of the fold's
+    x, and the root in [x + d/2, x + 2 d] is refined (F is about 0.75 F_y dy there and
+    -3 F_y dy) and its spectrum computed: it is reliable so close to the fold (the marginal
+    mode is the branch's own derivative; at h_stop(22 deg), 1e-6 above, the leading
+    eigenvalue is -2.8e-4 on 64 to 512 cells alike). At a = 0.367, b = 1, beta = 4,
+    alpha0 = 0.103, z0 = 0.136, H = 40, Newton's fold at 65.92 deg was an unstable pair's.
+    Both probes are the sweep's own test (`_top_pair`), one call site: compiled once more,
+    not twice."""
+    newton = a.stage == _NEWTON
+    start = jnp.where(found & newton, a.top, jnp.nan)  # (a NaN start stops Newton at once)
+    u, converged, J = _fold_newton(start, fixed, params, options, mode)
+    y_lo = jnp.where(a.n == 0, b.y_lo, grid_lo)  # (a misled bisection's y_lo is too high)
+    passed = found & _newton_tests(u, converged, J, a, y_lo, b.y_hi - b.y_lo)
+    u = jnp.where(newton, jnp.where(passed, u, a.top), a.u)
+    J = jnp.where(newton, J, a.J)
+    ok = jnp.where(newton, passed, a.ok)
+    below, above = _shifted(u[1], -_PROBE, mode), _shifted(u[1], _PROBE, mode)
+    d = jnp.sqrt(2.0 * J[0, 1] * (above - u[1]) / jnp.abs(J[1, 0]))
     stable, x_top, x_run = jax.lax.cond(
         ok,
-        lambda: _top_pair(*_at(probe, fixed, mode), params, options),
+        lambda: _top_pair(
+            *_at(jnp.where(newton, below, above), fixed, mode),
+            params,
+            options,
+            (u[0] + 0.5 * d, u[0] + 2.0 * d, ~newton),
+        ),  # fmt: skip
         lambda: (jnp.asarray(False), a.top[0], a.x_run),
     )
-    # a new start exists only above the sweep's stable-free grid value
-    lower = stable & (probe > grid_lo)
+    # below a fold with a stable state beneath it, a new start (above the sweep's
+    # stable-free grid value)
+    again = newton & ok & stable & (below > grid_lo) & (a.n + 1 < _ATTEMPTS)
+    stage = jnp.where(again, _NEWTON, jnp.where(newton & ok & ~stable, _ABOVE, _DONE))
     return _Attempt(
-        n=a.n + 1,
-        top=jnp.where(lower, jnp.stack([x_top, probe]), a.top),
-        x_run=jnp.where(lower, x_run, a.x_run),
-        u=jnp.where(ok, u, a.top),
-        ok=ok & ~stable,
-        lower=lower,
+        stage=stage,
+        n=a.n + newton.astype(int),
+        top=jnp.where(again, jnp.stack([x_top, below]), a.top),
+        x_run=jnp.where(again, x_run, a.x_run),
+        u=u,
+        J=J,
+        ok=jnp.where(newton, ok & ~stable, ok & stable),
     )
 
 
 def solve_fold(fixed, params, options, mode, active=True, H_last=None):
     """The stable branch's fold at the fixed variable: an ascending sweep of a coarse grid
-    of y = log H (or theta) brackets it, bisections narrow the bracket, then attempts
-    (`_fold_from`: Newton and a probe below its fold) until a fold is accepted as the birth
-    of the stable state. Returns (u, ok, found, result), u the implicit function theorem's
-    (derivatives) where `ok`.
+    of y = log H (or theta) brackets it, bisections narrow the bracket, then Newton and
+    probes either side of its fold (`_search_step`) until a fold is accepted as the birth
+    of the stable state or none can be. Returns (u, ok, found, result), u the implicit
+    function theorem's (derivatives) where `ok`.
 
     Where not `active` (an angle at or below theta_inf, invalid input) nothing is swept and
     no bracket is `found` (`beyond_range`). With `H_last` (mode "H", a static float) the
@@ -316,12 +357,11 @@ def solve_fold(fixed, params, options, mode, active=True, H_last=None):
     k = jnp.where(sw.hit, jnp.maximum(sw.k, 1), ys.shape[0] - 1)
     y_lo = ys[k - 1]
     b = _bisected(y_lo, ys[k], sw.x_hi, sw.x_run, fixed_, params_, options, mode, found)
-    no = jnp.asarray(False)
     top = jnp.stack([b.x_hi, b.y_hi])
-    first = _Attempt(jnp.asarray(0), top, sw.x_run, top, no, no)
+    first = _Attempt(jnp.asarray(_NEWTON), jnp.asarray(0), top, sw.x_run, top, jnp.eye(2), found)
     a = jax.lax.while_loop(
-        lambda a: (a.n == 0) | (a.lower & (a.n < _ATTEMPTS)),
-        lambda a: _fold_from(a, y_lo, b, fixed_, params_, options, mode, found),
+        lambda a: a.stage != _DONE,
+        lambda a: _search_step(a, y_lo, b, fixed_, params_, options, mode, found),
         first,
     )
     u = implicit_fold(a.u, fixed, params, options, mode, a.ok)

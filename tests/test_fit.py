@@ -652,10 +652,11 @@ def _gap_problem(fixed, mode):
 def test_folds_beyond_the_switch_are_checked_against_the_fold_curve():
     """The fit's folds are single shooting's everywhere, which is trusted up to
     fold_H_switch = 40 only. At the issue's first fitted parameter set, H = 75, the
-    bracketing search's fold is `ok` and 1.5 deg off the fold curve's theta_stop (measured
-    2026-12-18): the final check must see it (and the fit then does not converge). At the
-    paper's parameters single shooting is right at H = 60 (to 1e-9 deg), and the check
-    agrees."""
+    bracketing search's fold is 1.5 deg off the fold curve's theta_stop. It was `ok` until
+    the search checked each fold as a birth (2026-12-18: the pair's upper root just above
+    it is unstable, and the search now refuses it); the final check is given it as if
+    accepted and must see it (the fit then does not converge). At the paper's parameters
+    single shooting is right at H = 60 (to 1e-9 deg), and the check agrees."""
     cases = [
         (jc.Params(a=4.70, b=0.587, beta=2.49, z0=0.107, alpha0=0.05), [20.0, 75.0], 1),
         (jc.Params(), [20.0, 60.0], 0),
@@ -663,7 +664,8 @@ def test_folds_beyond_the_switch_are_checked_against_the_fold_curve():
     for params, H, wrong in cases:
         H = np.array(H)
         u, ok = _fit._full(H, params, Options(), "theta", True)
-        assert np.asarray(ok).all()
+        assert list(np.asarray(ok)) == [True, not wrong]
+        ok = np.array([True, True])
         anchor = _fit._anchor(H, params, Options(), "theta")
         problem = _gap_problem(H, "theta")
         n_beyond, n_differ, worst = _fit._fold_curve_gap(problem, params, u, ok, anchor)

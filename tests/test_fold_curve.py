@@ -212,6 +212,28 @@ def test_h_stop_is_the_stable_pairs_birth_where_a_smaller_pair_shares_its_run():
     assert not _oracle_stable_near(H * (1 - 2e-5), theta, SHARED_RUN, tH)
 
 
+# A draw at the edge of the region (b = 1, beta = 4) where single shooting's fold at H = 40
+# (65.916 deg) is the birth of a pair whose upper root is unstable; it was `successful`.
+UNSTABLE_PAIR = dict(
+    a=0.3671429829000621, b=1.0, beta=4.0, alpha0=0.10313209454955184, z0=0.13591409142295227
+)
+
+
+def test_a_fold_whose_upper_root_is_unstable_is_not_the_threshold():
+    """The search refuses that fold (the probe above it finds the pair's upper root
+    unstable, as the oracle does: every root at 65.92 deg is unstable), and theta_stop(40)
+    follows the fold curve from a thinner layer instead: the birth of a stable state by the
+    oracle's own scans and stability, below theta_stop(20) as it must be."""
+    params = jc.Params(**UNSTABLE_PAIR)
+    out = jc.theta_stop(40.0, params, full_output=True)
+    assert out.result == jc.RESULTS.successful
+    th, tH = float(out.theta_stop_deg), float(out.tH)
+    assert abs(th - 65.916) > 1.0
+    assert _oracle_stable_near(40.0, th * (1 + 2e-5), UNSTABLE_PAIR, tH)
+    assert not _oracle_stable_near(40.0, th * (1 - 2e-5), UNSTABLE_PAIR, tH)
+    assert th < float(jc.theta_stop(20.0, params))
+
+
 def _oracle_stable_near(H, theta_deg, par, tH):
     """Whether the oracle finds a stable state at (H, theta): its roots from a 400-point
     scan over all of tH and a 600-point scan of tH x [0.7, 1.4] (where the marginal state
