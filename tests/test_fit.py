@@ -680,17 +680,22 @@ def test_folds_beyond_the_switch_are_checked_against_the_fold_curve():
 def test_folds_beyond_the_switch_are_checked_with_residual_H():
     """With residual "H" the points whose fold lies beyond fold_H_switch are checked against
     `h_stop` (its fold curve). At the paper's parameters single shooting's continuation
-    from 21 to 20.1 deg found H = 63.12, another branch's fold (as `hstop_curve` did before
-    it handed such angles to h_stop), where h_stop(20.1) = 60.359: the check must see it."""
+    from 21 to 20.1 deg found H = 63.12, another branch's fold, where h_stop(20.1) =
+    60.359, until the search checked each fold as a birth (2026-12-18): it now finds the
+    fold curve's, and the check agrees; given 63.12 as if accepted, it must see it."""
     theta = np.deg2rad(np.array([21.0, 20.1]))
     params = jc.Params()
     u, ok = _fit._full(theta, params, Options(), "H")
     problem = _gap_problem(theta, "H")
-    n_beyond, n_differ, worst = _fit._fold_curve_gap(problem, params, u, ok, None)
     H = np.exp(np.asarray(u)[:, 1])
     reference = float(jc.h_stop(20.1, params))
     np.testing.assert_allclose(reference, 60.359, rtol=1e-4)
-    # (the fit's continuation and its bracketing search both give 63.12, with ok: 2026-12-18)
-    assert bool(np.asarray(ok).all()) and abs(H[1] - 63.124) < 1e-3
+    assert bool(np.asarray(ok).all())
+    np.testing.assert_allclose(H[1], reference, rtol=1e-9)
+    assert _fit._fold_curve_gap(problem, params, u, ok, None)[:2] == (1, 0)
+    wrong = np.asarray(u).copy()
+    wrong[1, 1] = np.log(63.124)
+    n_beyond, n_differ, worst = _fit._fold_curve_gap(problem, params, wrong, ok, None)
     assert (n_beyond, n_differ) == (1, 1)
+    H = np.exp(wrong[:, 1])
     np.testing.assert_allclose(worst, abs(np.log(H[1] / reference)), rtol=1e-6)
