@@ -506,7 +506,9 @@ def h_stop(
     """H_stop(theta): the smallest thickness at which a linearly stable flowing state exists.
 
     Solved as the fold (F = 0, dF/dlog tH = 0) of the stable branch by damped Newton, from a
-    bracket found by a coarse scan in H with a stability check (never a small-tH fold).
+    bracket found by a coarse scan in H with a stability check (never a small-tH fold), and
+    accepted only as the birth of a stable state (none 1e-5 below it, the pair's upper root
+    stable 1e-5 above; `not_converged` otherwise).
     Where that fold lies beyond `Options.fold_H_switch` (or single shooting finds none),
     the stable branch's fold curve is followed by multiple shooting from theta_stop at
     fold_H_switch to the thickness where theta_stop equals theta (a second compiled
