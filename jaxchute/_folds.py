@@ -335,6 +335,25 @@ def _search_step(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     )
 
 
+def born_here(u, fixed, params, options, mode, active=True):
+    """Whether the fold u = (x, y), found otherwise than by `solve_fold` (theta_stop's walk
+    along the fold curve), is the birth of a stable state by `_search_step`'s two probes:
+    no stable state a relative `_PROBE` below it, the pair's upper root stable above it.
+    (At a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736 the walk's fold at
+    H = 20, 43.328 deg, had a stable state of another pair below it.)"""
+    J = fold_system(u, fixed, params, options, mode).J
+    below, above = _shifted(u[1], -_PROBE, mode), _shifted(u[1], _PROBE, mode)
+    d = jnp.sqrt(2.0 * J[0, 1] * (above - u[1]) / jnp.abs(J[1, 0]))
+    known = (u[0] + 0.5 * d, u[0] + 2.0 * d, jnp.asarray(True))
+
+    def probes():
+        stable_below = _top_pair(*_at(below, fixed, mode), params, options)[0]
+        upper_stable = _top_pair(*_at(above, fixed, mode), params, options, known)[0]
+        return ~stable_below & upper_stable
+
+    return jax.lax.cond(active, probes, lambda: jnp.asarray(False))
+
+
 def solve_fold(fixed, params, options, mode, active=True, H_last=None):
     """The stable branch's fold at the fixed variable: an ascending sweep of a coarse grid
     of y = log H (or theta) brackets it, bisections narrow the bracket, then Newton and

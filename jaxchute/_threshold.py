@@ -10,7 +10,7 @@ from . import _programs as programs
 from ._bulk import theta_inf_rad
 from ._config import as_float64, is_concrete
 from ._fold_walk import THETA_SCALE, is_birth, walk
-from ._folds import fold_curve, implicit_fold, solve_fold
+from ._folds import born_here, fold_curve, implicit_fold, solve_fold
 from ._implicit import implicit_solution
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params, safe_inputs
 from ._multiple_shooting import n_unknowns
@@ -363,7 +363,8 @@ def _theta_stop_by_walk(H, params, options):
     `_WALK_FROM` times thinner (`_fold_walk`): theta_stop's last resort where the bracketing
     search at H[0] fails, and so does the rescue by multiple shooting from a thinner layer
     (where the fold's tH falls towards the root scan's lower end, 1e-10). The answer counts
-    only if every point of the walk is a birth fold (no cusp or turning point on the way)."""
+    only if every point of the walk is a birth fold (no cusp or turning point on the way)
+    and its end is the birth of a stable state (`_folds.born_here`)."""
     valid = jnp.all(inputs_valid(H, jnp.asarray(45.0), params))
     H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
     H_start = H[0] / _WALK_FROM
@@ -375,6 +376,10 @@ def _theta_stop_by_walk(H, params, options):
     ok = ok0 & w.reached_end & ~w.failed & births
     last = w.v[w.n - 1]
     u = jnp.where(ok, jnp.stack([last[0], THETA_SCALE * last[2]]), 0.0)
+    # a birth fold at every point of the walk can still be another pair's: a stable state
+    # may exist below it
+    ok = ok & born_here(u, H[0], params, options, "theta", active=ok)
+    u = jnp.where(ok, u, 0.0)
     u = implicit_fold(u, H[0], params, options, "theta", ok)
     result = RESULTS.where(
         ok0, RESULTS.where(ok, RESULTS.successful, RESULTS.not_converged), result0
