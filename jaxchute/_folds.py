@@ -339,8 +339,10 @@ def born_here(u, fixed, params, options, mode, active=True):
     """Whether the fold u = (x, y), found otherwise than by `solve_fold` (theta_stop's walk
     along the fold curve), is the birth of a stable state by `_search_step`'s two probes:
     no stable state a relative `_PROBE` below it, the pair's upper root stable above it.
-    (At a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736 the walk's fold at
-    H = 20, 43.328 deg, had a stable state of another pair below it.)"""
+    A fold followed along the fold curve from a thinner layer can be another pair's birth
+    at the end: at a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736, theta_stop(20)
+    = 43.328 deg, so found, has a stable state of another pair below it (the multiple-
+    shooting chain's ends are not checked yet)."""
     J = fold_system(u, fixed, params, options, mode).J
     below, above = _shifted(u[1], -_PROBE, mode), _shifted(u[1], _PROBE, mode)
     d = jnp.sqrt(2.0 * J[0, 1] * (above - u[1]) / jnp.abs(J[1, 0]))
