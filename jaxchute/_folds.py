@@ -268,6 +268,15 @@ def _shifted(y, rel, mode):
     return y + np.log1p(rel) if mode == "H" else y * (1.0 + rel)
 
 
+def _probe_points(u, J, mode):
+    """Where the fold u = (x, y) is probed (`_search_step`): y a relative `_PROBE` below
+    and above it, and the bracket of the pair's upper root above it, [x + d/2, x + 2 d]
+    with d = sqrt(2 F_y dy / |F_xx|) (G's Jacobian J at the fold)."""
+    below, above = _shifted(u[1], -_PROBE, mode), _shifted(u[1], _PROBE, mode)
+    d = jnp.sqrt(2.0 * J[0, 1] * (above - u[1]) / jnp.abs(J[1, 0]))
+    return below, above, (u[0] + 0.5 * d, u[0] + 2.0 * d)
+
+
 def _newton_tests(u, converged, J, a: _Attempt, y_lo, width):
     """Whether Newton's answer can be the stable branch's fold: a birth (F has a maximum
     in x and rises with y), in the bracket [y_lo, top[1]] (with a margin of 4 bisected
@@ -308,15 +317,14 @@ def _search_step(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     u = jnp.where(newton, jnp.where(passed, u, a.top), a.u)
     J = jnp.where(newton, J, a.J)
     ok = jnp.where(newton, passed, a.ok)
-    below, above = _shifted(u[1], -_PROBE, mode), _shifted(u[1], _PROBE, mode)
-    d = jnp.sqrt(2.0 * J[0, 1] * (above - u[1]) / jnp.abs(J[1, 0]))
+    below, above, upper = _probe_points(u, J, mode)
     stable, x_top, x_run = jax.lax.cond(
         ok,
         lambda: _top_pair(
             *_at(jnp.where(newton, below, above), fixed, mode),
             params,
             options,
-            (u[0] + 0.5 * d, u[0] + 2.0 * d, ~newton),
+            (*upper, ~newton),
         ),  # fmt: skip
         lambda: (jnp.asarray(False), a.top[0], a.x_run),
     )
@@ -343,10 +351,8 @@ def born_here(u, fixed, params, options, mode, active=True):
     at the end: at a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736, theta_stop(20)
     = 43.328 deg, so found, has a stable state of another pair below it (the multiple-
     shooting chain's ends are not checked yet)."""
-    J = fold_system(u, fixed, params, options, mode).J
-    below, above = _shifted(u[1], -_PROBE, mode), _shifted(u[1], _PROBE, mode)
-    d = jnp.sqrt(2.0 * J[0, 1] * (above - u[1]) / jnp.abs(J[1, 0]))
-    known = (u[0] + 0.5 * d, u[0] + 2.0 * d, jnp.asarray(True))
+    below, above, upper = _probe_points(u, fold_system(u, fixed, params, options, mode).J, mode)
+    known = (*upper, jnp.asarray(True))
 
     def probes():
         stable_below = _top_pair(*_at(below, fixed, mode), params, options)[0]
