@@ -351,10 +351,11 @@ def born_here(u, fixed, params, options, mode, active=True):
     at the end: at a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736, theta_stop(20)
     = 43.328 deg, so found, has a stable state of another pair below it (the multiple-
     shooting chain's ends are not checked yet)."""
-    below, above, upper = _probe_points(u, fold_system(u, fixed, params, options, mode).J, mode)
-    known = (*upper, jnp.asarray(True))
 
-    def probes():
+    def probes():  # (nothing integrated where not `active`: u may be a placeholder there)
+        J = fold_system(u, fixed, params, options, mode).J
+        below, above, upper = _probe_points(u, J, mode)
+        known = (*upper, jnp.asarray(True))
         stable_below = _top_pair(*_at(below, fixed, mode), params, options)[0]
         upper_stable = _top_pair(*_at(above, fixed, mode), params, options, known)[0]
         return ~stable_below & upper_stable
