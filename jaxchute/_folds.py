@@ -33,6 +33,7 @@ from ._shooting import (
     THETA,
     FoldJet,
     bracketed_newton,
+    empty_scan,
     fold_jet,
     fold_residual_of_inputs,
     pack,
@@ -113,9 +114,7 @@ def _top_pair(H, theta, params, options, known=None):
     use = jnp.asarray(False) if known is None else known[2]
     scan = jax.lax.cond(  # (no scan where the root's bracket is known)
         use,
-        lambda: jax.tree_util.tree_map(
-            jnp.zeros_like, jax.eval_shape(scan_residual, H, theta, params, options)
-        ),
+        lambda: empty_scan(options),
         lambda: scan_residual(H, theta, params, options),
     )
     xs, f = scan.x, jnp.where(scan.usable, scan.value, -jnp.inf)

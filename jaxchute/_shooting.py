@@ -353,7 +353,6 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
     n_blocks = -(-options.n_scan // batch)
     n_grid = n_blocks * batch
     grid = jnp.linspace(jnp.log(options.tH_min), jnp.log(options.tH_max), n_grid)
-    n_total = n_grid + options.refine_levels * batch
     frac = jnp.arange(1, options.refine_points + 1) / (options.refine_points + 1)
 
     def refinement(xs, f, ok):
@@ -371,12 +370,19 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
         order = jnp.argsort(xs)
         return ResidualScan(x=xs[order], value=f[order], usable=ok[order])
 
-    empty = ResidualScan(
+    return jax.lax.fori_loop(0, n_blocks + options.refine_levels, level, empty_scan(options))
+
+
+def empty_scan(options: Options) -> ResidualScan:
+    """A scan of `scan_residual`'s size with nothing evaluated (every point unusable; the
+    unfilled slots hold +inf and sort last)."""
+    batch = options.refine_intervals * options.refine_points
+    n_total = -(-options.n_scan // batch) * batch + options.refine_levels * batch
+    return ResidualScan(
         x=jnp.full(n_total, jnp.inf),
         value=jnp.zeros(n_total),
         usable=jnp.zeros(n_total, dtype=bool),
     )
-    return jax.lax.fori_loop(0, n_blocks + options.refine_levels, level, empty)
 
 
 # --- derivatives of a root --------------------------------------------------------------
