@@ -8,9 +8,15 @@ on the (H, theta) plane stops, its tangent along x alone), the continuation fail
 arclength s of the curve itself nothing is singular there (Keller's pseudo-arclength
 continuation):
 
-- tangent: the null vector of the 2x3 Jacobian, the cross product of its rows, oriented
-  along the previous tangent (no SVD, no eigen-decomposition: the same arithmetic on
-  every device);
+- tangent: the null vector of the 2x3 Jacobian, the cross product of its rows (no SVD,
+  no eigen-decomposition: the same arithmetic on every device), oriented so that
+  det[J; t] keeps the sign it has at the start (the orientation of a regular curve,
+  Allgower & Georg). Oriented along the previous tangent instead, a step near a cusp at
+  H = 26.2 (a = 0.3, b = 0.368, beta = 2.58, alpha0 = 0.112, z0 = 0.409), where another
+  fold curve passes within 1e-4 deg, went on along that curve backwards, to thinner
+  layers: a birth fold with H falling, which no regular walk from a birth can reach.
+  With the determinant's sign the walk stays on its curve (there through the cusp, a
+  turning point in H and one in theta, each reported) to H = 40;
 - predictor u + ds t; corrector: Newton (the package's `_newton` driver) on G(u) = 0 bordered
   by t . (u - u_pred) = 0, a 3x3 system;
 - step control: a step is accepted when the corrector converges within `_ITERS`
@@ -81,11 +87,10 @@ class _Walk(eqx.Module):
     failed: Bool[Array, ""]
 
 
-def unit_tangent(J: Float[Array, "2 3"], previous: Float[Array, " 3"]) -> Float[Array, " 3"]:
-    """The unit null vector of J, oriented along `previous`."""
+def unit_tangent(J: Float[Array, "2 3"], orientation) -> Float[Array, " 3"]:
+    """The unit null vector of J with det[J; t] of the sign `orientation` (+-1)."""
     t = jnp.cross(J[0], J[1])
-    t = t / jnp.linalg.norm(t)
-    return jnp.where(t @ previous < 0, -t, t)
+    return orientation * t / jnp.linalg.norm(t)
 
 
 def correct(jet_of: Callable, u0, row, value):
@@ -126,7 +131,8 @@ def trace(
     `max_points` points are stored, or until the step falls below `min_step` (`failed`). At
     most `max_tries` steps are tried. Where not `active` nothing is walked (`failed`)."""
     jet0 = jet_of(u0)
-    t0 = unit_tangent(jet0.J, direction)
+    orientation = jnp.where(jnp.cross(jet0.J[0], jet0.J[1]) @ direction < 0, -1.0, 1.0)
+    t0 = unit_tangent(jet0.J, orientation)
     m = jet0.watch.shape[0]
     us = jnp.broadcast_to(u0, (max_points, 3))
     watch = jnp.broadcast_to(jet0.watch, (max_points, m))
@@ -157,7 +163,7 @@ def trace(
         row = jnp.where(crosses, end_row, w.t)
         value = jnp.where(crosses, end, w.t @ u_pred)
         u, converged, iters, jet = correct(jet_of, u_pred, row, value)
-        t = unit_tangent(jet.J, w.t)
+        t = unit_tangent(jet.J, orientation)
         good = (
             converged
             & jnp.all(jnp.isfinite(t))

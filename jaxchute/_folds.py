@@ -241,17 +241,21 @@ def _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, active) -> 
 # (1e-11) never puts a probe on the wrong side.
 _PROBE = 1e-5
 _ATTEMPTS = 3  # folds tried: in the sweep's bracket, then below each that was no birth
+# halvings by the sweep's own test where Newton fails from the bisections' bracket (from a
+# grid interval of 7 deg: 0.002 deg)
+_FALLBACK_BISECTIONS = 12
 
 
 # the stages of `solve_fold`'s search once bracketed
-_NEWTON, _ABOVE, _DONE = 0, 1, 2
+_NEWTON, _ABOVE, _BISECT, _DONE = 0, 1, 2, 3
 
 
 class _Attempt(eqx.Module):
     """Loop state of `solve_fold`'s search: the `stage`, the folds tried (`n`), Newton's
     start `top` (the top of the stable pair's hump at the bracket's upper end y = top[1])
     and that hump's extent `x_run`; the last fold `u` found, G's Jacobian `J` there and
-    whether it is accepted so far (`ok`)."""
+    whether it is accepted so far (`ok`); the fallback bisection's lower end `lo`, its
+    halvings done `k` and whether it ran (`bisected`)."""
 
     stage: jax.Array
     n: jax.Array
@@ -260,6 +264,9 @@ class _Attempt(eqx.Module):
     u: jax.Array
     J: jax.Array
     ok: jax.Array
+    lo: jax.Array
+    k: jax.Array
+    bisected: jax.Array
 
 
 def _shifted(y, rel, mode):
@@ -306,39 +313,54 @@ def _search_step(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     mode is the branch's own derivative; at h_stop(22 deg), 1e-6 above, the leading
     eigenvalue is -2.8e-4 on 64 to 512 cells alike). At a = 0.367, b = 1, beta = 4,
     alpha0 = 0.103, z0 = 0.136, H = 40, Newton's fold at 65.92 deg was an unstable pair's.
-    Both probes are the sweep's own test (`_top_pair`), one call site: compiled once more,
-    not twice."""
-    newton = a.stage == _NEWTON
+    Fallback (stage `_BISECT`): where Newton fails from the bisections' bracket (they stop
+    where the tracked hump's top is lost: a pair born 0.03 deg below another's fold, whose
+    roots part by 1.7 e-folds within 0.06 % above it, at a = 1, b = 0.736, beta = 3.65,
+    alpha0 = 0.0075, z0 = 0.736, H = 20), the bracket [grid_lo, top] is halved
+    `_FALLBACK_BISECTIONS` times by the sweep's own test and Newton starts again from the
+    top of the stable pair's hump at its upper end (once per search).
+    The probes and the fallback's halvings are the sweep's own test (`_top_pair`), one call
+    site: compiled once more, not three times."""
+    newton, bisect = a.stage == _NEWTON, a.stage == _BISECT
     start = jnp.where(found & newton, a.top, jnp.nan)  # (a NaN start stops Newton at once)
     u, converged, J = _fold_newton(start, fixed, params, options, mode)
     y_lo = jnp.where(a.n == 0, b.y_lo, grid_lo)  # (a misled bisection's y_lo is too high)
     passed = found & _newton_tests(u, converged, J, a, y_lo, b.y_hi - b.y_lo)
+    fallback = newton & found & ~passed & ~a.bisected
     u = jnp.where(newton, jnp.where(passed, u, a.top), a.u)
     J = jnp.where(newton, J, a.J)
     ok = jnp.where(newton, passed, a.ok)
     below, above, upper = _probe_points(u, J, mode)
+    mid = 0.5 * (a.lo + a.top[1])
+    y = jnp.where(bisect, mid, jnp.where(newton, below, above))
     stable, x_top, x_run = jax.lax.cond(
-        ok,
+        ok | bisect,
         lambda: _top_pair(
-            *_at(jnp.where(newton, below, above), fixed, mode),
-            params,
-            options,
-            (*upper, ~newton),
+            *_at(y, fixed, mode), params, options, (*upper, a.stage == _ABOVE)
         ),  # fmt: skip
         lambda: (jnp.asarray(False), a.top[0], a.x_run),
     )
     # below a fold with a stable state beneath it, a new start (above the sweep's
     # stable-free grid value)
     again = newton & ok & stable & (below > grid_lo) & (a.n + 1 < _ATTEMPTS)
+    halved = bisect & stable  # the upper end moves down, to a stable state's hump
+    k = a.k + bisect.astype(int)
     stage = jnp.where(again, _NEWTON, jnp.where(newton & ok & ~stable, _ABOVE, _DONE))
+    stage = jnp.where(fallback, _BISECT, stage)
+    stage = jnp.where(bisect, jnp.where(k < _FALLBACK_BISECTIONS, _BISECT, _NEWTON), stage)
     return _Attempt(
         stage=stage,
         n=a.n + newton.astype(int),
-        top=jnp.where(again, jnp.stack([x_top, below]), a.top),
-        x_run=jnp.where(again, x_run, a.x_run),
+        top=jnp.where(
+            again, jnp.stack([x_top, below]), jnp.where(halved, jnp.stack([x_top, mid]), a.top)
+        ),
+        x_run=jnp.where(again | halved, x_run, a.x_run),
         u=u,
         J=J,
-        ok=jnp.where(newton, ok & ~stable, ok & stable),
+        ok=jnp.where(newton, ok & ~stable, jnp.where(bisect, False, ok & stable)),
+        lo=jnp.where(fallback, grid_lo, jnp.where(bisect & ~stable, mid, a.lo)),
+        k=k,
+        bisected=a.bisected | fallback,
     )
 
 
@@ -349,15 +371,18 @@ def born_here(u, fixed, params, options, mode, active=True):
     A fold followed along the fold curve from a thinner layer can be another pair's birth
     at the end: at a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736, theta_stop(20)
     = 43.328 deg, so found, has a stable state of another pair below it (the multiple-
-    shooting chain's ends are not checked yet)."""
+    shooting chain from H = 5 ended there: `_threshold._born_in_thin_layers` probes it)."""
 
     def probes():  # (nothing integrated where not `active`: u may be a placeholder there)
         J = fold_system(u, fixed, params, options, mode).J
         below, above, upper = _probe_points(u, J, mode)
-        known = (*upper, jnp.asarray(True))
-        stable_below = _top_pair(*_at(below, fixed, mode), params, options)[0]
-        upper_stable = _top_pair(*_at(above, fixed, mode), params, options, known)[0]
-        return ~stable_below & upper_stable
+
+        def stable_at(probe):  # below (a scan) then above (the known bracket): one call site
+            y, use = probe
+            return _top_pair(*_at(y, fixed, mode), params, options, (*upper, use))[0]
+
+        stable = jax.lax.map(stable_at, (jnp.stack([below, above]), jnp.array([False, True])))
+        return ~stable[0] & stable[1]
 
     return jax.lax.cond(active, probes, lambda: jnp.asarray(False))
 
@@ -385,7 +410,10 @@ def solve_fold(fixed, params, options, mode, active=True, H_last=None):
     y_lo = ys[k - 1]
     b = _bisected(y_lo, ys[k], sw.x_hi, sw.x_run, fixed_, params_, options, mode, found)
     top = jnp.stack([b.x_hi, b.y_hi])
-    first = _Attempt(jnp.asarray(_NEWTON), jnp.asarray(0), top, sw.x_run, top, jnp.eye(2), found)
+    zero, no = jnp.asarray(0), jnp.asarray(False)
+    first = _Attempt(
+        jnp.asarray(_NEWTON), zero, top, sw.x_run, top, jnp.eye(2), found, y_lo, zero, no
+    )
     a = jax.lax.while_loop(
         lambda a: a.stage != _DONE,
         lambda a: _search_step(a, y_lo, b, fixed_, params_, options, mode, found),

@@ -277,7 +277,8 @@ def _theta_stop(H, params, options, thick_path=True):
     # H0 itself where the first try held (the loop carries no derivative w.r.t. H)
     H_a = jnp.where(a.k == 1, H0, a.H)
     u = implicit_fold(a.u, H_a, params, options, "theta", a.ok)  # the derivatives
-    return _chained(u, a.ok, a.found, a.result, H_a, H, params, options, valid)
+    out = _chained(u, a.ok, a.found, a.result, H_a, H, params, options, valid)
+    return _born_in_thin_layers(out, H_a, H, params, options)
 
 
 def _chained(u, ok, found, result, H_a, H, params, options, valid):
@@ -291,6 +292,47 @@ def _chained(u, ok, found, result, H_a, H, params, options, valid):
         lambda: (jnp.broadcast_to(u, (n, 2)), jnp.full(n, True)),
     )
     return _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid)
+
+
+def _born_in_thin_layers(out: Threshold, H_a, H, params, options) -> Threshold:
+    """`out` (theta_stop at the thicknesses H, chained from a fold at H_a) with each
+    successful fold at H_a < H <= fold_H_switch probed as the birth of a stable state
+    (`born_here`), `not_converged` where it is not. Such a chain is theta_stop's rescue
+    where the search in the thin layer failed, and its end can be another pair's birth, as
+    the walk's can: at a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736 the chain
+    from H = 5 gave theta_stop(20) = 43.328 deg with a stable state of another pair 1e-5
+    below it. (Beyond fold_H_switch `continue_fold` checks each step instead.) The probes
+    are single shooting's kernels, which the chain's program does not hold (they double its
+    compilation): a program of their own, run after a rescue alone. One lane at a time (a
+    `lax.map`: traced once, integrated only where probed)."""
+    successful = out.result == RESULTS.successful
+    probe = successful & (H > H_a) & (H <= options.fold_H_switch)
+    u = jnp.stack([jnp.log(out.tH), jnp.deg2rad(out.theta_stop_deg)], axis=-1)
+    u, params_ = jax.lax.stop_gradient((jnp.where(probe[:, None], u, 0.0), params))
+
+    def born(lane):
+        u_, H_, active = lane
+        return born_here(u_, H_, params_, options, "theta", active)
+
+    refused = probe & ~jax.lax.map(born, (u, H, probe))
+    return Threshold(
+        H_stop=out.H_stop,
+        theta_stop_deg=jnp.where(refused, jnp.nan, out.theta_stop_deg),
+        tH=jnp.where(refused, jnp.nan, out.tH),
+        result=jax.vmap(lambda r, no: RESULTS.where(no, RESULTS.not_converged, r))(
+            out.result, refused
+        ),
+    )
+
+
+_born_in_thin_layers_jit = eqx.filter_jit(_born_in_thin_layers)
+
+
+def born_in_thin_layers(out: Threshold, H_a, H, params, options) -> Threshold:
+    """`_born_in_thin_layers` through its stored program (concrete values)."""
+    args = (out, np.float64(H_a), H, params)
+    fn, jitted = _born_in_thin_layers, _born_in_thin_layers_jit
+    return programs.run("theta_stop_births", fn, jitted, args, (options,))
 
 
 def _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid):
@@ -341,7 +383,11 @@ def _run_theta_stop(args, static):
         min(float(np.asarray(H)[0]), options.fold_H_switch), params, options
     )
     if anchor is not None:
-        return theta_stop_from_anchor(*anchor, H, params, options)
+        out = theta_stop_from_anchor(*anchor, H, params, options)
+        H_ = np.asarray(H)
+        if np.any((H_ > anchor[1]) & (H_ <= options.fold_H_switch)):  # a thin layer's rescue
+            out = born_in_thin_layers(out, anchor[1], H, params, options)
+        return out
     # every try failed: the one program's answer, the first try's status at every H
     valid = int(np.asarray(first.result._value)[0]) != int(RESULTS.invalid_input._value)
     H_stop = jnp.asarray(np.where(valid, np.asarray(H), np.nan))  # (a transfer, no compilation)

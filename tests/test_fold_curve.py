@@ -14,6 +14,7 @@ from fit_region import FIT_REGION, region_settings
 from hypothesis import given
 
 import jaxchute as jc
+from jaxchute import _threshold
 
 # fits of the two shipped experimental laws (alpha0 = 0.05 fixed)
 FITTED = {
@@ -232,6 +233,51 @@ def test_a_fold_whose_upper_root_is_unstable_is_not_the_threshold():
     assert _oracle_stable_near(40.0, th * (1 + 2e-5), UNSTABLE_PAIR, tH)
     assert not _oracle_stable_near(40.0, th * (1 - 2e-5), UNSTABLE_PAIR, tH)
     assert th < float(jc.theta_stop(20.0, params))
+
+
+# A draw of the region where the stable pair is born 0.03 deg below another pair's fold and
+# its roots part by 1.7 e-folds within 0.06 % above its birth: the bisections lost the hump's
+# top at once, Newton failed from the grid's bracket, and the rescue (multiple shooting from
+# H = 5) ended on the other pair's fold, 43.328 deg, with a good status.
+WIDE_BIRTH = dict(
+    a=1.0,
+    b=0.7357588823428847,
+    beta=3.6463019596023134,
+    alpha0=0.007450037173780201,
+    z0=0.7357588823428847,
+)
+
+
+def test_theta_stop_where_the_bisections_lose_the_hump_falls_back_to_the_sweeps_test():
+    """theta_stop(20) equals the oracle's fold from its own grid of angles to 1e-10
+    relative, the birth of a stable state by the oracle's scans and stability."""
+    out = jc.theta_stop(20.0, jc.Params(**WIDE_BIRTH), full_output=True)
+    assert out.result == jc.RESULTS.successful
+    th = float(out.theta_stop_deg)
+    tH_o, th_o = oracle.theta_stop(20.0, WIDE_BIRTH, hi=math.radians(50.0))
+    np.testing.assert_allclose(th, math.degrees(th_o), rtol=1e-10)
+    np.testing.assert_allclose(float(out.tH), tH_o, rtol=1e-6)
+    assert _oracle_stable_near(20.0, th * (1 + 2e-5), WIDE_BIRTH, tH_o)
+    assert not _oracle_stable_near(20.0, th * (1 - 2e-5), WIDE_BIRTH, tH_o)
+
+
+@pytest.mark.slow  # slow: the probes' own program (about 8 s of compilation)
+def test_a_thin_layers_chained_fold_that_is_no_birth_is_refused():
+    """The rescue's chain from H = 5 to 20 (multiple shooting) at WIDE_BIRTH ends on the
+    other pair's fold, 43.328 deg, `successful` by the chain's own checks; the probes of a
+    thin layer's chained fold refuse it (the oracle finds a stable state 2e-5 below it)."""
+    params, options = jc.Params(**WIDE_BIRTH), jc.Options()
+    anchor = jc.theta_stop(5.0, params, full_output=True)
+    u_a = np.array([math.log(float(anchor.tH)), math.radians(float(anchor.theta_stop_deg))])
+    H = np.full(3, 20.0)
+    chained = _threshold.theta_stop_from_anchor(u_a, 5.0, H, params, options)
+    assert np.all(np.asarray(chained.result._value) == jc.RESULTS.successful._value)
+    th = float(chained.theta_stop_deg[0])
+    np.testing.assert_allclose(th, 43.328, atol=1e-3)
+    assert _oracle_stable_near(20.0, th * (1 - 2e-5), WIDE_BIRTH, float(chained.tH[0]))
+    probed = _threshold.born_in_thin_layers(chained, 5.0, H, params, options)
+    assert np.all(np.asarray(probed.result._value) == jc.RESULTS.not_converged._value)
+    assert np.all(np.isnan(np.asarray(probed.theta_stop_deg)))
 
 
 def _oracle_stable_near(H, theta_deg, par, tH):

@@ -153,6 +153,34 @@ def test_the_walk_lands_on_the_switch_even_where_a_corrector_step_crosses_it():
     )
 
 
+# a draw of the region that fits explore where another fold curve passes within 1e-4 deg of
+# the walk's near a cusp at H = 26.2: the walk, its tangent oriented along the previous one,
+# went on along that curve backwards (a birth fold with H falling) and never reached H = 40
+NEAR_CUSP = dict(
+    a=0.3,
+    b=math.exp(-0.99999),
+    beta=2.578252091048693,
+    alpha0=0.11150368645579527,
+    z0=0.4091740327880844,
+)
+
+
+def test_the_walk_stays_on_its_curve_where_another_passes_near_a_cusp():
+    """The walk reaches H = 40 through the cusp and the turning points it reports; no point
+    is a birth fold walked with H falling (the tangent's orientation lost); before the cusp
+    it is the oracle's theta_stop from scratch."""
+    params = jc.Params(**NEAR_CUSP)
+    c = jc.threshold_curve(params, H=(2.0, 40.0), throw=False)
+    assert c.result == jc.RESULTS.fold_curve_turns and float(c.H[-1]) == 40.0
+    cusps = np.nonzero(np.asarray(c.cusp))[0]
+    assert cusps.size >= 1 and 26.0 < float(c.H[cusps[0]]) < 26.5
+    birth, H = np.asarray(c.birth), np.asarray(c.H)
+    assert birth[: cusps[0]].all() and not np.any(birth[1:] & (np.diff(H) < 0))
+    i = int(np.searchsorted(H[: cusps[0]], 20.0))  # a thin layer, where the oracle is sure
+    _, th_o = oracle.theta_stop(float(H[i]), NEAR_CUSP, hi=math.radians(70.0))
+    np.testing.assert_allclose(float(c.theta_stop_deg[i]), math.degrees(th_o), rtol=1e-9)
+
+
 # the fold's tH falls to 1e-9 by H = 40: the root scan's lower end (1e-10) is near, and the
 # bracketing search from scratch fails there (from H = 39.8 on), as does the rescue by
 # multiple shooting from a thinner layer
