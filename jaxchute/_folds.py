@@ -364,16 +364,21 @@ def _search_step(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     )
 
 
-def born_here(u, fixed, params, options, mode, active=True):
-    """Whether the fold u = (x, y), found otherwise than by `solve_fold` (theta_stop's walk
-    along the fold curve), is the birth of a stable state by `_search_step`'s two probes:
-    no stable state a relative `_PROBE` below it, the pair's upper root stable above it.
+def birth_probes(u, fixed, params, options, mode, active=True):
+    """`_search_step`'s two probes of the fold u = (x, y), found otherwise than by
+    `solve_fold`: (whether a stable state exists a relative `_PROBE` below it, whether the
+    pair's upper root is stable above it). Both False where not `active` (nothing is
+    integrated there: u may be a placeholder).
+
     A fold followed along the fold curve from a thinner layer can be another pair's birth
     at the end: at a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736, theta_stop(20)
     = 43.328 deg, so found, has a stable state of another pair below it (the multiple-
-    shooting chain from H = 5 ended there: `_threshold._born_in_thin_layers` probes it)."""
+    shooting chain from H = 5 ended there: `_threshold._born_in_thin_layers` probes it).
+    Near a cusp (F_xx -> 0) the fold's quadratic model, which brackets the upper root above
+    it, fails: there the probe below alone is meaningful (`threshold_curve`)."""
+    no = jnp.asarray(False)
 
-    def probes():  # (nothing integrated where not `active`: u may be a placeholder there)
+    def probes():
         J = fold_system(u, fixed, params, options, mode).J
         below, above, upper = _probe_points(u, J, mode)
 
@@ -382,9 +387,16 @@ def born_here(u, fixed, params, options, mode, active=True):
             return _top_pair(*_at(y, fixed, mode), params, options, (*upper, use))[0]
 
         stable = jax.lax.map(stable_at, (jnp.stack([below, above]), jnp.array([False, True])))
-        return ~stable[0] & stable[1]
+        return stable[0], stable[1]
 
-    return jax.lax.cond(active, probes, lambda: jnp.asarray(False))
+    return jax.lax.cond(active, probes, lambda: (no, no))
+
+
+def born_here(u, fixed, params, options, mode, active=True):
+    """Whether the fold u = (x, y) is the birth of a stable state by `birth_probes`: none
+    below it, the pair's upper root stable above it (False where not `active`)."""
+    stable_below, upper_stable = birth_probes(u, fixed, params, options, mode, active)
+    return ~stable_below & upper_stable
 
 
 def solve_fold(fixed, params, options, mode, active=True, H_last=None):

@@ -34,6 +34,11 @@ class RESULTS(eqx.Enumeration):
         "no linearly stable flowing state for any H <= Options.H_max: H_stop is infinite "
         "(theta at or below the thick-layer limit theta_c) or beyond Options.H_max"
     )
+    threshold_elsewhere = (
+        "below part of the walked fold curve a stable state of another branch exists: "
+        "there theta_stop(H) lies on another fold curve, which the walk does not reach; "
+        "see the curve's `threshold` flags (`theta_stop` solves those thicknesses alone)"
+    )
     fold_curve_turns = (
         "the stable branch's fold curve has a cusp or a turning point (or turns back to "
         "thinner layers) within the range walked: theta_stop(H) is not single-valued there; "

@@ -10,7 +10,7 @@ from . import _programs as programs
 from ._bulk import theta_inf_rad
 from ._config import as_float64, is_concrete
 from ._fold_walk import THETA_SCALE, is_birth, walk
-from ._folds import born_here, fold_curve, implicit_fold, solve_fold
+from ._folds import birth_probes, born_here, fold_curve, implicit_fold, solve_fold
 from ._implicit import implicit_solution
 from ._inputs import check_H, check_theta, inputs_valid, prepare_params, safe_inputs
 from ._multiple_shooting import n_unknowns
@@ -294,27 +294,50 @@ def _chained(u, ok, found, result, H_a, H, params, options, valid):
     return _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid)
 
 
-def _born_in_thin_layers(out: Threshold, H_a, H, params, options) -> Threshold:
-    """`out` (theta_stop at the thicknesses H, chained from a fold at H_a) with each
-    successful fold at H_a < H <= fold_H_switch probed as the birth of a stable state
-    (`born_here`), `not_converged` where it is not. Such a chain is theta_stop's rescue
-    where the search in the thin layer failed, and its end can be another pair's birth, as
-    the walk's can: at a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736 the chain
-    from H = 5 gave theta_stop(20) = 43.328 deg with a stable state of another pair 1e-5
-    below it. (Beyond fold_H_switch `continue_fold` checks each step instead.) The probes
-    are single shooting's kernels, which the chain's program does not hold (they double its
-    compilation): a program of their own, run after a rescue alone. One lane at a time (a
-    `lax.map`: traced once, integrated only where probed)."""
-    successful = out.result == RESULTS.successful
-    probe = successful & (H > H_a) & (H <= options.fold_H_switch)
-    u = jnp.stack([jnp.log(out.tH), jnp.deg2rad(out.theta_stop_deg)], axis=-1)
-    u, params_ = jax.lax.stop_gradient((jnp.where(probe[:, None], u, 0.0), params))
+def _births(u, H, probe, params, options):
+    """`birth_probes` at each lane's fold u = (x, theta) at the thickness H
+    (<= fold_H_switch) where `probe`: (n, 2) booleans, a stable state below the fold and
+    the pair's upper root stable above it (False, True where not probed). One lane at a
+    time (a `lax.map`: traced once, integrated only where probed). No derivatives."""
+    u_, params_ = jax.lax.stop_gradient((jnp.where(probe[:, None], u, 0.0), params))
 
-    def born(lane):
-        u_, H_, active = lane
-        return born_here(u_, H_, params_, options, "theta", active)
+    def probed(lane):
+        u_lane, H_lane, active = lane
+        below, above = birth_probes(u_lane, H_lane, params_, options, "theta", active)
+        return jnp.stack([below, above | ~active])
 
-    refused = probe & ~jax.lax.map(born, (u, H, probe))
+    return jax.lax.map(probed, (u_, H, probe))
+
+
+_births_jit = eqx.filter_jit(_births)
+BIRTH_LANES = 4  # folds per call of `births`' stored program (fewer are padded)
+
+
+def births(u, H, probe, params, options) -> tuple[np.ndarray, np.ndarray]:
+    """`_births` on concrete values, through one stored program for any number of folds
+    (lanes of `BIRTH_LANES`): (a stable state below each fold, the pair's upper root stable
+    above it). Single shooting's probes are kernels that the programs of multiple shooting
+    and of the walk along the fold curve do not hold (in the chain's program they doubled
+    its compilation, 6.5 -> 14 s): a program of their own, run where a fold found by
+    continuation must be checked."""
+    u, H, probe = np.asarray(u, float), np.asarray(H, float), np.asarray(probe, bool)
+    out, probed = np.tile([False, True], (H.shape[0], 1)), np.flatnonzero(probe)
+    for k in range(0, probed.size, BIRTH_LANES):
+        lanes = probed[k : k + BIRTH_LANES]
+        pad = BIRTH_LANES - lanes.size
+        args = (
+            np.concatenate([u[lanes], np.zeros((pad, 2))]),
+            np.concatenate([H[lanes], np.full(pad, H[lanes[-1]])]),
+            np.concatenate([probe[lanes], np.zeros(pad, bool)]),
+            params,
+        )
+        verdicts = programs.run("fold_births", _births, _births_jit, args, (options,))
+        out[lanes] = np.asarray(verdicts)[: lanes.size]
+    return out[:, 0], out[:, 1]
+
+
+def _refused(out: Threshold, refused) -> Threshold:
+    """`out` with the lanes `refused` `not_converged` (NaN angle and tH)."""
     return Threshold(
         H_stop=out.H_stop,
         theta_stop_deg=jnp.where(refused, jnp.nan, out.theta_stop_deg),
@@ -325,14 +348,40 @@ def _born_in_thin_layers(out: Threshold, H_a, H, params, options) -> Threshold:
     )
 
 
-_born_in_thin_layers_jit = eqx.filter_jit(_born_in_thin_layers)
+def _born_in_thin_layers(out: Threshold, H_a, H, params, options) -> Threshold:
+    """`out` (theta_stop at the thicknesses H, chained from a fold at H_a) with each
+    successful fold at H_a < H <= fold_H_switch probed as the birth of a stable state
+    (`_births`), `not_converged` where it is not. Such a chain is theta_stop's rescue
+    where the search in the thin layer failed, and its end can be another pair's birth, as
+    the walk's can: at a = 1, b = 0.736, beta = 3.65, alpha0 = 0.0075, z0 = 0.736 the chain
+    from H = 5 gave theta_stop(20) = 43.328 deg with a stable state of another pair 1e-5
+    below it. (Beyond fold_H_switch `continue_fold` checks each step instead.) Traced (the
+    one program of `_theta_stop`); `born_in_thin_layers` on concrete values."""
+    probe = (out.result == RESULTS.successful) & (H > H_a) & (H <= options.fold_H_switch)
+    u = jnp.stack([jnp.log(out.tH), jnp.deg2rad(out.theta_stop_deg)], axis=-1)
+    verdicts = _births(u, H, probe, params, options)
+    return _refused(out, probe & (verdicts[:, 0] | ~verdicts[:, 1]))
 
 
 def born_in_thin_layers(out: Threshold, H_a, H, params, options) -> Threshold:
-    """`_born_in_thin_layers` through its stored program (concrete values)."""
-    args = (out, np.float64(H_a), H, params)
-    fn, jitted = _born_in_thin_layers, _born_in_thin_layers_jit
-    return programs.run("theta_stop_births", fn, jitted, args, (options,))
+    """`_born_in_thin_layers` on concrete values: the probes by `births`' stored program,
+    the rest in numpy (no eager jax operation: each would be a compilation)."""
+    H = np.asarray(H, float)
+    successful = np.asarray(out.result._value) == RESULTS.successful._value
+    probe = successful & (H > H_a) & (H <= options.fold_H_switch)
+    if not probe.any():
+        return out
+    u = np.stack([np.log(np.asarray(out.tH)), np.deg2rad(np.asarray(out.theta_stop_deg))], -1)
+    stable_below, upper_stable = births(u, H, probe, params, options)
+    refused = probe & (stable_below | ~upper_stable)
+    values = np.where(refused, RESULTS.not_converged._value, np.asarray(out.result._value))
+    nan_where = lambda a: jnp.asarray(np.where(refused, np.nan, np.asarray(a)))  # noqa: E731
+    return Threshold(
+        H_stop=out.H_stop,
+        theta_stop_deg=nan_where(out.theta_stop_deg),
+        tH=nan_where(out.tH),
+        result=eqx.tree_at(lambda e: e._value, out.result, jnp.asarray(values)),
+    )
 
 
 def _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid):

@@ -29,6 +29,12 @@ Since J t = 0 and F_x = 0 on the curve, F_logH t_logH + F_theta t_theta = 0: a s
 F_logH comes with one of the tangent's theta component, and of F_theta with its log H
 component, which is what the names say. The walk goes on through them; the status
 `fold_curve_turns` says that one was found (theta_stop(H) is not single-valued there).
+
+The walk follows one connected fold curve, and theta_stop(H), the birth of the first stable
+state, can leave it for another branch's fold curve, born below it. Every birth fold walked
+is probed as theta_stop (`_threshold.births`: no stable state 1e-5 below it, the pair's
+upper root stable above); where one is not, its `threshold` flag is False and the status
+`threshold_elsewhere`.
 """
 
 import equinox as eqx
@@ -43,7 +49,7 @@ from ._inputs import check_H, prepare_params
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS, raise_if_failed
-from ._threshold import theta_stop, theta_stop_chain
+from ._threshold import births, theta_stop, theta_stop_chain
 
 _CHUNK = 3  # thicknesses per call of theta_stop's program (its chain: theta_c's length)
 
@@ -57,6 +63,8 @@ class ThresholdCurve(eqx.Module):
     theta_stop_deg: Float[Array, " n"]
     tH: Float[Array, " n"]
     birth: Bool[Array, " n"]  # F_xx < 0, F_logH > 0, F_theta > 0: the stable pair's birth
+    # a birth with no stable state 1e-5 below it (probed: `_folds.born_here`): theta_stop
+    threshold: Bool[Array, " n"]
     cusp: Bool[Array, " n"]  # F_xx changed sign since the previous point
     theta_turn: Bool[Array, " n"]  # theta_stop(H) turned (F_logH changed sign)
     H_turn: Bool[Array, " n"]  # H_stop(theta) turned (F_theta changed sign)
@@ -89,12 +97,33 @@ def _walked_curve(w: Walked) -> ThresholdCurve:
         theta_stop_deg=np.rad2deg(THETA_SCALE * v[:, 2]),
         tH=np.exp(v[:, 0]),
         birth=np.asarray(is_birth(watch)),
+        threshold=np.asarray(is_birth(watch)),  # until probed (`_probed`)
         cusp=cusp,
         theta_turn=theta_turn,
         H_turn=H_turn,
         multiple_shooting=np.zeros(n, bool),
         result=result,
     )
+
+
+def _probed(curve: ThresholdCurve, params, options) -> ThresholdCurve:
+    """`curve` (the walk) with each birth fold probed as theta_stop (`births`: no stable
+    state 1e-5 below it; the probe above it, of the pair's upper root, fails near a cusp),
+    and the status `threshold_elsewhere` where one is not on a curve without features.
+    The walk follows one connected fold curve, and theta_stop(H) can leave it for another:
+    at a = 7.50, b = 0.408, beta = 4.0, alpha0 = 0.0128, z0 = 1 a branch of states at
+    tH ~ 1e-5 (and 1e-8 by H = 40) is born below the walked one from H ~ 25 on, and the
+    walk ended at 14.593 deg, `successful`, against theta_stop(40) = 14.489 (the oracle's
+    birth too). Near a cusp or a turning point theta_stop(H) is many-valued and the walk's
+    births there need not be its lowest (in a swallowtail, beyond the crossing of its
+    outer branches): flagged, with the status `fold_curve_turns` already."""
+    probe = np.asarray(curve.birth)
+    u = np.stack([np.log(curve.tH), np.deg2rad(curve.theta_stop_deg)], axis=-1)
+    threshold = probe & ~births(u, curve.H, probe, params, options)[0]
+    result = curve.result
+    if (probe & ~threshold).any() and result == RESULTS.successful:
+        result = RESULTS.threshold_elsewhere
+    return eqx.tree_at(lambda c: (c.threshold, c.result), curve, (threshold, result))
 
 
 def _with_thick(curve: ThresholdCurve, H, theta_deg, tH, ok) -> ThresholdCurve:
@@ -110,6 +139,7 @@ def _with_thick(curve: ThresholdCurve, H, theta_deg, tH, ok) -> ThresholdCurve:
         theta_stop_deg=join(curve.theta_stop_deg, theta_deg),
         tH=join(curve.tH, tH),
         birth=join(curve.birth, yes),
+        threshold=join(curve.threshold, yes),
         cusp=join(curve.cusp, ~yes),
         theta_turn=join(curve.theta_turn, ~yes),
         H_turn=join(curve.H_turn, ~yes),
@@ -143,7 +173,7 @@ def _failed_start(result, throw) -> ThresholdCurve:
         raise_if_failed(result, (RESULTS.not_converged, RESULTS.invalid_input), "threshold_curve")
     empty = jnp.zeros(0)
     no = jnp.zeros(0, bool)
-    return ThresholdCurve(empty, empty, empty, no, no, no, no, no, result)
+    return ThresholdCurve(empty, empty, empty, no, no, no, no, no, no, result)
 
 
 def _check_range(H):
@@ -178,9 +208,12 @@ def threshold_curve(
 
     **Returns:** a `ThresholdCurve` (arrays of the points walked, single shooting's first)
     with status `successful` when the curve reached `H[1]` without a feature,
-    `fold_curve_turns` when it has one, `not_converged` when the walk or a
-    multiple-shooting step failed (the points before it are kept), or the start's own
-    status. With `throw` a `not_converged` or `invalid_input` curve raises.
+    `fold_curve_turns` when it has one, `threshold_elsewhere` when it has none but a birth
+    fold walked is not theta_stop (a stable state of another branch exists below it; the
+    `threshold` flag says which, with or without features, and multiple shooting continues
+    nothing from a last point that is not), `not_converged` when the
+    walk or a multiple-shooting step failed (the points before it are kept), or the
+    start's own status. With `throw` a `not_converged` or `invalid_input` curve raises.
 
     Points are computed, not differentiated: for gradients use `theta_stop` or `h_stop`,
     which agree with this curve. Not for use under `jax.jit`.
@@ -208,9 +241,9 @@ def threshold_curve(
     theta0 = jnp.deg2rad(start.theta_stop_deg)
     args = (jnp.log(start.tH), jnp.asarray(H_first), theta0, jnp.asarray(single_end), params)
     w = programs.run("threshold_curve", walk, _walk_jit, args, (options,))
-    curve = _walked_curve(w)
+    curve = _probed(_walked_curve(w), params, options)
     if H_last > single_end:
-        if bool(w.reached_end) and bool(curve.birth[-1]):
+        if bool(w.reached_end) and bool(curve.threshold[-1]):
             curve = _with_thick(curve, *_thick_part(single_end, H_last, n_thick, params, options))
         elif curve.result == RESULTS.successful:  # not continued to H[1]: never successful
             curve = eqx.tree_at(lambda c: c.result, curve, RESULTS.not_converged)

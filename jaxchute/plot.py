@@ -148,6 +148,9 @@ def _fold_curve_on(ax, curve):
     ax.plot(th, H, "-", color="C1", lw=1, label="fold curve (threshold_curve)")
     if ms.any():
         ax.plot(th[ms], H[ms], "s", color="C1", ms=3, mfc="none", label="  multiple shooting")
+    elsewhere = np.asarray(curve.birth) & ~np.asarray(curve.threshold)
+    if elsewhere.any():
+        ax.plot(th[elsewhere], H[elsewhere], ".", color="C3", ms=4, label="  not theta_stop")
     feature = np.asarray(curve.cusp | curve.theta_turn | curve.H_turn)
     if feature.any():
         ax.plot(th[feature], H[feature], "x", color="k", ms=6, label="cusp / turning point")

@@ -5,6 +5,7 @@ bound) or an invariant; and property-based tests over random valid parameter set
 The matrix runs through the concrete `flowing_states`: the default program, compiled once
 per test run."""
 
+import math
 import os
 
 import jax
@@ -12,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
+from fit_region import FIT_REGION, region_settings
 from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
@@ -328,3 +330,36 @@ def test_theta_inf_matches_the_oracle_at_random_parameters(a, b, beta, alpha0):
     expected = np.rad2deg(oracle.theta_inf(dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=0.5)))
     # the oracle's bounded Brent search stops at xatol 1e-12 in log alpha
     np.testing.assert_allclose(float(jc.theta_inf(params)), expected, rtol=1e-10)
+
+
+# The verdict over the region that fits explore (log-uniform draws, single shooting):
+# slow, an oracle scan and spectra per example.
+@pytest.mark.slow
+@region_settings(20)
+@given(**FIT_REGION, H=st.floats(2.0, 40.0), dtheta=st.floats(0.02, 20.0))
+def test_the_verdict_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, H, dtheta):
+    """solve's verdict with a good status is the oracle's: a flowing state is a root of the
+    oracle's F (its own brentq within 1e-8) and stable by the oracle's spectrum; a jammed
+    point has no root that the oracle's 400-point scan finds stable. Any other status must
+    be one that says the answer is incomplete."""
+    par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
+    params = jc.Params(**par)
+    theta = float(jc.theta_inf(params)) + dtheta
+    if theta >= 89.0:
+        return
+    th = math.radians(theta)
+    sol = jc.solve(H, theta, params, throw=False)
+    verdicts = (jc.RESULTS.successful, jc.RESULTS.jammed, jc.RESULTS.too_many_roots)
+    if sol.result not in verdicts:  # no verdict: the status must say why
+        honest = (jc.RESULTS.not_converged, jc.RESULTS.ill_conditioned)
+        assert sol.result in honest, sol.result
+    elif bool(sol.flowing):
+        x = float(sol.tH)
+        near = oracle.roots(H, th, par, n=40, lo=0.98 * x, hi=1.02 * x)
+        assert near.size and np.min(np.abs(near / x - 1)) < 1e-8, (x, near)
+        # the sign near a fold, where the marginal mode is the branch's own derivative, is
+        # the same on 128 cells (jaxchute) and 400 nodes (the oracle)
+        assert oracle.leading_eigenvalue(x, H, th, par) < 1e-6, x
+    else:
+        for r in oracle.roots(H, th, par, n=400):
+            assert oracle.leading_eigenvalue(r, H, th, par) > -1e-6, r

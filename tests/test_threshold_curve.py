@@ -86,6 +86,7 @@ def test_the_paper_curve_is_the_oracles_threshold(paper_curve):
     c = paper_curve
     assert c.result == jc.RESULTS.successful
     assert bool(jnp.all(c.birth)) and not bool(jnp.any(c.cusp | c.theta_turn | c.H_turn))
+    assert bool(jnp.all(c.threshold))  # each point probed as theta_stop
     assert np.all(np.diff(np.asarray(c.H)) > 0) and np.all(np.diff(c.theta_stop_deg) < 0)
     assert float(c.H[0]) == 2.0 and float(c.H[-1]) == 40.0
     # from scratch: the oracle's H_stop at three of the curve's angles
@@ -125,6 +126,13 @@ def test_a_swallowtail_is_walked_through_and_reported(swallowtail):
     birth = np.asarray(c.birth)
     assert not birth[cusps[0] : cusps[1]].any() and birth[: cusps[0]].all()
     assert birth[cusps[1] :].all()
+    # theta_stop(H) is the lowest of its three values: the outer branch walked first is not
+    # it beyond its crossing with the other (the oracle finds that one's state below)
+    elsewhere = np.flatnonzero(birth & ~np.asarray(c.threshold))
+    assert elsewhere.size and np.all(np.abs(c.H[elsewhere] - 15.0) < 0.5)
+    i = elsewhere[0]
+    assert _oracle_stable(float(c.H[i]), float(c.theta_stop_deg[i]) * (1 - 2e-5), SWALLOWTAIL)
+    assert np.asarray(c.threshold)[: cusps[0] - elsewhere.size].all()
 
 
 def test_the_oracle_confirms_the_swallowtail(swallowtail):
@@ -179,6 +187,48 @@ def test_the_walk_stays_on_its_curve_where_another_passes_near_a_cusp():
     i = int(np.searchsorted(H[: cusps[0]], 20.0))  # a thin layer, where the oracle is sure
     _, th_o = oracle.theta_stop(float(H[i]), NEAR_CUSP, hi=math.radians(70.0))
     np.testing.assert_allclose(float(c.theta_stop_deg[i]), math.degrees(th_o), rtol=1e-9)
+
+
+# a draw of the region where a branch of states at tH ~ 1e-5 (1e-8 by H = 40) is born below
+# the walked fold curve from H ~ 25 on: the walk ended at 14.593 deg, `successful`, and
+# theta_stop(40) from scratch is 14.489 (the oracle's birth too)
+BRANCH_BELOW = dict(
+    a=7.497655539499707,
+    b=0.40838995452697346,
+    beta=3.999432905021335,
+    alpha0=0.012782698291670945,
+    z0=1.0,
+)
+
+
+def _oracle_stable(H, theta_deg, par):
+    """Whether the oracle's 400-point scan (tH from 1e-10) has a root its spectrum calls
+    stable."""
+    th = math.radians(theta_deg)
+    return any(oracle.leading_eigenvalue(x, H, th, par) < 0 for x in oracle.roots(H, th, par))
+
+
+def test_a_walk_that_leaves_the_threshold_says_so_point_by_point():
+    """The walked birth folds from H ~ 25 on are not theta_stop: the oracle finds a stable
+    state 2e-5 below the first of them, and none 2e-5 below the last one flagged as the
+    threshold; the status says so, and theta_stop(40) from scratch is the oracle's birth."""
+    params = jc.Params(**BRANCH_BELOW)
+    c = jc.threshold_curve(params, H=(2.0, 40.0), throw=False)
+    assert c.result == jc.RESULTS.threshold_elsewhere and float(c.H[-1]) == 40.0
+    assert bool(jnp.all(c.birth))
+    threshold = np.asarray(c.threshold)
+    first = int(np.argmin(threshold))  # the first point that is not theta_stop
+    assert threshold[:first].all() and not threshold[first:].any()
+    assert 20.0 < float(c.H[first]) < 30.0
+    H_out, th_out = float(c.H[first]), float(c.theta_stop_deg[first])
+    assert _oracle_stable(H_out, th_out * (1 - 2e-5), BRANCH_BELOW)
+    H_in, th_in = float(c.H[first - 1]), float(c.theta_stop_deg[first - 1])
+    assert not _oracle_stable(H_in, th_in * (1 - 2e-5), BRANCH_BELOW)
+    end = jc.theta_stop(40.0, params, full_output=True)
+    th = float(end.theta_stop_deg)
+    assert th < float(c.theta_stop_deg[-1]) - 0.1
+    assert _oracle_stable(40.0, th * (1 + 2e-5), BRANCH_BELOW)
+    assert not _oracle_stable(40.0, th * (1 - 2e-5), BRANCH_BELOW)
 
 
 # the fold's tH falls to 1e-9 by H = 40: the root scan's lower end (1e-10) is near, and the
@@ -252,8 +302,17 @@ def test_the_walk_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
     if start.result != jc.RESULTS.successful:
         assert c.result == start.result and c.H.shape[0] == 0
         return
-    assert c.result in (jc.RESULTS.successful, jc.RESULTS.fold_curve_turns)
+    turns = (jc.RESULTS.successful, jc.RESULTS.fold_curve_turns, jc.RESULTS.threshold_elsewhere)
+    assert c.result in turns
     assert float(c.H[-1]) == 40.0
+    # a birth fold said not to be theta_stop has a stable state below it, by the oracle
+    par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
+    elsewhere = np.flatnonzero(np.asarray(c.birth) & ~np.asarray(c.threshold))
+    if c.result != jc.RESULTS.fold_curve_turns:
+        assert (elsewhere.size > 0) == (c.result == jc.RESULTS.threshold_elsewhere)
+    if elsewhere.size:
+        i = elsewhere[0]
+        assert _oracle_stable(float(c.H[i]), float(c.theta_stop_deg[i]) * (1 - 2e-5), par)
     feature = np.asarray(c.cusp | c.theta_turn | c.H_turn)
     first = int(np.argmax(feature)) if feature.any() else len(feature)
     assert np.asarray(c.birth)[:first].all()
