@@ -177,7 +177,9 @@ def roots(H, theta, par=PAPER, printed=False, n=400, lo=1e-10, hi=1e3, rtol=1e-1
     for i in range(n - 1):
         if np.isfinite(F[i]) and np.isfinite(F[i + 1]) and np.sign(F[i]) != np.sign(F[i + 1]):
             f = lambda x: residual(x, H, theta, par, printed, rtol)  # noqa: E731
-            out.append(brentq(f, ts[i], ts[i + 1], xtol=1e-16, rtol=1e-15))
+            # xtol relative to the bracket: an absolute 1e-16 left roots near 1e-11 (a
+            # nearly jammed bottom) 1e-7 off
+            out.append(brentq(f, ts[i], ts[i + 1], xtol=1e-15 * ts[i], rtol=1e-15))
     return np.array(out)
 
 
