@@ -521,10 +521,9 @@ def _threshold_outputs(jc, plot, params, thetas, out_dir, stem):
 
 def _fold_columns(fold):
     """The columns of a `ThresholdCurve` for its CSV (flags as 0/1)."""
-    names = ("H", "theta_stop_deg", "tH", "birth", "threshold", "cusp", "theta_turn", "H_turn")
-    columns = {n: np.asarray(getattr(fold, n), dtype=float) for n in names}
-    columns["multiple_shooting"] = np.asarray(fold.multiple_shooting, dtype=float)
-    return columns
+    names = ("H", "theta_stop_deg", "tH", "birth", "cusp", "theta_turn", "H_turn")
+    names += ("multiple_shooting", "threshold")  # (threshold last: added 2026-12-18)
+    return {n: np.asarray(getattr(fold, n), dtype=float) for n in names}
 
 
 def _fold_summary(jc, fold):

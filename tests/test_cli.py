@@ -257,10 +257,11 @@ def test_phase_diagram_writes_the_curve_and_the_map(tmp_path, capsys):
     assert "theta_c = 20.00103" in out
     # the fold curve from H = 2 to 1000: its last point is theta_c's thickness
     head, fold = _rows(tmp_path / "hstop_fold_curve.csv")
-    assert head[:3] == ["H", "theta_stop_deg", "tH"] and head[-1] == "multiple_shooting"
+    assert head[:3] == ["H", "theta_stop_deg", "tH"] and head[-2] == "multiple_shooting"
     np.testing.assert_allclose(fold[[0, -1], 0], [2.0, 1000.0])
     np.testing.assert_allclose(fold[-1, 1], 20.0010319, atol=1e-7)
     assert np.all(fold[:, 3] == 1) and not fold[:, 4:7].any()  # births; no cusp, no turn
+    assert head[-1] == "threshold" and np.all(fold[:, -1] == 1)  # each point is theta_stop
     line = f"threshold curve (arclength): {len(fold)} points to H = 1000, theta_stop there "
     assert line + "20.0010319 deg, 0 cusps, 0 turning points (successful)" in out
 

@@ -12,6 +12,7 @@ import oracle
 import pytest
 from fit_region import FIT_REGION, region_settings
 from hypothesis import given
+from hypothesis import strategies as st
 
 import jaxchute as jc
 from jaxchute import _threshold
@@ -318,3 +319,35 @@ def test_theta_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
             honest = (jc.RESULTS.not_converged, jc.RESULTS.beyond_range)
             assert math.isnan(th) and out.result in honest, (H, out.result)
     assert np.all(np.diff(found) < 0) and min(found, default=90.0) > float(jc.theta_inf(params))
+
+
+# h_stop over the same region, at random angles (slow: thresholds beyond H = 40 compile the
+# fold curve's program once).
+@pytest.mark.slow
+@region_settings(10)
+@given(**FIT_REGION, dtheta=st.floats(0.05, 20.0))
+def test_h_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, dtheta):
+    """h_stop at theta_inf + dtheta: finite with a good status, or an honest status; where
+    H_stop <= 40 (single shooting, which the oracle resolves) the birth of the stable
+    state by the oracle (a stable state 2e-5 relative above in H, none below)."""
+    par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
+    params = jc.Params(**par)
+    theta = float(jc.theta_inf(params)) + dtheta
+    if theta >= 89.0:
+        return
+    out = jc.h_stop(theta, params, full_output=True, throw=False)
+    H = float(out.H_stop)
+    if out.result == jc.RESULTS.successful:
+        assert math.isfinite(H) and H > 0
+        if H <= 40.0:
+            tH = float(out.tH)
+            assert _oracle_stable_near(H * (1 + 2e-5), theta, par, tH), H
+            assert not _oracle_stable_near(H * (1 - 2e-5), theta, par, tH), H
+    else:
+        # (ill_conditioned near theta_c carries one thickness of the range allowed)
+        honest = [
+            (jc.RESULTS.not_converged, math.isnan(H)),
+            (jc.RESULTS.beyond_range, H == math.inf),
+            (jc.RESULTS.ill_conditioned, H > 40.0),
+        ]
+        assert any(out.result == r and ok for r, ok in honest), (H, out.result)
