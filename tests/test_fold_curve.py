@@ -318,7 +318,12 @@ def test_theta_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
         else:
             honest = (jc.RESULTS.not_converged, jc.RESULTS.beyond_range)
             assert math.isnan(th) and out.result in honest, (H, out.result)
-    assert np.all(np.diff(found) < 0) and min(found, default=90.0) > float(jc.theta_inf(params))
+    # falling, to theta_stop's accuracy (1e-10 relative): where theta_c is reached by H = 80
+    # (a = 3.60, b = 1, beta = 2.37, alpha0 = 0.135, z0 = 0.485) theta_stop(80) and (300)
+    # agree to 2e-12 deg
+    found = np.asarray(found)
+    assert np.all(np.diff(found) < 1e-10 * found[1:])
+    assert min(found, default=90.0) > float(jc.theta_inf(params))
 
 
 # h_stop over the same region, at random angles (slow: thresholds beyond H = 40 compile the
