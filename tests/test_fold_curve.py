@@ -281,6 +281,36 @@ def test_a_thin_layers_chained_fold_that_is_no_birth_is_refused():
     assert np.all(np.isnan(np.asarray(probed.theta_stop_deg)))
 
 
+# A draw (b = 1) where the search at H = 40 fails on a branch of small-tH states (5e-4 and
+# 2e-6), and theta_stop's rescue (multiple shooting from H = 10) ended at 37.0403156 deg,
+# `successful`, with the oracle's stable state at tH 5.2e-4 1e-5 below it.
+SMALL_TH_BRANCH = dict(
+    a=3.602427072449589,
+    b=0.9999999999999998,
+    beta=2.370180967416436,
+    alpha0=math.exp(-2.00001),
+    z0=0.48522029465269995,
+)
+
+
+@pytest.mark.slow  # the rescue fails too, so theta_stop's last resort (the walk) compiles
+def test_a_rescue_that_steps_over_a_small_th_branch_is_refused():
+    """theta_stop(40) is either the birth of the stable state by the oracle (none below, one
+    above) or honestly `not_converged`; never the rescue's 37.0403156 deg."""
+    out = jc.theta_stop(40.0, jc.Params(**SMALL_TH_BRANCH), full_output=True, throw=False)
+    th = math.radians(37.040315634481615 * (1 - 1e-5))
+    assert any(  # the oracle's state below the rescue's fold
+        oracle.leading_eigenvalue(x, 40.0, th, SMALL_TH_BRANCH) < 0
+        for x in oracle.roots(40.0, th, SMALL_TH_BRANCH)
+    )
+    if out.result == jc.RESULTS.successful:
+        theta, tH = float(out.theta_stop_deg), float(out.tH)
+        assert _oracle_stable_near(40.0, theta * (1 + 2e-5), SMALL_TH_BRANCH, tH)
+        assert not _oracle_stable_near(40.0, theta * (1 - 2e-5), SMALL_TH_BRANCH, tH)
+    else:
+        assert out.result == jc.RESULTS.not_converged and math.isnan(float(out.theta_stop_deg))
+
+
 def _oracle_stable_near(H, theta_deg, par, tH):
     """Whether the oracle finds a stable state at (H, theta): its roots from a 400-point
     scan over all of tH and a 600-point scan of tH x [0.7, 1.4] (where the marginal state
