@@ -32,8 +32,8 @@ component, which is what the names say. The walk goes on through them; the statu
 
 The walk follows one connected fold curve, and theta_stop(H), the birth of the first stable
 state, can leave it for another branch's fold curve, born below it. Every birth fold walked
-is probed as theta_stop (`_threshold.births`: no stable state 1e-5 below it, the pair's
-upper root stable above); where one is not, its `threshold` flag is False and the status
+is probed as theta_stop (`_threshold.births`: no stable state 1e-5 below it); where one
+is not, its `threshold` flag is False and, on a curve without features, the status
 `threshold_elsewhere`.
 """
 
@@ -63,7 +63,7 @@ class ThresholdCurve(eqx.Module):
     theta_stop_deg: Float[Array, " n"]
     tH: Float[Array, " n"]
     birth: Bool[Array, " n"]  # F_xx < 0, F_logH > 0, F_theta > 0: the stable pair's birth
-    # a birth with no stable state 1e-5 below it (probed: `_folds.born_here`): theta_stop
+    # a birth with no stable state 1e-5 below it (probed: `_threshold.births`): theta_stop
     threshold: Bool[Array, " n"]
     cusp: Bool[Array, " n"]  # F_xx changed sign since the previous point
     theta_turn: Bool[Array, " n"]  # theta_stop(H) turned (F_logH changed sign)
