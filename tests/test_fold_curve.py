@@ -191,15 +191,22 @@ def test_theta_stop_is_the_stable_pairs_birth_where_a_smaller_pair_shares_its_ru
     """theta_stop equals the oracle's fold from its own grid of angles to 1e-10 relative
     (the claim), and the oracle finds the stable state born there: one 2e-5 above, none
     2e-5 below (a stable state lies below the smaller pair's fold at 56.336 deg)."""
-    out = jc.theta_stop(20.0, jc.Params(**SHARED_RUN), full_output=True)
+    _assert_the_oracles_theta_stop(20.0, SHARED_RUN, hi_deg=60.0)
+
+
+def _assert_the_oracles_theta_stop(H, par, hi_deg):
+    """theta_stop(H) is `successful`, equals the oracle's fold from its own grid of angles
+    (up to `hi_deg`) to 1e-10 relative, and is the birth of a stable state by the oracle's
+    scans and stability (one 2e-5 above, none 2e-5 below)."""
+    out = jc.theta_stop(H, jc.Params(**par), full_output=True)
     assert out.result == jc.RESULTS.successful
     th = float(out.theta_stop_deg)
-    tH_o, th_o = oracle.theta_stop(20.0, SHARED_RUN, hi=math.radians(60.0))
+    tH_o, th_o = oracle.theta_stop(H, par, hi=math.radians(hi_deg))
     np.testing.assert_allclose(th, math.degrees(th_o), rtol=1e-10)
     # at a fold F_x = 0: tH is determined only to about the square root of theta's error
     np.testing.assert_allclose(float(out.tH), tH_o, rtol=1e-6)
-    assert _oracle_stable_near(20.0, th * (1 + 2e-5), SHARED_RUN, tH_o)
-    assert not _oracle_stable_near(20.0, th * (1 - 2e-5), SHARED_RUN, tH_o)
+    assert _oracle_stable_near(H, th * (1 + 2e-5), par, tH_o)
+    assert not _oracle_stable_near(H, th * (1 - 2e-5), par, tH_o)
 
 
 def test_h_stop_is_the_stable_pairs_birth_where_a_smaller_pair_shares_its_run():
@@ -250,16 +257,8 @@ WIDE_BIRTH = dict(
 
 
 def test_theta_stop_where_the_bisections_lose_the_hump_falls_back_to_the_sweeps_test():
-    """theta_stop(20) equals the oracle's fold from its own grid of angles to 1e-10
-    relative, the birth of a stable state by the oracle's scans and stability."""
-    out = jc.theta_stop(20.0, jc.Params(**WIDE_BIRTH), full_output=True)
-    assert out.result == jc.RESULTS.successful
-    th = float(out.theta_stop_deg)
-    tH_o, th_o = oracle.theta_stop(20.0, WIDE_BIRTH, hi=math.radians(50.0))
-    np.testing.assert_allclose(th, math.degrees(th_o), rtol=1e-10)
-    np.testing.assert_allclose(float(out.tH), tH_o, rtol=1e-6)
-    assert _oracle_stable_near(20.0, th * (1 + 2e-5), WIDE_BIRTH, tH_o)
-    assert not _oracle_stable_near(20.0, th * (1 - 2e-5), WIDE_BIRTH, tH_o)
+    """theta_stop(20) is the oracle's (its fold to 1e-10 relative, and its birth)."""
+    _assert_the_oracles_theta_stop(20.0, WIDE_BIRTH, hi_deg=50.0)
 
 
 @pytest.mark.slow  # slow: the probes' own program (about 8 s of compilation)
