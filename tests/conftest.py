@@ -4,6 +4,31 @@ import tempfile
 from importlib.metadata import PackageNotFoundError, version
 
 
+def _pin_worker_to_its_own_core():
+    """Each xdist worker on a core of its own (gw0 on the first, gw1 on the second...),
+    set before jax starts its threads, which inherit it. XLA's CPU runtime hands the small
+    steps of this solver's loops between its threads; with two workers' threads spread
+    over the same two cores every hand-off waits for the other process's time slice: on
+    the 2-core CI machine a warm thick h_stop test ran in 17 s beside another worker's
+    compilation, 4.4 s alone, and 5.8 s pinned beside the same compilation pinned."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
+        return
+    cores = sorted(os.sched_getaffinity(0))
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if count > len(cores):  # more workers than cores: nothing to gain
+        return
+    core = {cores[int(worker[2:]) % len(cores)]}
+    for thread in os.listdir("/proc/self/task"):  # the threads execnet started already
+        try:
+            os.sched_setaffinity(int(thread), core)
+        except OSError:
+            pass
+
+
+_pin_worker_to_its_own_core()
+
+
 # The XLA option that jaxchute's stored programs are compiled with on CPU
 # (`_programs.compiler_options`: ~30 % less compilation), for the programs the tests trace
 # themselves (under their own jit, vmap or grad) too. Set before jax starts its backend;
