@@ -100,21 +100,23 @@ def fig2_solutions():
 
 
 # The order in which xdist hands whole files (`--dist loadfile --no-loadscope-reorder`) to
-# whichever worker is free. The longest first (about 180, 115, 90, 90 and 75 s on the 2-core
-# CI machine, compilation included, by `benchmarks/compile_times.py`), so that the two
-# workers finish together. The thick layers' theta_stop chain (theta_c's program, ~30 s to
-# compile) is needed by the fit (its theta_c, about 100 s into test_fit.py), by the thick
-# layers and by the random draws of test_hard_cases.py (the second look at a jammed draw):
-# test_states.py goes before test_hard_cases.py, so that the other worker has stored the
-# chain by the time the draws need it, instead of compiling it at the same moment. The
-# fresh-process compilation test last, when the other tests have filled the cache and it
-# compiles only the rest.
+# whichever worker is free: the longest first, so that the two workers finish together, and
+# so that a program two files need is compiled by one worker before the other needs it
+# (each worker then loads it from the shared cache instead of compiling a copy at the same
+# moment). Measured with `benchmarks/compile_times.py` on 2026-12-23 (pinned workers, fresh
+# cache): test_fit.py alone is about 130 s on one worker (its fit compiles the fold, step
+# and theta_c chain programs), while the other runs test_states.py (compiles theta_stop's
+# program at its jammed point: test_fit.py's theta_stop tests come last in their file),
+# test_hard_cases.py, then test_threshold.py (compiles h_stop's program, which
+# test_fold_curve.py on the first worker needs about 140 s in) and test_thick_layers.py.
+# The fresh-process compilation test last, when the other tests have filled the cache and
+# it compiles only the rest.
 _ORDER = (
     "test_fit.py",
     "test_states.py",
     "test_hard_cases.py",
-    "test_thick_layers.py",
     "test_threshold.py",
+    "test_thick_layers.py",
 )
 
 

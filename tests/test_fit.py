@@ -156,20 +156,6 @@ def synthetic_exact():
     return jc.HstopData(theta, H, name="exact (oracle)")
 
 
-def test_fold_curve_equals_bracketed_theta_stop_and_the_oracle(synthetic_exact):
-    """The fit's folds (continuation along the data from the thinnest layer, bracketing as
-    the fallback) are the folds the bracketing search finds from scratch at each point,
-    and the oracle's (to 1e-11 relative, measured 5e-12)."""
-    H = synthetic_exact.H_stop
-    u, ok = _fit._solve_all(jnp.asarray(H), TRUTH, Options(), "theta")
-    assert ok.all()
-    np.testing.assert_allclose(np.rad2deg(u[:, 1]), synthetic_exact.theta_deg, rtol=1e-11)
-    for i in (0, 4, 9):  # H = 1.5 (the chain's bracketed start), 6.45, 40
-        out = jc.theta_stop(float(H[i]), TRUTH, full_output=True)
-        assert out.result == jc.RESULTS.successful
-        np.testing.assert_allclose(np.rad2deg(u[i, 1]), float(out.theta_stop_deg), rtol=1e-12)
-
-
 @pytest.fixture(scope="session")
 def exact_fit(synthetic_exact):
     """From 10 % off the truth in every free parameter (from the paper's parameters, 48
@@ -649,33 +635,6 @@ def _gap_problem(fixed, mode):
     return types.SimpleNamespace(options=Options(), fixed=fixed, weight=weight, mode=mode)
 
 
-def test_folds_beyond_the_switch_are_checked_against_the_fold_curve():
-    """The fit's folds are single shooting's everywhere, which is trusted up to
-    fold_H_switch = 40 only. At the issue's first fitted parameter set, H = 75, the
-    bracketing search's fold is 1.5 deg off the fold curve's theta_stop. It was `ok` until
-    the search checked each fold as a birth (2026-12-18: the pair's upper root just above
-    it is unstable, and the search now refuses it); the final check is given it as if
-    accepted and must see it (the fit then does not converge). At the paper's parameters
-    single shooting is right at H = 60 (to 1e-9 deg), and the check agrees."""
-    cases = [
-        (jc.Params(a=4.70, b=0.587, beta=2.49, z0=0.107, alpha0=0.05), [20.0, 75.0], 1),
-        (jc.Params(), [20.0, 60.0], 0),
-    ]
-    for params, H, wrong in cases:
-        H = np.array(H)
-        u, ok = _fit._full(H, params, Options(), "theta", True)
-        assert list(np.asarray(ok)) == [True, not wrong]
-        ok = np.array([True, True])
-        anchor = _fit._anchor(H, params, Options(), "theta")
-        problem = _gap_problem(H, "theta")
-        n_beyond, n_differ, worst = _fit._fold_curve_gap(problem, params, u, ok, anchor)
-        assert (n_beyond, n_differ) == (1, wrong)
-        reference = float(jc.theta_stop(H[1], params))  # the chain, from theta_stop's start
-        gap = abs(np.rad2deg(float(u[1, 1])) - reference)
-        np.testing.assert_allclose(np.rad2deg(worst), gap, rtol=1e-6, atol=1e-9)
-        assert gap > 1.0 if wrong else gap < 1e-9
-
-
 @pytest.mark.slow  # compiles h_stop's programs (single shooting's, the fold curve's), 30 s
 def test_folds_beyond_the_switch_are_checked_with_residual_H():
     """With residual "H" the points whose fold lies beyond fold_H_switch are checked against
@@ -699,3 +658,50 @@ def test_folds_beyond_the_switch_are_checked_with_residual_H():
     assert (n_beyond, n_differ) == (1, 1)
     H = np.exp(wrong[:, 1])
     np.testing.assert_allclose(worst, abs(np.log(H[1] / reference)), rtol=1e-6)
+
+
+# Last in the file: the two tests below run theta_stop's program, which the other worker
+# compiles early (test_states.py's jammed point), so that this one loads it instead of
+# compiling a copy of it at the same moment (about 20 s of CI).
+
+
+def test_fold_curve_equals_bracketed_theta_stop_and_the_oracle(synthetic_exact):
+    """The fit's folds (continuation along the data from the thinnest layer, bracketing as
+    the fallback) are the folds the bracketing search finds from scratch at each point,
+    and the oracle's (to 1e-11 relative, measured 5e-12)."""
+    H = synthetic_exact.H_stop
+    u, ok = _fit._solve_all(jnp.asarray(H), TRUTH, Options(), "theta")
+    assert ok.all()
+    np.testing.assert_allclose(np.rad2deg(u[:, 1]), synthetic_exact.theta_deg, rtol=1e-11)
+    for i in (0, 4, 9):  # H = 1.5 (the chain's bracketed start), 6.45, 40
+        out = jc.theta_stop(float(H[i]), TRUTH, full_output=True)
+        assert out.result == jc.RESULTS.successful
+        np.testing.assert_allclose(np.rad2deg(u[i, 1]), float(out.theta_stop_deg), rtol=1e-12)
+
+
+def test_folds_beyond_the_switch_are_checked_against_the_fold_curve():
+    """The fit's folds are single shooting's everywhere, which is trusted up to
+    fold_H_switch = 40 only. At the issue's first fitted parameter set, H = 75, the
+    bracketing search's fold is 1.5 deg off the fold curve's theta_stop. It was `ok` until
+    the search checked each fold as a birth (2026-12-18: the pair's upper root just above
+    it is unstable, and the search now refuses it); the final check is given it as if
+    accepted and must see it (the fit then does not converge). At the paper's parameters
+    single shooting is right at H = 60 (to 1e-9 deg), and the check agrees. Ten points, nine
+    of them thinner than the switch: the shape of the synthetic data's fold programs."""
+    cases = [
+        (jc.Params(a=4.70, b=0.587, beta=2.49, z0=0.107, alpha0=0.05), 75.0, 1),
+        (jc.Params(), 60.0, 0),
+    ]
+    for params, thick, wrong in cases:
+        H = np.append(np.linspace(12.0, 36.0, 9), thick)
+        u, ok = _fit._full(H, params, Options(), "theta", True)
+        assert list(np.asarray(ok)) == [True] * 9 + [not wrong]
+        ok = np.full(10, True)
+        anchor = _fit._anchor(H, params, Options(), "theta")
+        problem = _gap_problem(H, "theta")
+        n_beyond, n_differ, worst = _fit._fold_curve_gap(problem, params, u, ok, anchor)
+        assert (n_beyond, n_differ) == (1, wrong)
+        reference = float(jc.theta_stop(thick, params))  # the chain, from theta_stop's start
+        gap = abs(np.rad2deg(float(u[-1, 1])) - reference)
+        np.testing.assert_allclose(np.rad2deg(worst), gap, rtol=1e-6, atol=1e-9)
+        assert gap > 1.0 if wrong else gap < 1e-9

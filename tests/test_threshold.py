@@ -164,14 +164,19 @@ def test_curve_equals_pointwise(thresholds, paper, monkeypatch):
         )
 
     monkeypatch.setattr(_threshold, "h_stop", stand_in)
-    ths = np.array([30.0, 22.0, 21.0, 20.1, 19.9, 19.0])
-    curve = jc.hstop_curve(ths, paper, full_output=True, throw=False)
+    # two calls of four angles: the program of the other tests' four-angle curves (one
+    # compilation of about 20 s for all, where six angles would be a program of their own)
+    curve = jc.hstop_curve([30.0, 22.0, 21.0, 20.1], paper, full_output=True, throw=False)
     for i, th in enumerate((30.0, 22.0, 21.0)):
         np.testing.assert_allclose(float(curve.H_stop[i]), float(thresholds[th].H_stop), rtol=1e-9)
     assert asked == [20.1] and float(curve.H_stop[3]) == 60.0
-    names = jc.result_names(curve.result)
-    assert names == ["successful"] * 4 + ["beyond_range", "jammed"]
-    assert np.all(np.isinf(np.asarray(curve.H_stop[4:])))
+    assert jc.result_names(curve.result) == ["successful"] * 4
+    below = jc.hstop_curve([22.0, 21.0, 19.9, 19.0], paper, full_output=True, throw=False)
+    np.testing.assert_allclose(
+        np.asarray(below.H_stop[:2]), np.asarray(curve.H_stop[1:3]), rtol=1e-10
+    )
+    assert jc.result_names(below.result) == ["successful"] * 2 + ["beyond_range", "jammed"]
+    assert np.all(np.isinf(np.asarray(below.H_stop[2:]))) and asked == [20.1]
 
 
 @pytest.mark.slow  # the thick h_stop program
