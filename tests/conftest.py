@@ -3,6 +3,18 @@ import shutil
 import tempfile
 from importlib.metadata import PackageNotFoundError, version
 
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "")
+_CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+_pinned = {"on": False}
+
+
+def _set_affinity(cores):
+    for thread in os.listdir("/proc/self/task"):  # every thread, execnet's included
+        try:
+            os.sched_setaffinity(int(thread), cores)
+        except OSError:
+            pass
+
 
 def _pin_worker_to_its_own_core():
     """Each xdist worker on a core of its own (gw0 on the first, gw1 on the second...),
@@ -10,20 +22,14 @@ def _pin_worker_to_its_own_core():
     steps of this solver's loops between its threads; with two workers' threads spread
     over the same two cores every hand-off waits for the other process's time slice: on
     the 2-core CI machine a warm thick h_stop test ran in 17 s beside another worker's
-    compilation, 4.4 s alone, and 5.8 s pinned beside the same compilation pinned."""
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
-        return
-    cores = sorted(os.sched_getaffinity(0))
+    compilation, 4.4 s alone, and 5.8 s pinned beside the same compilation pinned. Once
+    another worker has finished, the rest of the run gets every core back
+    (`pytest_runtest_setup`)."""
     count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    if count > len(cores):  # more workers than cores: nothing to gain
+    if not _WORKER.startswith("gw") or not _CORES or count > len(_CORES) or count < 2:
         return
-    core = {cores[int(worker[2:]) % len(cores)]}
-    for thread in os.listdir("/proc/self/task"):  # the threads execnet started already
-        try:
-            os.sched_setaffinity(int(thread), core)
-        except OSError:
-            pass
+    _set_affinity({_CORES[int(_WORKER[2:]) % len(_CORES)]})
+    _pinned["on"] = True
 
 
 _pin_worker_to_its_own_core()
@@ -57,6 +63,10 @@ _OWNER = "JAXCHUTE_TEST_CACHE" not in os.environ
 if _OWNER:
     os.environ["JAXCHUTE_TEST_CACHE"] = tempfile.mkdtemp(prefix="jaxchute-test-cache-")
 CACHE = os.environ["JAXCHUTE_TEST_CACHE"]
+# where each worker says it has finished (the pinned ones left then take every core)
+if "JAXCHUTE_TEST_WORKERS" not in os.environ:
+    os.environ["JAXCHUTE_TEST_WORKERS"] = tempfile.mkdtemp(prefix="jaxchute-test-workers-")
+FINISHED = os.environ["JAXCHUTE_TEST_WORKERS"]
 
 import pytest  # noqa: E402
 
@@ -133,6 +143,18 @@ def pytest_collection_modifyitems(items):
     items.sort(key=rank)
 
 
+def pytest_runtest_setup(item):
+    """A pinned worker takes every core once another worker has finished (the run's tail:
+    one file left, say, on one worker)."""
+    if _pinned["on"] and os.listdir(FINISHED):
+        _set_affinity(set(_CORES))
+        _pinned["on"] = False
+
+
 def pytest_sessionfinish(session):
-    if _OWNER and not hasattr(session.config, "workerinput"):  # after every worker
-        shutil.rmtree(CACHE, ignore_errors=True)
+    if hasattr(session.config, "workerinput"):
+        open(os.path.join(FINISHED, _WORKER), "w").close()
+    else:  # the controller, after every worker
+        shutil.rmtree(FINISHED, ignore_errors=True)
+        if _OWNER:
+            shutil.rmtree(CACHE, ignore_errors=True)
