@@ -13,7 +13,7 @@ import numpy as np
 import oracle
 import pytest
 from fit_region import FIT_REGION, FITTED, region_settings
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 import jaxchute as jc
@@ -380,10 +380,22 @@ def test_theta_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
 @pytest.mark.slow
 @region_settings(10)
 @given(**FIT_REGION, dtheta=st.floats(0.05, 20.0))
+# 2026-12-23: a thin steep layer's fold (H_stop 0.1935, theta 39.65 deg) flagged
+# `ill_conditioned` by the conditioning check, its value 1.3e-10 from the fold at rtol 1e-13
+# (the estimate is 1.2-13 times the error): the kept value is checked as a successful one
+@example(
+    a=1.0,
+    b=0.09813748743154316,
+    beta=1.7361800737231294,
+    alpha0=0.06489298310360521,
+    z0=0.09497586569630381,
+    dtheta=18.135537057349726,
+)
 def test_h_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, dtheta):
     """h_stop at theta_inf + dtheta: finite with a good status, or an honest status; where
     H_stop <= 40 (single shooting, which the oracle resolves) the birth of the stable
-    state by the oracle (a stable state 2e-5 relative above in H, none below)."""
+    state by the oracle (a stable state 2e-5 relative above in H, none below), also for an
+    `ill_conditioned` fold, whose value is kept."""
     par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
     params = jc.Params(**par)
     theta = float(jc.theta_inf(params)) + dtheta
@@ -391,17 +403,15 @@ def test_h_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, dtheta
         return
     out = jc.h_stop(theta, params, full_output=True, throw=False)
     H = float(out.H_stop)
-    if out.result == jc.RESULTS.successful:
+    if out.result in (jc.RESULTS.successful, jc.RESULTS.ill_conditioned):
         assert math.isfinite(H) and H > 0
         if H <= 40.0:
             tH = float(out.tH)
             assert _oracle_stable_near(H * (1 + 2e-5), theta, par, tH), H
             assert not _oracle_stable_near(H * (1 - 2e-5), theta, par, tH), H
     else:
-        # (ill_conditioned near theta_c carries one thickness of the range allowed)
         honest = [
             (jc.RESULTS.not_converged, math.isnan(H)),
             (jc.RESULTS.beyond_range, H == math.inf),
-            (jc.RESULTS.ill_conditioned, H > 40.0),
         ]
         assert any(out.result == r and ok for r, ok in honest), (H, out.result)
