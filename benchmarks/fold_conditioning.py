@@ -3,7 +3,7 @@
     python benchmarks/fold_conditioning.py [OUT.json]
 
 At each fold (theta_stop at fixed H; h_stop at fixed theta for the last rows) this prints
-`_folds.fold_error` (F at the fold integrated at 10 x the tolerances, over F_y), the
+`_folds.fold_error` (F at the fold integrated at a tenth of the tolerances, over F_y), the
 error of the threshold measured against the same search at rtol 1e-13, and their ratio
 (docs/numerics.md, "Conditioning", quotes it). Not a test.
 """
@@ -32,11 +32,20 @@ SETS = {
         z0=0.7357588823428847,
     ),
     "swallowtail": dict(a=1.178, b=0.9057, beta=2.9133, z0=0.6459, alpha0=0.0423),
+    # a thin steep layer's fold that the looser estimate flagged (the slow suite, 2026-12-23)
+    "thin_steep": dict(
+        a=1.0,
+        b=0.09813748743154316,
+        beta=1.7361800737231294,
+        alpha0=0.06489298310360521,
+        z0=0.09497586569630381,
+    ),
 }
 THETA_STOP = [("paper", H) for H in (2.0, 5.0, 20.0, 40.0)]
 THETA_STOP += [(s, H) for s in ("fit1", "fit2") for H in (5.0, 20.0, 40.0)]
 THETA_STOP += [("wide_birth", 20.0)] + [("swallowtail", H) for H in (14.8, 15.0, 15.2)]
 H_STOP = [("paper", th) for th in (22.0, 30.0, 60.0, 80.0)]
+H_STOP += [("thin_steep", 39.64704115393882)]
 
 
 def _program(mode, options):

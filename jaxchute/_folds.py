@@ -95,29 +95,43 @@ def _fold_newton(u0, fixed, params, options, mode):
 THRESHOLD_RTOL = 1e-9
 
 
+# The finest tolerance `fold_error` integrates at: below it float64's rounding takes over
+# and the steps multiply, so tolerances tighter than 10 x this are estimated from above.
+_FINEST_RTOL = 1e-13
+# `fold_determined` asks the estimate to be within half the bound: at 19 folds it was 0.8
+# to 1.25 times the error measured (`fold_error`)
+_SAFETY = 2.0
+
+
 def fold_error(u, J, fixed, params, options, mode):
     """The estimated relative error of the fold u = (x, y)'s threshold (H_stop for y = log H,
     theta_stop for y = theta), G's Jacobian J there.
 
     To first order an error dF of the integrated F moves the fold's y by dF / F_y (F_x = 0
     there): the threshold is ill-conditioned where F barely changes with y, as near a
-    turning point of the fold curve. dF is estimated as F at the fold integrated at 10
-    times the tolerances (one integration; F = 0 there at the tolerances themselves). At
-    18 folds (the paper's parameters, both fitted sets and random draws of the fits'
-    region; theta_stop at H = 2 to 40, h_stop at 22 to 80 deg) the estimate was 1.2 to 13
-    (typically 7) times the error measured against the same search at rtol 1e-13
-    (`benchmarks/fold_conditioning.py`)."""
+    turning point of the fold curve. dF is F at the fold integrated once more at a tenth of
+    the tolerances (F = 0 there at the tolerances themselves): the error of F itself, to
+    the tighter integration's own error. At 19 folds (the paper's parameters, both fitted
+    sets and random draws of the fits' region; theta_stop at H = 2 to 40, h_stop at 22 to
+    80 deg and at a thin steep layer) the estimate was 0.81 to 1.24 (typically 0.9) times
+    the error measured against the same search at rtol 1e-13
+    (`benchmarks/fold_conditioning.py`). An estimate from 10 times looser tolerances, used
+    before, was 1.2 to 13 times the error, and flagged a fold whose error was 1.3e-10;
+    it is still the estimate for tolerances tighter than 1e-12, where a tenth of them would
+    pass float64's rounding."""
     x, H, theta = _split(u, fixed, mode)
-    coarse = dataclasses.replace(options, rtol=10.0 * options.rtol, atol=10.0 * options.atol)
-    F = shoot(x, H, theta, params, coarse, slope=False).value
+    factor = 0.1 if options.rtol * 0.1 >= _FINEST_RTOL else 10.0
+    other = dataclasses.replace(options, rtol=factor * options.rtol, atol=factor * options.atol)
+    F = shoot(x, H, theta, params, other, slope=False).value
     dy = jnp.abs(jnp.where(jnp.isfinite(F), F, jnp.inf)) / jnp.abs(J[0, 1])
     return dy if mode == "H" else dy / jnp.abs(u[1])
 
 
 def fold_determined(u, J, fixed, params, options, mode, ok):
     """Whether the fold u's threshold is determined to `THRESHOLD_RTOL` (or 10 rtol) by
-    `fold_error` (True where not `ok`: nothing is integrated there)."""
-    bound = max(THRESHOLD_RTOL, 10.0 * options.rtol)
+    `fold_error`, with a margin of `_SAFETY` (True where not `ok`: nothing is integrated
+    there)."""
+    bound = max(THRESHOLD_RTOL, 10.0 * options.rtol) / _SAFETY
     return jax.lax.cond(
         ok,
         lambda: fold_error(u, J, fixed, params, options, mode) <= bound,

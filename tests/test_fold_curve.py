@@ -207,10 +207,10 @@ def _assert_the_oracles_theta_stop(H, par, hi_deg):
     """theta_stop(H) is `successful`, equals the oracle's fold from its own grid of angles
     (up to `hi_deg`) to 1e-10 relative, and is the birth of a stable state by the oracle's
     scans and stability (one 2e-5 above, none 2e-5 below). Its estimated error
-    (`fold_error`: F integrated at 10 times the tolerances, over F_theta) holds its distance
-    from the oracle's fold, within a factor of 30, and is below the documented 1e-9; where
-    F_theta were 1e4 times smaller (a turning point of the fold curve near) it would not be
-    determined."""
+    (`fold_error`: F integrated at a tenth of the tolerances, over F_theta) is its distance
+    from the oracle's fold within a factor of 3 either way (the oracle's fold has an error
+    of its own), and below the documented 1e-9; where F_theta were 1e4 times smaller (a
+    turning point of the fold curve near) it would not be determined."""
     params = jc.Params(**par)
     out = jc.theta_stop(H, params, full_output=True)
     assert out.result == jc.RESULTS.successful
@@ -221,7 +221,7 @@ def _assert_the_oracles_theta_stop(H, par, hi_deg):
     err, (determined, flat_determined) = _estimated_error(u, jnp.asarray(H), params)
     distance = abs(math.radians(th) - th_o) / th_o
     print(f"estimated {float(err):.3e}, distance from the oracle {distance:.3e}")
-    assert distance <= float(err) <= max(30.0 * distance, 1e-12) and float(err) < 1e-9
+    assert distance / 3.0 <= float(err) <= max(3.0 * distance, 1e-13) and float(err) < 1e-9
     assert bool(determined) and not bool(flat_determined)
     # at a fold F_x = 0: tH is determined only to about the square root of theta's error
     np.testing.assert_allclose(float(out.tH), tH_o, rtol=1e-6)
@@ -380,9 +380,10 @@ def test_theta_stop_over_the_region_that_fits_explore(a, b, beta, alpha0, z0):
 @pytest.mark.slow
 @region_settings(10)
 @given(**FIT_REGION, dtheta=st.floats(0.05, 20.0))
-# 2026-12-23: a thin steep layer's fold (H_stop 0.1935, theta 39.65 deg) flagged
-# `ill_conditioned` by the conditioning check, its value 1.3e-10 from the fold at rtol 1e-13
-# (the estimate is 1.2-13 times the error): the kept value is checked as a successful one
+# 2026-12-23: a thin steep layer's fold (H_stop 0.1935, theta 39.65 deg), 1.3e-10 from the
+# fold at rtol 1e-13, that the conditioning check flagged `ill_conditioned` while its
+# estimate was 1.2-13 times the error (10 times looser tolerances; a tenth of them since:
+# 0.9 times, `successful`). An ill-conditioned fold's kept value is checked as a successful one
 @example(
     a=1.0,
     b=0.09813748743154316,
