@@ -26,7 +26,7 @@ class RESULTS(eqx.Enumeration):
         "angle is so close to theta_c that theta_stop(H) is flatter than its own accuracy "
         "can resolve to 1e-9 in H; the H_stop given is one thickness of that range. From a "
         "thin layer's threshold: the residual barely changes with H or theta at the fold, "
-        "so that its estimated error exceeds 1e-9; the value is kept.)"
+        "so that its estimated error exceeds half of 1e-9; the value is kept.)"
     )
     too_many_roots = (
         "more steady states than `max_roots`: only the largest `max_roots` are reported "

@@ -636,7 +636,7 @@ def h_stop(
     no stable state exists for H <= `Options.H_max`. Just above theta_c, where theta_stop(H)
     is too flat for its own accuracy to fix H_stop to 1e-9, the status (`full_output`) is
     `ill_conditioned` and H_stop one thickness of the range allowed; a fold found by single
-    shooting whose estimated error exceeds 1e-9 (`_folds.fold_error`) is `ill_conditioned`
+    shooting whose estimated error exceeds half of 1e-9 (`_folds.fold_error`) is `ill_conditioned`
     too, its value kept (the same for `theta_stop`).
 
     `jax.grad` w.r.t. theta_deg and every `Params` leaf comes from the implicit function
