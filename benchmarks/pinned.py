@@ -1,15 +1,20 @@
-"""One process on all cores against the same process pinned to one core, side by side.
+"""XLA's CPU runtime threads, side by side: XLA's default intra-op pool, the one intra-op
+thread that importing jaxchute starts it with (`jaxchute._runtime`), and the whole process
+pinned to one core.
 
     python benchmarks/pinned.py [--out benchmarks/results/pinned] [--rounds 2]
 
 XLA's CPU runtime hands the small steps of this solver's loops between its threads. This
 times a few concrete calls after compilation (median of 7, warm persistent cache filled by
-a first process) in fresh processes, alternately with every core and under `taskset -c 0`
-(Linux), and prints the ratios. Not a test: nothing here asserts a time.
+a first process) in fresh processes, in turn with `JAXCHUTE_ONE_RUNTIME_THREAD=0` (XLA's
+pool, every core), by default (one intra-op thread, every core for the rest) and under
+`taskset -c 0` (Linux), and prints the ratios to the first. Not a test: nothing here
+asserts a time.
 """
 
 import argparse
 import json
+import os
 import pathlib
 import shutil
 import subprocess
@@ -29,6 +34,8 @@ rows = {
     "h_stop(22)": lambda i: jc.h_stop(22.0 + 1e-6 * i),
     "theta_stop(20)": lambda i: jc.theta_stop(20.0 + 1e-6 * i),
     "phase_diagram, 64 points (per point)": lambda i: jc.phase_diagram(H, th + 1e-6 * i).tH,
+    "solve(400, 22)": lambda i: jc.solve(400.0, 22.0 + 1e-6 * i).tH,
+    "theta_c()": lambda i: jc.theta_c(jc.Params(b=0.111 + 1e-9 * i)).theta_c_deg,
 }
 out = {}
 for name, f in rows.items():
@@ -43,9 +50,18 @@ print(json.dumps(out))
 """
 
 
-def _run(cache, pinned):
-    cmd = (["taskset", "-c", "0"] if pinned else []) + [sys.executable, "-c", ROWS, cache]
-    res = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True)
+MODES = {  # name: (taskset prefix, environment)
+    "XLA's pool": ([], {"JAXCHUTE_ONE_RUNTIME_THREAD": "0"}),
+    "one thread": ([], {}),
+    "one core": (["taskset", "-c", "0"], {}),
+}
+
+
+def _run(cache, mode):
+    prefix, env = MODES[mode]
+    cmd = prefix + [sys.executable, "-c", ROWS, cache]
+    env = {**os.environ, **env}
+    res = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True, env=env)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -57,19 +73,25 @@ def main():
     if shutil.which("taskset") is None:
         sys.exit("pinned.py: needs `taskset` (Linux util-linux)")
     cache = tempfile.mkdtemp(prefix="jaxchute-pinned-")
-    _run(cache, False)  # compiles and fills the cache
-    runs = {"all cores": [], "one core": []}
+    _run(cache, "one thread")  # compiles and fills the cache
+    runs = {mode: [] for mode in MODES}
     for _ in range(args.rounds):
-        runs["all cores"].append(_run(cache, False))
-        runs["one core"].append(_run(cache, True))
+        for mode in MODES:
+            runs[mode].append(_run(cache, mode))
     shutil.rmtree(cache, ignore_errors=True)
-    print(f"{'call (ms, median of 7 per run)':40s} {'all cores':>18s} {'one core':>18s}  ratio")
-    for name in runs["all cores"][0]:
-        a = [r[name] for r in runs["all cores"]]
-        b = [r[name] for r in runs["one core"]]
-        fa = "/".join(f"{x:.1f}" for x in a)
-        fb = "/".join(f"{x:.1f}" for x in b)
-        print(f"{name:40s} {fa:>18s} {fb:>18s}  {min(a) / min(b):.2f}")
+    print(f"{'call (ms, median of 7 per run)':38s}" + "".join(f"{m:>20s}" for m in MODES))
+    first = next(iter(MODES))
+    for name in runs[first][0]:
+        cells = []
+        for mode in MODES:
+            t = [r[name] for r in runs[mode]]
+            ratio = (
+                ""
+                if mode == first
+                else f" ({min(runs[first][i][name] for i in range(len(t))) / min(t):.2f})"
+            )
+            cells.append("/".join(f"{x:.0f}" for x in t) + ratio)
+        print(f"{name:38s}" + "".join(f"{c:>20s}" for c in cells))
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "pinned.json").write_text(json.dumps(runs, indent=1))

@@ -4,10 +4,13 @@ flow down an inclined plane (PRL 89, 184301, 2002).
 jaxchute needs float64: call `jax.config.update("jax_enable_x64", True)` first (every entry
 point raises a clear error otherwise). Call `jaxchute.enable_compilation_cache()` to keep
 compiled programs on disk: a later process then loads them instead of compiling again.
+Importing jaxchute starts JAX's CPU backend with one intra-op thread, faster for these
+loops of small steps (`JAXCHUTE_ONE_RUNTIME_THREAD=0` leaves XLA's default; see `_runtime`).
 """
 
 import importlib.metadata
 
+from . import _runtime  # noqa: F401  (first: it starts JAX's backend, see `_runtime`)
 from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._data import HstopData as HstopData
 from ._data import load_hstop_csv as load_hstop_csv
