@@ -4,10 +4,11 @@ Why. This solver's programs are loops of small steps (an adaptive Runge-Kutta st
 few variables, a Newton iteration of a few unknowns). XLA's CPU runtime splits the larger
 operations of such a loop between the threads of its intra-op pool, and each hand-off
 between threads costs more than the work handed over. Measured on a 2-core CPU after
-compilation, side by side (`python benchmarks/pinned.py`): with one intra-op thread the
-thick layers' multiple shooting runs 1.2-1.9 times faster (`theta_c` 0.80 s against
-1.28-1.52 s, `solve(400, 22)` 0.23-0.26 s against 0.29-0.44 s), the thin layers' calls
-and phase-diagram batches as fast.
+compilation, two fresh processes each way alternated (`python benchmarks/pinned.py`,
+2026-12-23): `h_stop(22)` 39-42 ms against 61 ms with XLA's pool, a phase-diagram point
+26-27 against 36-41 ms, `flowing_states(40, 22.5)` 53-71 against 85-87 ms, `solve(400, 22)`
+224 ms at best against 419 ms; `theta_stop` and `theta_c` as fast. The answers are the same
+to the last bit (h_stop(22), solve(400, 22), a phase diagram of 16 points, an eigenvalue).
 
 How. JAX has no option for the pool's size: XLA sizes it, when the CPU backend starts, to
 the cores the process may run on. Importing jaxchute starts the backend anyway (its
@@ -15,8 +16,7 @@ default `Params()` are arrays), so it starts it with the process narrowed to one
 then gives every thread started meanwhile all the cores back: compilation and the other
 threads keep every core. Nothing changes where the backend had started before the import,
 or with `JAXCHUTE_ONE_RUNTIME_THREAD=0` (for a process whose other JAX work wants XLA's
-threads), or where the platform cannot set CPU affinities. Results are the same either
-way; only the time to reach them changes.
+threads), or where the platform cannot set CPU affinities.
 """
 
 import os
