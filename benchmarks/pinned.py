@@ -82,14 +82,11 @@ def main():
     print(f"{'call (ms, median of 7 per run)':38s}" + "".join(f"{m:>20s}" for m in MODES))
     first = next(iter(MODES))
     for name in runs[first][0]:
+        best_first = min(r[name] for r in runs[first])
         cells = []
         for mode in MODES:
             t = [r[name] for r in runs[mode]]
-            ratio = (
-                ""
-                if mode == first
-                else f" ({min(runs[first][i][name] for i in range(len(t))) / min(t):.2f})"
-            )
+            ratio = "" if mode == first else f" ({best_first / min(t):.2f})"  # best to best
             cells.append("/".join(f"{x:.0f}" for x in t) + ratio)
         print(f"{name:38s}" + "".join(f"{c:>20s}" for c in cells))
     out = pathlib.Path(args.out)
