@@ -8,8 +8,8 @@ XLA's CPU runtime hands the small steps of this solver's loops between its threa
 times a few concrete calls after compilation (median of 7, warm persistent cache filled by
 a first process) in fresh processes, in turn with `JAXCHUTE_ONE_RUNTIME_THREAD=0` (XLA's
 pool, every core), by default (one intra-op thread, every core for the rest) and under
-`taskset -c 0` (Linux), and prints the ratios to the first. Not a test: nothing here
-asserts a time.
+`taskset -c 0` (Linux), prints the ratios to the first and whether every answer is the
+same to the last bit. Not a test: nothing here asserts a time.
 """
 
 import argparse
@@ -20,6 +20,8 @@ import shutil
 import subprocess
 import sys
 import tempfile
+
+import numpy as np
 
 ROWS = """
 import json, sys, time, jax
@@ -37,16 +39,16 @@ rows = {
     "solve(400, 22)": lambda i: jc.solve(400.0, 22.0 + 1e-6 * i).tH,
     "theta_c()": lambda i: jc.theta_c(jc.Params(b=0.111 + 1e-9 * i)).theta_c_deg,
 }
-out = {}
+out, answers = {}, {}
 for name, f in rows.items():
-    jax.block_until_ready(f(0))
+    answers[name] = np.asarray(f(0)).ravel().tolist()
     ts = []
     for i in range(1, 8):
         t = time.perf_counter()
         jax.block_until_ready(f(i))
         ts.append(time.perf_counter() - t)
     out[name] = float(np.median(ts)) * 1e3 / (64 if "per point" in name else 1)
-print(json.dumps(out))
+print(json.dumps({"ms": out, "answers": answers}))
 """
 
 
@@ -75,9 +77,12 @@ def main():
     cache = tempfile.mkdtemp(prefix="jaxchute-pinned-")
     _run(cache, "one thread")  # compiles and fills the cache
     runs = {mode: [] for mode in MODES}
+    answers = []
     for _ in range(args.rounds):
         for mode in MODES:
-            runs[mode].append(_run(cache, mode))
+            res = _run(cache, mode)
+            runs[mode].append(res["ms"])
+            answers.append(res["answers"])
     shutil.rmtree(cache, ignore_errors=True)
     print(f"{'call (ms, median of 7 per run)':38s}" + "".join(f"{m:>20s}" for m in MODES))
     first = next(iter(MODES))
@@ -89,9 +94,15 @@ def main():
             ratio = "" if mode == first else f" ({best_first / min(t):.2f})"  # best to best
             cells.append("/".join(f"{x:.0f}" for x in t) + ratio)
         print(f"{name:38s}" + "".join(f"{c:>20s}" for c in cells))
+    same = len({json.dumps(a) for a in answers}) == 1  # (NaN != NaN: compare the text)
+    print(f"answers identical to the last bit in every mode and run: {same}")
+    for name in answers[0]:
+        v = np.array([a[name] for a in answers])  # runs x values
+        rel = np.nanmax(np.abs(v - v[0]) / np.maximum(np.abs(v[0]), 1e-300), initial=0.0)
+        print(f"  {name:38s} largest relative difference between runs {rel:.1e}")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "pinned.json").write_text(json.dumps(runs, indent=1))
+    (out / "pinned.json").write_text(json.dumps(dict(ms=runs, same_answers=same), indent=1))
 
 
 if __name__ == "__main__":

@@ -4,11 +4,11 @@ Why. This solver's programs are loops of small steps (an adaptive Runge-Kutta st
 few variables, a Newton iteration of a few unknowns). XLA's CPU runtime splits the larger
 operations of such a loop between the threads of its intra-op pool, and each hand-off
 between threads costs more than the work handed over. Measured on a 2-core CPU after
-compilation, two fresh processes each way alternated (`python benchmarks/pinned.py`,
-2026-12-23): `h_stop(22)` 39-42 ms against 61 ms with XLA's pool, a phase-diagram point
-26-27 against 36-41 ms, `flowing_states(40, 22.5)` 53-71 against 85-87 ms, `solve(400, 22)`
-224 ms at best against 419 ms; `theta_stop` and `theta_c` as fast. The answers are the same
-to the last bit (h_stop(22), solve(400, 22), a phase diagram of 16 points, an eigenvalue).
+compilation, fresh processes alternated (`python benchmarks/pinned.py`, three runs on
+2026-12-23, docs/benchmarks.md): most calls 1.4-1.9 times faster best to best (`h_stop(22)`
+39-44 ms against 54-66 ms with XLA's pool, a phase-diagram point 26-27 against 36-41 ms,
+`solve(400, 22)` 224-255 against 382-438 ms); the answers the same to the last bit for thin
+layers and within 2e-16 (rounding) for multiple shooting.
 
 How. JAX has no option for the pool's size: XLA sizes it, when the CPU backend starts, to
 the cores the process may run on. Importing jaxchute starts the backend anyway (its
