@@ -314,28 +314,50 @@ def _step_of(
     loss, gradient norm, whether every fold was tracked, r and J at z, and the folds at the
     new z (tracked from those at z; those at z where that fails): where the next step
     starts, so that its trial points are one step from their start, not two (12-44 % fewer
-    steps on the shipped sets, `benchmarks/fit_optimisers.py`)."""
+    steps on the shipped sets, `benchmarks/fit_optimisers.py`).
+
+    Every fold at a trial point (the optimiser's `value_fn`) and at the new z is tracked
+    from its linear prediction u + (du/dz)(z_new - z), du/dz coming with J from the same
+    forward pass. Tracked from u itself, a step that moved a fold by more than
+    `_track_newton`'s trust scale failed, and the damping grew until the step was small
+    enough: the shipped datasets took 19, 13 and 44 steps, though the linear model had
+    predicted each accepted step's reduction of chi2 to 1-6 %; from the prediction, 6, 6
+    and 10 steps to the same minima."""
     n = jnp.sum(weight > 0)
 
-    def residuals_at(z):
-        u, ok = _tracked(_unpack(z, base, free_mask), us, fixed, options, mode)
+    def residuals_at(z, start):
+        u, ok = _tracked(_unpack(z, base, free_mask), start, fixed, options, mode)
         r, all_ok = _weighted(u, ok, target, scale, weight, mode)
-        r = jnp.concatenate([r, _prior_residuals(z, prior)])
-        return r, (r, jax.lax.stop_gradient(u), all_ok)
+        return jnp.concatenate([r, _prior_residuals(z, prior)]), u, (ok, all_ok)
 
-    def value_fn(z, residuals=None, jacobian=None):  # optax line searches pass extra args on
-        r, (_, _, all_ok) = residuals_at(z)
-        return jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
+    def linearised(z):  # r and u at z, with their derivatives by forward mode
+        r, u, aux = residuals_at(z, us)
+        return (r, u), (r, jax.lax.stop_gradient(u), aux)
 
-    J, (r, u, all_ok) = jax.jacfwd(residuals_at, has_aux=True)(z)
+    (J, dU), (r, u, (ok, all_ok)) = jax.jacfwd(linearised, has_aux=True)(z)
     J = J * (1.0 - frozen)[None, :]
+    dU = jnp.where(ok[:, None, None], dU * (1.0 - frozen)[None, None, :], 0.0)
+
+    def folds_at(z_new):
+        """The folds at z_new, tracked from their linear prediction u + dU (z_new - z): for
+        the step that the linear model predicts well, about the fold itself (a step from u
+        itself fails `_track_newton`'s trust scale once the folds move by more than it)."""
+        predicted = u + dU @ (z_new - z)
+        return _tracked(_unpack(z_new, base, free_mask), predicted, fixed, options, mode)
+
+    def value_fn(z_new, residuals=None, jacobian=None):  # optax line searches pass extra args on
+        u_new, ok_new = folds_at(z_new)
+        r_new, all_ok_new = _weighted(u_new, ok_new, target, scale, weight, mode)
+        r_new = jnp.concatenate([r_new, _prior_residuals(z_new, prior)])
+        return jnp.where(all_ok_new, jnp.sum(r_new**2) / n, jnp.inf)
+
     loss = jnp.where(all_ok, jnp.sum(r**2) / n, jnp.inf)
     grad = 2.0 * (J.T @ r) / n
     updates, opt_state = optimizer.update(
         grad, opt_state, z, value=loss, grad=grad, value_fn=value_fn, residuals=r, jacobian=J
     )
     z_new = optax.apply_updates(z, updates)
-    u_new, ok_new = _tracked(_unpack(z_new, base, free_mask), u, fixed, options, mode)
+    u_new, ok_new = folds_at(z_new)
     u_next = jnp.where(ok_new[:, None], jax.lax.stop_gradient(u_new), u)
     return z_new, opt_state, u, loss, optax.tree.norm(grad), all_ok, r, J, u_next
 
