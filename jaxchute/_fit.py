@@ -41,7 +41,7 @@ from ._threshold import (
     anchor_thicknesses,
     h_stop,
     theta_c,
-    theta_inf_rad,
+    theta_inf,
     theta_stop,
     theta_stop_from_anchor,
     thick_layer_limit,
@@ -1093,7 +1093,7 @@ def _result(
         message += _still_moving(e)
     model, resid = _model_and_residuals(problem, d, data)
     # theta_c when it was computed, else the bulk bound theta_inf <= theta_c
-    theta_inf_deg = float(jnp.rad2deg(theta_inf_rad(params)))
+    theta_inf_deg = float(theta_inf(params))
     limit = theta_c_deg if np.isfinite(theta_c_deg) else theta_inf_deg
     unreachable = data.theta_deg <= limit
     if problem.mode == "H":
