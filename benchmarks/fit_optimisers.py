@@ -11,8 +11,12 @@ comparison of the two steps).
 optimistix's `LevenbergMarquardt` is driven through its init / step / terminate interface,
 one jitted step per call, the folds passed on as `args` from each accepted point (its
 `aux`); a trial point whose tracking fails gets residuals of 1e6, which its trust region
-rejects. Problems: noise-free data made by the tests' independent oracle at (a, b, beta,
-z0) = (1.5, 0.09, 1.8, 0.8), all four free, from the paper's parameters; and the two
+rejects. Both bare loops run twice more with every trial point's folds tracked from their
+linear prediction u + (du/dy)(y - y_accepted), as `jc.fit` does since b19d998 (du/dy comes
+with jaxchute's Jacobian; optimistix's driver computes it by one more forward pass per
+step, outside optimistix). Problems: noise-free data made by the tests' independent
+oracle at (a, b, beta, z0) = (1.5, 0.09, 1.8, 0.8), all four free, from the paper's
+parameters; and the two
 experimental laws with b and z0 free. Reported: steps, wall time after compilation (each
 solver runs twice, the second timed), chi2, and for the synthetic set the largest relative
 error of the parameters.
@@ -64,16 +68,33 @@ class _Problem:
         self.y0 = jnp.stack([_fit._TRANSFORMS[n][0](getattr(base, n)) for n in free])
         self.us0 = us
         self.fn = self._residuals
-        self._optimistix_steps = self._ours_steps = None
+        self._optimistix_steps = self._ours_steps = self._slope = None
 
-    def _residuals(self, y, us):
-        """Residuals at y, the folds tracked from `us` (1e6 where the tracking fails), and
-        the folds."""
+    def _folds(self, y, start):
         p = self.problem
         z = jnp.zeros(len(_fit.FITTABLE)).at[jnp.asarray(p.index)].set(y)
-        u, ok = _fit._tracked(p.params(z), us, p.fixed, p.options, "theta")
-        r, all_ok = _fit._weighted(u, ok, p.target, p.scale, p.weight, "theta")
-        return jnp.where(all_ok, r, 1e6), (jax.lax.stop_gradient(u), all_ok)
+        return _fit._tracked(p.params(z), start, p.fixed, p.options, "theta")
+
+    def _residuals(self, y, args):
+        """Residuals at y, the folds tracked from `us` + dU (y - y_ref) (args; dU = 0: from
+        `us` itself), 1e6 where the tracking fails; aux: the folds and whether all were."""
+        us, y_ref, dU = args
+        u, ok = self._folds(y, us + dU @ (y - y_ref))
+        r, all_ok = _fit._weighted(u, ok, self.problem.target, self.problem.scale,
+                                   self.problem.weight, "theta")  # fmt: skip
+        return jnp.where(all_ok, r, 1e6), (u, all_ok)
+
+    def args(self, us, y=None, predicted=False):
+        """The residuals' args at the accepted point y with folds `us`: with `predicted`,
+        du/dy there (one forward pass, as `jc.fit`'s step gets with its Jacobian)."""
+        y = self.y0 if y is None else y
+        if not predicted:
+            return us, y, jnp.zeros(us.shape + y.shape)
+        if self._slope is None:
+            self._slope = eqx.filter_jit(
+                lambda y_, us_: jax.jacfwd(lambda v: self._folds(v, us_)[0])(y_)
+            )
+        return us, y, self._slope(y, us)
 
     def params_at(self, y):
         z = jnp.zeros(len(_fit.FITTABLE)).at[jnp.asarray(self.problem.index)].set(y)
@@ -87,30 +108,33 @@ class _Problem:
             self._optimistix_steps = step, done
         return self._optimistix_steps
 
-    def ours_steps(self, opt):
+    def ours_steps(self, opt, predicted=False):
         if self._ours_steps is None:
             self._ours_steps = {}
-        if opt.name not in self._ours_steps:
+        key = (opt.name, predicted)
+        if key not in self._ours_steps:
             fn = self.fn
 
             @eqx.filter_jit
             def step(y, state, us):
                 def residuals(y_):
-                    r, aux = fn(y_, us)
-                    return r, (r, aux)
+                    r, (u, ok) = fn(y_, self.args(us))
+                    return (r, u), (r, u, ok)
 
-                J, (r, _) = jax.jacfwd(residuals, has_aux=True)(y)
-                value_fn = lambda y_: jnp.sum(fn(y_, us)[0] ** 2)  # noqa: E731
+                (J, dU), (r, u, _) = jax.jacfwd(residuals, has_aux=True)(y)
+                # with `predicted`, trial points start from u + dU (y_ - y), as in `jc.fit`
+                args = (u, y, dU) if predicted else (us, y, jnp.zeros_like(dU))
+                value_fn = lambda y_: jnp.sum(fn(y_, args)[0] ** 2)  # noqa: E731
                 value, g = jnp.sum(r**2), 2.0 * J.T @ r
                 upd, state = opt.update(
                     g, state, y, residuals=r, jacobian=J, value=value, value_fn=value_fn
                 )
                 y_new = y + upd
-                _, (us_new, ok) = fn(y_new, us)  # the folds at the new point (the accepted one)
+                _, (us_new, ok) = fn(y_new, args)  # the folds at the new point (the accepted one)
                 return y_new, state, us_new, ok, value, jnp.linalg.norm(g)
 
-            self._ours_steps[opt.name] = step
-        return self._ours_steps[opt.name]
+            self._ours_steps[key] = step
+        return self._ours_steps[key]
 
 
 _PROBLEMS = {}
@@ -123,27 +147,34 @@ def _problem(data, params0, free):
     return _PROBLEMS[key]
 
 
-def _optimistix(data, params0, free, max_steps=300, tol=1e-10):
+def _optimistix(data, params0, free, max_steps=300, tol=1e-10, predicted=False):
     pb = _problem(data, params0, free)
     solver = optx.LevenbergMarquardt(rtol=tol, atol=tol)
-    fn, y, us = pb.fn, pb.y0, pb.us0
-    f_struct, aux_struct = jax.eval_shape(lambda: fn(y, us))
-    state = solver.init(fn, y, us, {}, f_struct, aux_struct, frozenset())
+    fn, y = pb.fn, pb.y0
+    args = pb.args(pb.us0, y, predicted)
+    f_struct, aux_struct = jax.eval_shape(lambda: fn(y, args))
+    state = solver.init(fn, y, args, {}, f_struct, aux_struct, frozenset())
     step, done = pb.optimistix_steps(solver)
     history = []
     for n in range(1, max_steps + 1):
-        y, state, _ = step(y, state, us)
-        us = state.aux[0]  # the folds at the accepted point
+        y, state, _ = step(y, state, args)
+        # the folds at the accepted point (and, `predicted`, their slope there)
+        args = pb.args(state.aux[0], y, predicted)
         history.append(float(jnp.sum(state.f_info.residual**2)))  # chi2 there
-        stop, result = done(y, state, us)
+        stop, result = done(y, state, args)
         if bool(stop):
             break
-    r, _ = fn(y, us)
+    r, _ = fn(y, args)
     ok = bool(stop) and bool(result == optx.RESULTS.successful)
     return pb.params_at(y), n, float(jnp.sum(r**2)), ok, history
 
 
-def _ours_bare(data, params0, free, max_steps=300, scaled=True, damping0=1e-3):
+def _optimistix_predicted(data, params0, free):
+    """The same, every trial point's folds tracked from their linear prediction."""
+    return _optimistix(data, params0, free, predicted=True)
+
+
+def _ours_bare(data, params0, free, max_steps=300, scaled=True, damping0=1e-3, predicted=False):
     """jaxchute's `levenberg_marquardt()` step in the same loop as optimistix's: one jitted
     step per call on the same residuals, the folds passed on from each accepted point,
     `fit`'s stopping tests (its defaults), and no repairs or final check (a lost fold ends
@@ -151,7 +182,7 @@ def _ours_bare(data, params0, free, max_steps=300, scaled=True, damping0=1e-3):
     pb = _problem(data, params0, free)
     opt = _fit.levenberg_marquardt(damping0, scaled=scaled)
     tol = _fit._Tolerances(gtol=1e-8, ftol=1e-10, xtol=1e-10)
-    step = pb.ours_steps(opt)
+    step = pb.ours_steps(opt, predicted)
     y, us, state, g0, ok, history = pb.y0, pb.us0, opt.init(pb.y0), None, False, []
     for n in range(1, max_steps + 1):
         y, state, us, tracked, value, gnorm = step(y, state, us)
@@ -163,8 +194,14 @@ def _ours_bare(data, params0, free, max_steps=300, scaled=True, damping0=1e-3):
         if verdict is not None:
             ok = verdict[0]
             break
-    r, _ = pb.fn(y, us)
+    r, _ = pb.fn(y, pb.args(us, y))
     return pb.params_at(y), n, float(jnp.sum(r**2)), ok, history[1:] + [float(jnp.sum(r**2))]
+
+
+def _ours_predicted(data, params0, free):
+    """The same, every trial point's folds tracked from their linear prediction (`jc.fit`
+    since b19d998)."""
+    return _ours_bare(data, params0, free, predicted=True)
 
 
 def _ours_levenberg(data, params0, free):
@@ -217,6 +254,8 @@ def main():
             ("jaxchute LM step, Levenberg's lambda I, bare loop", _ours_levenberg),
             ("jaxchute LM step, first lambda 1, bare loop", _ours_damped_start),
             ("optimistix LM, bare loop", _optimistix),
+            ("jaxchute LM step, predicted folds, bare loop", _ours_predicted),
+            ("optimistix LM, predicted folds, bare loop", _optimistix_predicted),
         ):
             (params, steps, chi2, ok, history), wall = _run(fn, data, jc.Params(), free)
             # the first step after which chi2 is within 1e-9 (relative) of the final

@@ -321,8 +321,8 @@ def _step_of(
     forward pass. Tracked from u itself, a step that moved a fold by more than
     `_track_newton`'s trust scale failed, and the damping grew until the step was small
     enough: the shipped datasets took 19, 13 and 44 steps, though the linear model had
-    predicted each accepted step's reduction of chi2 to 1-6 %; from the prediction, 6, 6
-    and 10 steps to the same minima."""
+    predicted each accepted step's reduction of chi2 to within 3 %; from the prediction,
+    6, 6 and 10 steps to the same minima (`benchmarks/fit_optimisers.py`)."""
     n = jnp.sum(weight > 0)
 
     def residuals_at(z, start):
@@ -456,7 +456,7 @@ def levenberg_marquardt(
 
     Kept by hand rather than `optimistix.LevenbergMarquardt`: driven step by step on the
     same tracked residuals (`benchmarks/fit_optimisers.py`), this step reaches the same
-    minima in 1.5-3.8 times fewer steps and about half the time (docs/benchmarks.md). Neither
+    minima in 3-4 times fewer steps and 55-70 % less time (docs/benchmarks.md). Neither
     the scaling of the damping (`scaled=False` does as well) nor its start (lambda = 1
     gives the same steps) explains it; what is left is the update rule, lambda times 0.3
     after every downhill step, where optimistix's trust region grows only after a step

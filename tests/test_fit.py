@@ -510,6 +510,10 @@ def test_multistart_descends_every_start_and_keeps_the_best():
     is the single fit's to 1e-6."""
     d = jc.load_hstop_csv(os.path.join(FITS, "pouliquen_forterre_2002_glass.csv"))
     single = jc.fit(d)
+    # 6 steps from the paper's parameters, each trial point's folds tracked from their
+    # linear prediction (13 when they started from the last point's folds: a step that
+    # moved a fold past the tracking's trust scale failed, and the damping grew instead)
+    assert single.converged and single.n_steps <= 8, (single.n_steps, single.message)
     res = jc.fit(d, starts=4)
     ms = res.multistart
     assert ms.starts.shape == ms.ends.shape == (4, 2) and ms.converged.all() and ms.same.all()
