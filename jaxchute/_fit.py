@@ -336,7 +336,10 @@ def _step_of(
 
     (J, dU), (r, u, (ok, all_ok)) = jax.jacfwd(linearised, has_aux=True)(z)
     J = J * (1.0 - frozen)[None, :]
-    dU = jnp.where(ok[:, None, None], dU * (1.0 - frozen)[None, None, :], 0.0)
+    # no prediction for a fold that was not tracked, or whose derivative is not finite (its
+    # trial folds start from u itself, as before)
+    predictable = ok & jnp.all(jnp.isfinite(dU), axis=(1, 2))
+    dU = jnp.where(predictable[:, None, None], dU * (1.0 - frozen)[None, None, :], 0.0)
 
     def folds_at(z_new):
         """The folds at z_new, tracked from their linear prediction u + dU (z_new - z): for
