@@ -196,6 +196,46 @@ def test_a_thick_theta_stop_at_fitted_parameters_is_where_the_thick_solver_start
     assert below.result == jc.RESULTS.jammed and not bool(below.flowing)
 
 
+# The b, z0 fit of forterre_pouliquen_2003_glass (fits/README.md), where a chain of
+# thicknesses through 160 lands on another fold at 250 (below)
+FORTERRE_BZ0 = dict(a=1.3, b=0.1470103838051288, beta=1.5, alpha0=0.05, z0=0.11714257427729542)
+
+
+def test_thick_theta_stop_at_the_forterre_fit_is_where_the_thick_solver_starts_to_flow():
+    """theta_stop(250) (theta_c's program, the chain (250, 250, 250) from H = 40) against
+    the thick solver's own state and stability (`solve`, as above): flowing 2e-5 deg above,
+    jammed 2e-5 deg below. The answer the next test's chain gives lies 7.2e-5 deg above."""
+    params = jc.Params(**FORTERRE_BZ0)
+    th = float(jc.theta_stop(250.0, params))
+    above = jc.solve(250.0, th + 2e-5, params, n_points=401, throw=False)
+    below = jc.solve(250.0, th - 2e-5, params, n_points=401, throw=False)
+    assert above.result == jc.RESULTS.successful and bool(above.flowing)
+    assert below.result == jc.RESULTS.jammed and not bool(below.flowing)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known wrong answer with a good status (found 2026-12-24, not fixed): the "
+    "chain's link from the fold at H = 160 lands on a fold 7.2e-5 deg above the stable "
+    "branch's at 250",
+)
+def test_a_chain_through_160_keeps_the_stable_branchs_fold_at_250():
+    """theta_c's chain (160, 250, 1000) at the forterre b, z0 fit: its link from the fold
+    at 160 to 250 (one continuation step, ratio 1.56 <= ms_growth = 2) converges to a fold
+    at 22.52208121 deg, tH 0.84149, where the stable branch's is at 22.52200964, tH
+    0.84135 (the test above: a layer of H = 250 flows 2e-5 deg above that), and reports
+    `successful`. Every check of the continuation step passes there (theta falls, the
+    fold lies near the prediction, it is a birth around a maximum of F). With
+    `Options(ms_growth=1.5)` (160 -> 240 -> 250) the chain lands right; chains (200, 250),
+    (100, 250, 1000) and (250, 250, 250) do. Strict: a fix makes this pass, and the mark
+    must then go."""
+    params = jc.Params(**FORTERRE_BZ0)
+    lim = jc.theta_c(params, H=(160.0, 250.0, 1000.0))
+    assert lim.result == jc.RESULTS.successful
+    direct = float(jc.theta_stop(250.0, params))
+    np.testing.assert_allclose(float(lim.theta_stop_deg[1]), direct, rtol=1e-9)
+
+
 @pytest.mark.slow
 def test_thick_theta_stop_gradient_matches_finite_differences(paper):
     g = jax.grad(lambda p: jc.theta_stop(300.0, p))(paper)
