@@ -342,9 +342,9 @@ def _step_of(
     dU = jnp.where(predictable[:, None, None], dU * (1.0 - frozen)[None, None, :], 0.0)
 
     def folds_at(z_new):
-        """The folds at z_new, tracked from their linear prediction u + dU (z_new - z): for
-        the step that the linear model predicts well, about the fold itself (a step from u
-        itself fails `_track_newton`'s trust scale once the folds move by more than it)."""
+        """The folds at z_new, tracked from their linear prediction u + dU (z_new - z),
+        which lies close to them wherever the linear model predicts the step well (a
+        start at u itself fails `_track_newton`'s trust scale once a fold moves by more)."""
         predicted = u + dU @ (z_new - z)
         return _tracked(_unpack(z_new, base, free_mask), predicted, fixed, options, mode)
 
