@@ -45,6 +45,7 @@ from ._model import top_pressure
 from ._newton import Step, newton
 from ._options import Options
 from ._shooting import PARAMETER_INPUTS, params_of, trajectory, zero_if_nonfinite
+from ._stability import cell_zetas
 
 N_SEGMENT_INPUTS = 5 + len(PARAMETER_INPUTS)  # (p, log sqrt t, q/sqrt t), H, theta, params
 
@@ -427,3 +428,9 @@ def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False
     v_local = jnp.where(on_node & ~at_bottom, 0.0, y[:, 3])
     v = jnp.where(on_node & ~at_bottom, offset[k_node], offset[k] + v_local)
     return p, w * w, v
+
+
+def temperature_on_cells(u, H, theta, params, options: Options):
+    """t at the stability grid's cell centres (`_stability.cell_zetas`) from the nodes u."""
+    _, t, _ = sample(u, cell_zetas(options.n_cells), H, theta, params, options)
+    return t[::-1]

@@ -21,7 +21,7 @@ from ._options import Options
 from ._params import Params
 from ._results import RESULTS, raise_if_failed
 from ._shooting import bracketed_newton, implicit_root, scan_residual, trajectory
-from ._stability import cell_zetas, leading_eigenvalue_on_cells, steady_temperature_on_cells
+from ._stability import leading_eigenvalue_on_cells, steady_temperature_on_cells
 from ._typing import Scalar
 
 
@@ -54,12 +54,6 @@ class FlowingStates(eqx.Module):
     result: RESULTS
     # True: a scan for every root (single shooting); False: the stable state alone
     every_root_sought: Bool[Array, ""]
-
-
-def _ms_cells(u, H, theta, params, options):
-    """t at the stability grid's cell centres from a multiple-shooting solution."""
-    _, t, _ = ms.sample(u, cell_zetas(options.n_cells), H, theta, params, options)
-    return t[::-1]
 
 
 def _status(valid, failed, all_usable, ill_conditioned, truncated, flowing):
@@ -225,7 +219,7 @@ def _continued(x, start, end, params, options: Options, active):
         u_a = ms.nodes_from_top(jax.lax.stop_gradient(x), H_a, theta_a, params, options)
         u_a = jnp.where(active, u_a, jnp.nan)
         u, ok = ms.continue_states(u_a, start, end, params, options)
-        cells = _ms_cells(u, H, theta, params, options)
+        cells = ms.temperature_on_cells(u, H, theta, params, options)
         return u, ok & active, leading_eigenvalue_on_cells(cells, H, theta, params)
 
     def skipped():

@@ -30,6 +30,7 @@ from . import _multiple_shooting as ms
 from ._kernel import integrate
 from ._newton import Step, newton
 from ._options import Options
+from ._stability import leading_eigenvalue_on_cells
 
 
 def _extended(w, H, params, options, quad):
@@ -223,6 +224,31 @@ def _rescale(w, H_old, H_new, params, options):
     return jnp.concatenate([u, w[m:]])
 
 
+# The largest leading eigenvalue of the stable state's birth at H = 250 (see below)
+_MARGINAL = 0.02
+
+
+def is_marginal(w, H, params, options: Options):
+    """Whether the fold w at H is marginally stable, as the stable state's birth is: a
+    saddle-node where the stable state meets an unstable one, so that its linearised
+    dynamics has one zero eigenvalue and every other one negative. A birth of two unstable
+    states has a positive leading eigenvalue. At the b, z0 fit of forterre_pouliquen_2003
+    a continuation from H = 160 to 250 landed on such a fold, 7.2e-5 deg above the stable
+    branch's and 1.7e-4 away in log tH: its leading eigenvalue 0.106. The stable branch's
+    folds' zero eigenvalue is moved by the stability grid's discretisation, more in thicker
+    layers: at H = 250, 500 and 1000, 4e-3, 1.4e-2 and 5e-2 at the four-parameter fit of
+    forterre_pouliquen_2003 (`tests/fit_region.FITTED`), 6e-4, 6e-3 and 1.3e-2 at that of
+    pouliquen_forterre_2002, below 3e-3 at the paper's and the b, z0 fit's parameters (about
+    as (H / n_cells)^2). Accepted: below `_MARGINAL` (H / 250)^2, and below `_MARGINAL` in
+    thinner layers; so a birth of unstable states as clear as that one is told apart up to
+    H of about 500, not in the thickest layers."""
+    m = ms.n_unknowns(options)
+    theta = w[2 * m]
+    t = ms.temperature_on_cells(w[:m], H, theta, params, options)
+    bound = _MARGINAL * jnp.maximum(1.0, (H / 250.0) ** 2)
+    return leading_eigenvalue_on_cells(t, H, theta, params) < bound
+
+
 # Bounds on one continuation step of the fold (radians; log tH): see `continue_fold`.
 _THETA_NOISE = 1e-8  # a rise of theta_stop smaller than this is Newton's noise
 _MAX_D_THETA = 0.003
@@ -272,7 +298,7 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
             jnp.abs(w_new[0] - w_guess[0]) < _MAX_D_X
         )
         birth, left = is_birth(w_new, JG, path.left, options)
-        ok = ok & falls & near & birth
+        ok = ok & falls & near & birth & is_marginal(w_new, H_, params, options)
         log_H = jnp.log(H_)
         new_path = _FoldPath(
             left, theta_new, log_H, (theta_new - path.theta) / (log_H - path.log_H)

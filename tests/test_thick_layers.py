@@ -204,7 +204,7 @@ FORTERRE_BZ0 = dict(a=1.3, b=0.1470103838051288, beta=1.5, alpha0=0.05, z0=0.117
 def test_thick_theta_stop_at_the_forterre_fit_is_where_the_thick_solver_starts_to_flow():
     """theta_stop(250) (theta_c's program, the chain (250, 250, 250) from H = 40) against
     the thick solver's own state and stability (`solve`, as above): flowing 2e-5 deg above,
-    jammed 2e-5 deg below. The answer the next test's chain gives lies 7.2e-5 deg above."""
+    jammed 2e-5 deg below. The answer the next test's chain gave lay 7.2e-5 deg above."""
     params = jc.Params(**FORTERRE_BZ0)
     th = float(jc.theta_stop(250.0, params))
     above = jc.solve(250.0, th + 2e-5, params, n_points=401, throw=False)
@@ -213,22 +213,15 @@ def test_thick_theta_stop_at_the_forterre_fit_is_where_the_thick_solver_starts_t
     assert below.result == jc.RESULTS.jammed and not bool(below.flowing)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known wrong answer with a good status (found 2026-12-24, not fixed): the "
-    "chain's link from the fold at H = 160 lands on a fold 7.2e-5 deg above the stable "
-    "branch's at 250",
-)
 def test_a_chain_through_160_keeps_the_stable_branchs_fold_at_250():
     """theta_c's chain (160, 250, 1000) at the forterre b, z0 fit: its link from the fold
-    at 160 to 250 (one continuation step, ratio 1.56 <= ms_growth = 2) converges to a fold
+    at 160 to 250 (one continuation step, ratio 1.56 <= ms_growth = 2) converged to a fold
     at 22.52208121 deg, tH 0.84149, where the stable branch's is at 22.52200964, tH
-    0.84135 (the test above: a layer of H = 250 flows 2e-5 deg above that), and reports
-    `successful`. Every check of the continuation step passes there (theta falls, the
-    fold lies near the prediction, it is a birth around a maximum of F). With
-    `Options(ms_growth=1.5)` (160 -> 240 -> 250) the chain lands right; chains (200, 250),
-    (100, 250, 1000) and (250, 250, 250) do. Strict: a fix makes this pass, and the mark
-    must then go."""
+    0.84135 (the test above: a layer of H = 250 flows 2e-5 deg above that), and reported
+    `successful` (found 2026-12-24): every other check of the continuation step passed
+    there (theta falls, the fold lies near the prediction, it is a birth around a maximum
+    of F). That fold's leading eigenvalue is 0.106: it births two unstable states, and
+    `_thick_fold.is_marginal` now rejects the step (which is then halved)."""
     params = jc.Params(**FORTERRE_BZ0)
     lim = jc.theta_c(params, H=(160.0, 250.0, 1000.0))
     assert lim.result == jc.RESULTS.successful
