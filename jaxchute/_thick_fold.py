@@ -287,11 +287,12 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
         leash = (2.0 * _MAX_D_X, 2.0 * _MAX_D_THETA)
         w_new, ok, JG = _newton(w_guess, H_, params, options, leash=leash)
         # Stay on the stable branch's fold. Its theta_stop falls as H grows; the step
-        # lands near its prediction; it is a birth around a maximum of F. A Newton that
-        # lands elsewhere fails the step, which is then halved. (Seen without these: a
-        # 40 -> 80 continuation in four steps that converged to another fold, 0.6 deg
-        # above theta_stop(40), at the paper's parameters; at fitted parameters, dip
-        # folds 0.002 deg above the stable branch's.)
+        # lands near its prediction; it is a birth around a maximum of F, and a marginally
+        # stable one (`is_marginal`). A Newton that lands elsewhere fails the step, which
+        # is then halved. (Seen without these: a 40 -> 80 continuation in four steps that
+        # converged to another fold, 0.6 deg above theta_stop(40), at the paper's
+        # parameters; at fitted parameters, dip folds 0.002 deg above the stable branch's,
+        # and a birth of unstable states 7.2e-5 deg above it.)
         theta_new = w_new[2 * m]
         falls = theta_new - path.theta < _THETA_NOISE
         near = (jnp.abs(theta_new - w_guess[2 * m]) < _MAX_D_THETA) & (
