@@ -211,6 +211,48 @@ def linearise(u, H, theta, params, options: Options):
     return r, J, jnp.all(ok)
 
 
+def bottom_adjoint(J, n_segments):
+    """The left null vector l of the multiple-shooting Jacobian J at a fold (l^T J = 0),
+    oriented so that the bottom condition's multiplier is positive, of unit norm.
+
+    Why by back substitution: the orientation is the sign of that multiplier, l's last
+    component, which in a thick layer is exponentially small against |l| (1e-14 at H = 400
+    for the paper's parameters): from a dense solve its sign is rounding noise. Set it to
+    1 and the columns of each node give the multipliers of the continuity block above it:
+    for node j, A_{j-1}^T l_{j-1} + B_j^T l_j = 0, where A_{j-1} = d(continuity at j)/dn_j
+    and B_j = d(continuity at j + 1)/dn_j (for the last node, the bottom row); every block
+    is a 3x3 solve and its sign is exact. Each block is rescaled by its norm (a positive
+    factor, so no sign changes) and the scales are kept as logarithms, since the
+    multipliers grow by orders of magnitude towards the top. The x column (node 0) is the
+    fold condition itself, not used."""
+    M = n_segments
+    bottom = 3 * (M - 1)
+
+    def node(j):
+        return 1 + 3 * (j - 1)  # first column of node j >= 1
+
+    A = jax.lax.dynamic_slice(J, (3 * (M - 2), node(M - 1)), (3, 3))
+    b = jax.lax.dynamic_slice(J, (bottom, node(M - 1)), (1, 3))[0]
+    v = jnp.linalg.solve(A.T, -b)
+    first = v / jnp.linalg.norm(v)
+
+    def up(l_next, k):  # the block of continuity row k from that of row k + 1
+        A = jax.lax.dynamic_slice(J, (3 * k, node(k + 1)), (3, 3))
+        B = jax.lax.dynamic_slice(J, (3 * (k + 1), node(k + 1)), (3, 3))
+        v = jnp.linalg.solve(A.T, -B.T @ l_next)
+        size = jnp.linalg.norm(v)
+        return v / size, (v / size, jnp.log(size))
+
+    _, (blocks, log_sizes) = jax.lax.scan(up, first, jnp.arange(M - 3, -1, -1))
+    # log of each block's scale against the bottom multiplier's (0)
+    log_last = jnp.log(jnp.linalg.norm(v))
+    logs = jnp.concatenate([log_last + jnp.cumsum(log_sizes)[::-1], log_last[None]])
+    blocks = jnp.concatenate([blocks[::-1], first[None]])  # rows 0 .. M - 2
+    top = jnp.maximum(jnp.max(logs), 0.0)
+    left = jnp.concatenate([(blocks * jnp.exp(logs - top)[:, None]).ravel(), jnp.exp(-top)[None]])
+    return left / jnp.linalg.norm(left)
+
+
 def solve_linear(J, r):
     return lx.linear_solve(lx.MatrixLinearOperator(J), r, lx.LU(), throw=False).value
 

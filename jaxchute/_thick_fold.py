@@ -166,13 +166,7 @@ def _newton(w0, H, params, options, tol=1e-8, leash=(jnp.inf, jnp.inf)):
     return out.u, out.converged, out.last
 
 
-def bottom_orientation(options: Options):
-    """The orientation of the left null vector at a thin layer's fold (see `is_birth`):
-    the bottom condition's unit vector."""
-    return jnp.zeros(ms.n_unknowns(options)).at[-1].set(1.0)
-
-
-def is_birth(w, JG, left_prev, options: Options):
+def is_birth(w, JG, options: Options):
     r"""Whether the fold at w is the birth of a pair of states around a maximum of the
     shooting residual as theta grows: the kind of fold at which the stable state is born,
     not one where F dips below zero inside a positive run (which births a pair of unstable
@@ -184,24 +178,36 @@ def is_birth(w, JG, left_prev, options: Options):
     continuity conditions leaves the bottom condition q = 0 (the last residual, of the sign
     of F) as a function of x = log tH. Its derivatives at the fold are, up to one positive
     factor, $l^T r_{uu}[v, v]$ and $l^T r_\theta$, with v the null vector ($v_0 = 1$) and
-    l (`left`) the left null vector oriented so that the reduction's factor is positive.
+    l the left null vector oriented so that the reduction's factor is positive: its
+    bottom multiplier (last component) positive.
 
-    That orientation is the sign of l's last component, but in a thick layer that
-    component is exponentially small (1e-14 of |l| at H = 400 for the paper's parameters,
-    1e-44 at H = 600 for a fitted set: its sign is rounding noise). So l is oriented by
-    continuity instead: like `left_prev`, the previous step's l (`bottom_orientation` at the
-    thin layer that starts a continuation). `JG` is the extended system's Jacobian at w.
-    Returns (birth, left), left of unit norm."""
+    That component is exponentially small in a thick layer (1e-14 of |l| at H = 400 for
+    the paper's parameters, 1e-44 at H = 600 for a fitted set), so l from a dense solve
+    cannot be oriented by it. `_multiple_shooting.bottom_adjoint` computes it by back
+    substitution with the bottom multiplier set to 1, and l is oriented along it. (Until
+    2026-12-24 l was oriented by continuity, like the previous continuation step's l: in
+    a step from H = 141 to 210 at the forterre b, z0 fit l turned by 89.4 deg, the stable
+    branch's fold was taken for a dip fold and rejected, and theta_stop(210) took 16
+    Newton solves where it now takes 6; a step from 190 to 195 was accepted with l turned
+    by 87 deg, its orientation right by chance.) Where the two disagree (|cos| < 0.5: J
+    is not singular, w is no fold) it is no birth. The bottom adjoint agrees with l to
+    0.99 and better at every fold of that continuation."""
     m = ms.n_unknowns(options)
     J, r_theta = JG[:m, :m], JG[:m, 2 * m]
     curvature = JG[m : 2 * m, :m] @ w[m : 2 * m]  # d(J v)/du v = r_uu[v, v]
-    left = left_prev
+    oriented = ms.bottom_adjoint(J, options.n_segments)
+    left = oriented
     for _ in range(2):  # inverse iteration: J is singular at the fold
         left = ms.solve_linear(J.T, left)
         left = left / jnp.linalg.norm(left)
-    left = jnp.where(left @ left_prev < 0, -left, left)
-    birth = (left @ curvature < 0) & (left @ r_theta > 0) & jnp.all(jnp.isfinite(left))
-    return birth, left
+    agree = left @ oriented
+    left = jnp.where(agree < 0, -left, left)
+    return (
+        (left @ curvature < 0)
+        & (left @ r_theta > 0)
+        & (jnp.abs(agree) > 0.5)
+        & jnp.all(jnp.isfinite(left))
+    )
 
 
 def fold_start(x, theta, H, params, options: Options):
@@ -256,30 +262,26 @@ _MAX_D_X = 0.1
 
 
 class _FoldPath(eqx.Module):
-    """What `continue_fold` carries besides the fold w: the oriented left null vector,
-    theta_stop and log H at the last accepted point, and the slope d theta_stop / d log H
-    over the last accepted step (0 before the first: `continuation` needs a finite state)."""
+    """What `continue_fold` carries besides the fold w: theta_stop and log H at the last
+    accepted point, and the slope d theta_stop / d log H over the last accepted step (0
+    before the first: `continuation` needs a finite state)."""
 
-    left: jax.Array
     theta: jax.Array
     log_H: jax.Array
     slope: jax.Array
 
 
-def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left_a=None):
+def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None):
     """Continue the fold from thickness H_a to H >= H_a (first step: a thickness ratio
-    `first_growth`, see `_multiple_shooting.continuation`). `left_a` orients the left null
-    vector at H_a (see `is_birth`; default `bottom_orientation`, right for a thin layer).
-    Each step starts from the bulk-similarity rescaling of the nodes plus the secant of
+    `first_growth`, see `_multiple_shooting.continuation`). Each step starts from the
+    bulk-similarity rescaling of the nodes plus the secant of
     `_multiple_shooting.continuation` on every unknown (without one on log tH and theta,
     which move by 0.5 and 0.3 deg between H = 40 and 80 at the paper's parameters, the caps
-    below halved every other step). Returns (w, converged, left, slope), left the oriented
-    left null vector at H, slope d theta_stop / d log H over the last step taken (0 if none
-    was)."""
+    below halved every other step). Returns (w, converged, slope), slope d theta_stop /
+    d log H over the last step taken (0 if none was)."""
     m = ms.n_unknowns(options)
     n = w_a.shape[0]
-    left_a = bottom_orientation(options) if left_a is None else left_a
-    path_a = _FoldPath(left_a, w_a[2 * m], jnp.log(H_a), jnp.zeros(()))
+    path_a = _FoldPath(w_a[2 * m], jnp.log(H_a), jnp.zeros(()))
     flat0, unflatten = jax.flatten_util.ravel_pytree(path_a)
 
     def step(state, H_, _):  # state: the fold's unknowns w (a guess), then the _FoldPath
@@ -298,12 +300,10 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
         near = (jnp.abs(theta_new - w_guess[2 * m]) < _MAX_D_THETA) & (
             jnp.abs(w_new[0] - w_guess[0]) < _MAX_D_X
         )
-        birth, left = is_birth(w_new, JG, path.left, options)
+        birth = is_birth(w_new, JG, options)
         ok = ok & falls & near & birth & is_marginal(w_new, H_, params, options)
         log_H = jnp.log(H_)
-        new_path = _FoldPath(
-            left, theta_new, log_H, (theta_new - path.theta) / (log_H - path.log_H)
-        )
+        new_path = _FoldPath(theta_new, log_H, (theta_new - path.theta) / (log_H - path.log_H))
         return jnp.concatenate([w_new, jax.flatten_util.ravel_pytree(new_path)[0]]), ok
 
     def rescale(state, h0, h1):
@@ -321,7 +321,7 @@ def continue_fold(w_a, H_a, H, params, options: Options, first_growth=None, left
         n_secant=n,
     )
     path = unflatten(state[n:])
-    return state[:n], ok, path.left, path.slope
+    return state[:n], ok, path.slope
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(3,))
@@ -363,7 +363,6 @@ class _ThicknessSearch(eqx.Module):
 
     k: jax.Array
     w_lo: jax.Array
-    left_lo: jax.Array
     s_lo: jax.Array  # log H_lo
     g_lo: jax.Array  # (g_lo, g_hi: halved by Illinois where an end is kept)
     gap_lo: jax.Array  # g at H_lo itself, for Newton
@@ -423,9 +422,7 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
         s = _next_thickness(c, options)
         # from a fold beyond H_a the bulk rescaling predicts well: long first steps
         growth = jnp.where(c.s_lo > s_a, options.ms_growth, options.ms_first_growth)
-        w, ok, left, slope = continue_fold(
-            c.w_lo, jnp.exp(c.s_lo), jnp.exp(s), params, options, growth, c.left_lo
-        )
+        w, ok, slope = continue_fold(c.w_lo, jnp.exp(c.s_lo), jnp.exp(s), params, options, growth)
         g = w[2 * m] - theta
         above = g > 0  # still jammed at exp(s): the new thinner end
         # Illinois: an end kept twice in a row has its g halved, so the secant moves it
@@ -442,7 +439,6 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
         return _ThicknessSearch(
             k=c.k + 1,
             w_lo=jnp.where(above, w, c.w_lo),
-            left_lo=jnp.where(above, left, c.left_lo),
             s_lo=jnp.where(above, s, c.s_lo),
             g_lo=jnp.where(c.bracketed | above, g_lo, c.g_lo),
             gap_lo=jnp.where(above, g, c.gap_lo),
@@ -467,7 +463,6 @@ def thickness_at(theta, w_a, H_a, params, options: Options, active=True):
     init = _ThicknessSearch(
         k=jnp.asarray(0),
         w_lo=w_a,
-        left_lo=bottom_orientation(options),
         s_lo=s_a,
         g_lo=g_a,
         gap_lo=g_a,

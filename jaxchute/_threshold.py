@@ -33,7 +33,6 @@ from ._params import Params, params_valid
 from ._results import RESULTS, raise_if_failed
 from ._states import may_be_thick
 from ._thick_fold import (
-    bottom_orientation,
     continue_fold,
     fold_start,
     implicit_extended,
@@ -245,14 +244,14 @@ def _fold_chain(u_a, H_a, H, params, options):
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
 
     def link(carry, H_next):
-        w, left, H_prev, ok_prev = carry
+        w, H_prev, ok_prev = carry
         # from a thick layer's fold the bulk rescaling predicts well: start with long steps
         growth = jnp.where(H_prev > H_a, options.ms_growth, options.ms_first_growth)
-        w_new, ok_new, left, _ = continue_fold(w, H_prev, H_next, params_, options, growth, left)
+        w_new, ok_new, _ = continue_fold(w, H_prev, H_next, params_, options, growth)
         ok_new = ok_prev & ok_new
-        return (w_new, left, H_next, ok_new), (w_new, ok_new)
+        return (w_new, H_next, ok_new), (w_new, ok_new)
 
-    init = (w_a, bottom_orientation(options), H_a, jnp.asarray(True))
+    init = (w_a, H_a, jnp.asarray(True))
     _, (ws, oks) = jax.lax.scan(link, init, H_)
     ws = jax.vmap(lambda w, h: implicit_extended(w, h, params, options))(ws, H)
     m = n_unknowns(options)

@@ -298,3 +298,46 @@ def test_theta_c_gradient_matches_central_differences(paper):
         # central differences of step 1e-5 relative: truncation ~1e-10, rounding of the
         # folds (1e-12 deg) / 1e-5: ~1e-7 relative at worst
         assert abs(float(getattr(g, name)) - fd) < 1e-5 * abs(fd) + 1e-9, (name, g, fd)
+
+
+def _singular_block_bidiagonal(M, growth, rng):
+    """A matrix with the multiple-shooting Jacobian's sparsity (`residual_structure`),
+    random blocks, and a node-0 column in the range of the others, so that it is singular
+    with a one-dimensional left null space; `growth` scales the continuity blocks of the
+    next node (A_k), so that the left null vector grows by about 1/growth per block
+    towards the top (the thick layers' exponentially small bottom multiplier)."""
+    from jaxchute._multiple_shooting import residual_structure
+
+    pattern, _ = residual_structure(M)
+    J = np.where(pattern, rng.normal(size=pattern.shape), 0.0)
+    for k in range(M - 1):  # A_k: continuity row block k, columns of node k + 1
+        c = 1 + 3 * k
+        J[3 * k : 3 * k + 3, c : c + 3] = growth * (np.eye(3) + 0.3 * rng.normal(size=(3, 3)))
+    J[:, 0] = J[:, 1:] @ rng.normal(size=J.shape[1] - 1)
+    return J
+
+
+@pytest.mark.parametrize("growth", [3.0, 1.0, 0.3])
+def test_the_bottom_adjoint_is_the_left_null_vector_with_a_positive_bottom_multiplier(growth):
+    """`_multiple_shooting.bottom_adjoint` on singular matrices of the multiple-shooting
+    Jacobian's structure: l^T J vanishes (to 1e-15 of |J|) and the bottom multiplier is
+    positive. Where numpy's SVD determines the left null vector (one singular value
+    alone near zero: growth 3 and 1) it is the SVD's, to 1e-10, oriented by that
+    component (0.8 and 1.6e-9 of |l| there). With growth 0.3 the bottom multiplier is
+    2e-42 of |l| (62 blocks: as in thick layers) and the matrix has two singular values at
+    rounding level, so the SVD's vector is not determined; the recursion's is, by the
+    bottom multiplier."""
+    from jaxchute._multiple_shooting import bottom_adjoint
+
+    M = 64
+    J = _singular_block_bidiagonal(M, growth, np.random.default_rng(3))
+    left = np.asarray(jax.jit(bottom_adjoint, static_argnums=1)(jnp.asarray(J), M))
+    assert np.linalg.norm(left @ J) < 1e-15 * np.linalg.norm(J)
+    assert left[-1] > 0
+    U, s, _ = np.linalg.svd(J)
+    if growth >= 1:
+        assert s[-1] < 1e-15 * s[0] < 1e-8 * s[-2]
+        null = U[:, -1]
+        np.testing.assert_allclose(left, np.sign(null[-1]) * null, atol=1e-10)
+    else:
+        assert left[-1] < 1e-40
