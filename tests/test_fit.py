@@ -5,6 +5,7 @@ report, the convergence tests, and a fit that cannot converge saying why. (One f
 fit of 10 points shares the compiled step of the first, whatever its free parameters.)"""
 
 import contextlib
+import dataclasses
 import io
 import json
 import os
@@ -384,6 +385,36 @@ def test_report_and_json(z0_fit):
     summary = json.loads(json.dumps(z0_fit.to_dict(), allow_nan=False))
     assert summary["intervals"]["z0"] == list(z0_fit.intervals["z0"])
     assert np.isfinite(summary["aic"]) and summary["absolute_sigma"] is True
+
+
+def test_report_says_what_the_data_leave_open(z0_fit):
+    """The report's lines for what a fit leaves open, on the z0 fit with its fields
+    replaced (no computation): a profile side open at the domain's edge and one whose
+    refit failed, a prior, a direction the data hardly determine (Gauss-Newton eigenvalue
+    1e-4 with the data's own sigma: one standard error is 100 times the parameter), the
+    conversion from millimetres, and a point below theta_c."""
+    n = len(z0_fit.data.theta_deg)
+    unreachable = np.arange(n) == 0
+    res = dataclasses.replace(
+        z0_fit,
+        data=dataclasses.replace(z0_fit.data, grain_diameter_mm=np.full(n, 0.5)),
+        intervals={"z0": (0.0, np.nan)},
+        prior={"z0": (0.8, 0.01)},
+        prior_chi2=0.25,
+        gn_eigenvalues=np.array([1e-4]),
+        unreachable=unreachable,
+    )
+    lines = str(res).splitlines()
+    z0_line = next(t for t in lines if t.strip().startswith("z0:"))
+    assert z0_line.endswith("68% profile [open (0), failed]  prior 0.8 +/- 0.01"), z0_line
+    assert "    prior chi-square   = 0.25" in lines
+    assert "    H_stop converted from mm to grain diameters (d = 0.5 mm)" in lines
+    weak = lines.index("[[Combinations the data hardly determine]] (one standard error, relative)")
+    assert lines[weak + 1] == "    +/- 1e+04% along +1.00 log z0  undetermined"
+    theta = f"{z0_fit.data.theta_deg[0]:g}"
+    assert (
+        f"    data at theta = {theta} deg lie at or below theta_c: no layer matches them" in lines
+    )
 
 
 @pytest.mark.parametrize(
