@@ -43,7 +43,8 @@ def test_ill_conditioned_single_shooting_is_flagged_and_raises():
 
 
 # slow (13-20 s of a worker in CI: the census compiled again for STARVED; in CI for one
-# morning, 2026-12-24, when `.ci/run` then took 6 min 03 s on a slow machine). No input at
+# morning, 2026-12-24, when `.ci/run` took 5 min 25 s and 6 min 03 s with it and 5 min 52 s
+# without, on a machine at the 6-minute gate either way: kept out for margin). No input at
 # the default options was found that exhausts the integrator's steps (H 0.5-79, theta
 # 1-89.9 deg, each parameter pushed a decade), so this is the only real input that
 # produces `integration_failed`. `not_converged` is produced in CI by test_second_look.py
