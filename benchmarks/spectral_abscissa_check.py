@@ -8,7 +8,9 @@ the paper's parameters and those of the fit of Pouliquen & Forterre's law with a
 parameters free) and 25 random ones (seed 1: H 3-80, theta 21.3-30 deg). For each, the
 largest real part of the spectrum of its stability matrix by `spectral_abscissa` and by
 `numpy.linalg.eigvals`, and which reading the abscissa used (1: a line, 2: a plane,
-0: the growth rate). Prints the worst difference and the counts.
+0: the growth rate). Prints the worst difference and the counts; and the same for
+`sign_only` (the stability verdict alone, as phase diagrams and fold sweeps ask it): the
+verdicts that differ from LAPACK's sign, and the squarings of both ways.
 """
 
 import collections
@@ -17,12 +19,13 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxchute as jc  # noqa: E402
 from jaxchute import _stability  # noqa: E402
 from jaxchute._options import Options  # noqa: E402
-from jaxchute._spectral_abscissa import spectral_abscissa  # noqa: E402
+from jaxchute._spectral_abscissa import _exponential, _norm1, spectral_abscissa  # noqa: E402
 
 PAPER = jc.Params()
 FITTED = jc.Params(a=3.075, b=0.3443, beta=2.565, z0=0.116)
@@ -40,7 +43,12 @@ def main():
         params = PAPER if rng.random() < 0.5 else FITTED
         cases.append((params, float(rng.uniform(3, 80)), float(rng.uniform(21.3, 30))))
     abscissa = jax.jit(spectral_abscissa)
+    sign = jax.jit(lambda M: spectral_abscissa(M, sign_only=True))
+    squarings = jax.jit(  # log2(T / tau): the squarings of the full readout and of sign_only
+        lambda M: [jnp.log2(_exponential(M, 1e5, 1e-12, s).T * 4 * _norm1(M)) for s in (0, 1)]
+    )
     worst, readings, n = 0.0, collections.Counter(), 0
+    wrong_sign, counts = 0, []
     for params, H, theta in cases:
         states = jc.flowing_states(H, theta, params, throw=False)
         th = np.deg2rad(theta)
@@ -51,9 +59,17 @@ def main():
             got = abscissa(M)
             worst = max(worst, abs(float(got.value) - reference))
             readings[int(got.subspace)] += 1
+            wrong_sign += int(np.sign(float(sign(M).value)) != np.sign(reference))
+            counts.append([float(k) for k in squarings(M)])
             n += 1
     print(f"{n} steady states; largest |abscissa - eigvals| = {worst:.1e}")
     print(f"readings: {dict(sorted(readings.items()))} (1: a line, 2: a plane, 0: growth)")
+    full, decided = np.round(np.array(counts)).T
+    print(
+        f"sign_only: {wrong_sign} of {n} signs differ from eigvals'; squarings "
+        f"{full.mean():.1f} (full readout) -> {decided.mean():.1f} on average, "
+        f"{(decided / full).max():.2f} of the full count at most"
+    )
 
 
 if __name__ == "__main__":

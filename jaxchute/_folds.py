@@ -184,7 +184,7 @@ def _top_pair(H, theta, params, options, known=None):
     root = bracketed_newton(lo, hi, f_lo, f_hi, H, theta, params, options, active=has)
     lam = jax.lax.cond(
         has & root.converged,
-        lambda: leading_eigenvalue(root.x, H, theta, params, options),
+        lambda: leading_eigenvalue(root.x, H, theta, params, options, sign_only=True),
         lambda: jnp.asarray(jnp.inf),
     )
     stable = has & root.converged & (lam < 0)

@@ -23,6 +23,22 @@ and crushes the stiff ones, so
 4. if neither subspace is invariant (two leading eigenvalues closer than $1/T$), the growth
    rate $\log\|e^{TM}\|_1 / T$, accurate to about $\log(\mathrm{cond})/T \approx 10^{-5}$.
 
+Where only the sign is needed (is this state stable?), `sign_only` stops the squarings as
+soon as it is certain, at about half of them on the states of this problem (13-18 squarings
+of 27-38 at stable and unstable roots from H = 5 to 80, the paper's and fitted parameters):
+- stable: $\log\|E\|_1 / T$ bounds every $\log|p(\tau\lambda)|/\tau$ from above at every
+  $T$ (a norm bounds the spectral radius), so once it is below $-\delta$ every eigenvalue
+  lies left of $-\delta$, whatever the start vectors and however close the eigenvalues;
+- unstable: a Ritz vector $q$ of $E$ with $\|Mq - \mu q\| \le$ `tol` $\|M\|_1$ and $\mu >
+  \delta$ is (to that residual) an eigenvector with an eigenvalue right of $\delta$: maybe
+  not the leading one, which is why only the sign is certain there.
+$\delta = 10^{-10}\|M\|_1$, above the rounding of $\log\|E\|_1 / T$ (about $10^{-13}
+\|M\|_1$). Both readings rank eigenvalues by $|p(\tau\lambda)|$, which differs from
+$e^{\tau\lambda}$ by $|\tau\lambda|^5/120$: the full readout shares that limit (an
+eigenvalue within it of the imaginary axis, with $|\lambda|$ near $\|M\|_1$, is ranked as
+slightly stable). States left undecided (a complex pair that is unstable, an eigenvalue
+within $\delta$ of zero) run to the horizon and are read as above.
+
 Checked against `numpy.linalg.eigvals` on 175 steady states (thin and thick layers, the
 paper's and fitted parameters, stable and unstable, real and complex leading eigenvalues):
 at most 6e-10 apart, the accuracy of `geev` itself on these matrices (eps times their norm)
@@ -35,16 +51,19 @@ import jax.numpy as jnp
 
 
 class _Squaring(eqx.Module):
-    """E = e^{TM} / exp(log_norm), with ||E||_1 = 1."""
+    """E = e^{TM} / exp(log_norm), with ||E||_1 = 1; `decided`: the sign of the abscissa is
+    already certain (`sign_only`)."""
 
     E: jax.Array
     log_norm: jax.Array
     T: jax.Array
+    decided: jax.Array
 
 
 class Abscissa(eqx.Module):
     """The spectral abscissa and how it was read: `subspace` 1 (a real eigenvector),
-    2 (a plane: a complex pair or two close eigenvalues) or 0 (the growth rate)."""
+    2 (a plane: a complex pair or two close eigenvalues), 0 (the growth rate) or, with
+    `sign_only`, -1 (an upper bound below zero: stable)."""
 
     value: jax.Array
     subspace: jax.Array
@@ -54,19 +73,48 @@ def _norm1(A):
     return jnp.max(jnp.sum(jnp.abs(A), axis=-2))
 
 
-def _exponential(M, horizon) -> _Squaring:
+def _starts(n, dtype):
+    """Two generic start vectors (columns) for the dominant subspace."""
+    zeta = (jnp.arange(n, dtype=dtype) + 0.5) / n
+    return jnp.stack([1.0 + zeta, jnp.cos(3.0 * zeta)], axis=1)
+
+
+def _margin(M):
+    """delta of `sign_only`: above the rounding of log||E||_1 / T."""
+    return 1e-10 * _norm1(M)
+
+
+def _sign_is_certain(M, E, log_norm, T, tol):
+    """The stable bound or the unstable Ritz vector of `sign_only` (module docstring)."""
+    delta = _margin(M)
+    y = E @ _starts(M.shape[0], M.dtype)[:, 0]
+    q = y / jnp.linalg.norm(y)
+    Mq = M @ q
+    mu = q @ Mq
+    unstable = (jnp.linalg.norm(Mq - mu * q) <= tol * _norm1(M)) & (mu > delta)
+    return (log_norm < -delta * T) | unstable
+
+
+def _exponential(M, horizon, tol, sign_only) -> _Squaring:
     n = M.shape[0]
     tau = 0.25 / jnp.maximum(_norm1(M), jnp.finfo(M.dtype).tiny)
     A, eye = tau * M, jnp.eye(n, dtype=M.dtype)
     E = eye + A @ (eye + A @ (eye + A @ (eye + A / 4) / 3) / 2)
     c = _norm1(E)
 
+    def squared(E, log_norm, T):
+        decided = _sign_is_certain(M, E, log_norm, T, tol) if sign_only else jnp.asarray(False)
+        return _Squaring(E, log_norm, T, decided)
+
     def body(s: _Squaring) -> _Squaring:
         E2 = s.E @ s.E
         c2 = _norm1(E2)
-        return _Squaring(E2 / c2, 2 * s.log_norm + jnp.log(c2), 2 * s.T)
+        return squared(E2 / c2, 2 * s.log_norm + jnp.log(c2), 2 * s.T)
 
-    return jax.lax.while_loop(lambda s: s.T < horizon, body, _Squaring(E / c, jnp.log(c), tau))
+    def cond(s: _Squaring):
+        return (s.T < horizon) & ~s.decided
+
+    return jax.lax.while_loop(cond, body, squared(E / c, jnp.log(c), tau))
 
 
 def _largest_root_real_part(R):
@@ -76,16 +124,19 @@ def _largest_root_real_part(R):
     return half_trace + jnp.sqrt(jnp.maximum(disc, 0.0))
 
 
-def spectral_abscissa(M, horizon: float = 1e5, tol: float = 1e-12) -> Abscissa:
+def spectral_abscissa(
+    M, horizon: float = 1e5, tol: float = 1e-12, sign_only: bool = False
+) -> Abscissa:
     """max Re(lambda) over the eigenvalues of the square matrix `M` (no derivatives).
 
     `horizon`: the time T of e^{TM}; `tol`: a Ritz residual below `tol * ||M||_1` counts as
-    an invariant subspace."""
+    an invariant subspace. With `sign_only` (static) only the sign of `value` is the
+    abscissa's (stop as soon as it is certain, see the module docstring): where stable, a
+    negative upper bound (subspace -1); where unstable, an eigenvalue right of zero, not
+    necessarily the largest."""
     M = jax.lax.stop_gradient(M)
-    n = M.shape[0]
-    s = _exponential(M, horizon)
-    zeta = (jnp.arange(n, dtype=M.dtype) + 0.5) / n
-    Y = s.E @ jnp.stack([1.0 + zeta, jnp.cos(3.0 * zeta)], axis=1)  # two generic starts
+    s = _exponential(M, horizon, tol, sign_only)
+    Y = s.E @ _starts(M.shape[0], M.dtype)
     q1 = Y[:, 0] / jnp.linalg.norm(Y[:, 0])
     v = Y[:, 1] - (q1 @ Y[:, 1]) * q1
     v_norm = jnp.linalg.norm(v)
@@ -100,4 +151,8 @@ def spectral_abscissa(M, horizon: float = 1e5, tol: float = 1e-12) -> Abscissa:
     one = ~two & (jnp.linalg.norm(M @ q1 - mu1 * q1) <= tol * _norm1(M))
     growth = s.log_norm / s.T
     value = jnp.where(two, _largest_root_real_part(ritz), jnp.where(one, mu1, growth))
-    return Abscissa(value=value, subspace=jnp.where(two, 2, jnp.where(one, 1, 0)))
+    subspace = jnp.where(two, 2, jnp.where(one, 1, 0))
+    if sign_only:  # the stable bound, where it decided (checked first: it needs no subspace)
+        bound = s.log_norm < -_margin(M) * s.T
+        value, subspace = jnp.where(bound, growth, value), jnp.where(bound, -1, subspace)
+    return Abscissa(value=value, subspace=subspace)

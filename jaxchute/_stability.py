@@ -83,15 +83,17 @@ def stability_matrix_on_cells(t, H, theta, params, weight: str = "phi"):
     raise ValueError(f"weight must be 'phi' or 'one', got {weight!r}")
 
 
-def leading_eigenvalue(x, H, theta, params, options: Options, weight: str = "phi"):
+def leading_eigenvalue(
+    x, H, theta, params, options: Options, weight: str = "phi", sign_only: bool = False
+):
     """Largest real part of the spectrum of the linearised temperature dynamics."""
-    return leading_eigenvalue_on_cells(
-        steady_temperature_on_cells(x, H, theta, params, options), H, theta, params, weight
-    )
+    t = steady_temperature_on_cells(x, H, theta, params, options)
+    return leading_eigenvalue_on_cells(t, H, theta, params, weight, sign_only)
 
 
-def leading_eigenvalue_on_cells(t, H, theta, params, weight: str = "phi"):
+def leading_eigenvalue_on_cells(t, H, theta, params, weight: str = "phi", sign_only: bool = False):
     """Largest real part of the spectrum, from the steady temperature on the cell centres
-    (from single or multiple shooting)."""
+    (from single or multiple shooting). With `sign_only` (static), only its sign: for the
+    callers that ask "stable?" alone, at about half the cost (`_spectral_abscissa`)."""
     M = stability_matrix_on_cells(t, H, theta, params, weight)
-    return spectral_abscissa(M).value
+    return spectral_abscissa(M, sign_only=sign_only).value

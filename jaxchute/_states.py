@@ -208,11 +208,12 @@ def _spectra(x, good, H, theta, params, options: Options):
     return jax.lax.map(lambda a: one(*a), (x, good))
 
 
-def _continued(x, start, end, params, options: Options, active):
+def _continued(x, start, end, params, options: Options, active, sign_only=False):
     """The single-shooting state log tH = x at `start` = (H_a, theta_a) continued by
-    multiple shooting to `end` = (H, theta), and its leading eigenvalue there. Returns
-    (u, converged, eigenvalue); nothing is solved where not `active` (a `lax.cond`; under
-    `vmap` an inactive lane's continuation stops at once)."""
+    multiple shooting to `end` = (H, theta), and its leading eigenvalue there (with
+    `sign_only`, static, its sign alone). Returns (u, converged, eigenvalue); nothing is
+    solved where not `active` (a `lax.cond`; under `vmap` an inactive lane's continuation
+    stops at once)."""
     (H_a, theta_a), (H, theta) = start, end
 
     def continued():
@@ -220,7 +221,8 @@ def _continued(x, start, end, params, options: Options, active):
         u_a = jnp.where(active, u_a, jnp.nan)
         u, ok = ms.continue_states(u_a, start, end, params, options)
         cells = ms.temperature_on_cells(u, H, theta, params, options)
-        return u, ok & active, leading_eigenvalue_on_cells(cells, H, theta, params)
+        lam = leading_eigenvalue_on_cells(cells, H, theta, params, sign_only=sign_only)
+        return u, ok & active, lam
 
     def skipped():
         return jnp.zeros(ms.n_unknowns(options)), jnp.asarray(False), jnp.asarray(jnp.nan)
@@ -278,7 +280,8 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int,
     if not thick_path:
         return flowing, tH, n_roots, result, jnp.asarray(True)
     active = thick & flowing & ~top.failed
-    u, ok, lam = _continued(top.x, (H_a, theta_a), (H, theta), params, options, active)
+    start, end = (H_a, theta_a), (H, theta)
+    u, ok, lam = _continued(top.x, start, end, params, options, active, sign_only=True)
     thick_flowing = ok & (lam < 0)
     thick_result = RESULTS.where(
         ~valid | top.failed,
@@ -320,9 +323,8 @@ def _largest_stable_root(H, theta, params, options, max_roots, valid) -> _TopRoo
             br.lo[j], br.hi[j], br.f_lo[j], br.f_hi[j], H, theta, params, options
         )
         good = root.converged & root.reached_bottom
-        lam = leading_eigenvalue_on_cells(
-            steady_temperature_on_cells(root.x, H, theta, params, options), H, theta, params
-        )
+        t = steady_temperature_on_cells(root.x, H, theta, params, options)
+        lam = leading_eigenvalue_on_cells(t, H, theta, params, sign_only=True)  # sign alone
         return _Visit(
             j=v.j + 1,
             stable=good & (lam < 0),

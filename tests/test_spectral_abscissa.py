@@ -90,3 +90,36 @@ def test_each_reading_against_a_known_spectrum(leading, expected, subspace, atol
     assert int(got.subspace[0]) == subspace
     assert abs(float(got.value[0]) - expected) <= atol
     assert abs(_leading(M) - expected) <= 1e-8  # the construction itself
+
+
+_sign = jax.jit(jax.vmap(lambda M: spectral_abscissa(M, sign_only=True)))
+
+
+def test_sign_only_decides_as_lapack_with_a_bound_or_an_eigenvalue():
+    """`sign_only` (phase diagrams, fold sweeps) stops at the first squaring where the sign
+    is certain: its value is then an upper bound where stable (never below the abscissa)
+    and one of M's eigenvalues where unstable. On the oracle's matrices and on known
+    spectra that reach each way out: a stable pair 1e-9 apart (no invariant line or plane:
+    only the bound decides), an unstable complex pair (the plane at the horizon), an
+    unstable real eigenvalue below a complex pair (the leading eigenvalue is not needed)."""
+    known = [
+        _with_spectrum([np.diag([-0.3, -0.3 - 1e-9])] + _stiff([np.eye(2)], n=128)),
+        _with_spectrum([_pair(0.05, 0.4)] + _stiff([np.eye(2)], n=128)),
+        _with_spectrum([_pair(0.6, 0.2), np.diag([0.5])] + _stiff([np.eye(3)], n=128)),
+    ]
+    oracle_ms = [
+        oracle.stability_matrix(tH, H, math.radians(th), par, n=127) for par, H, th, tH in STATES
+    ]
+    Ms = np.stack(oracle_ms + known)
+    got = _sign(jnp.asarray(Ms))
+    value, subspace = np.asarray(got.value), np.asarray(got.subspace)
+    for M, v, s in zip(Ms, value, subspace, strict=True):
+        spectrum = eigvals(M)
+        leading = float(np.max(spectrum.real))
+        assert np.sign(v) == np.sign(leading), (v, leading)
+        scale = np.sum(np.abs(M), axis=0).max()
+        if leading < 0:
+            assert s == -1 and leading <= v < 0, (s, v, leading)
+        else:  # an eigenvalue's real part, to its Ritz vector's residual (tol ||M||_1)
+            assert np.min(np.abs(spectrum.real - v)) <= 1e-12 * scale, (v, spectrum[:4])
+    assert -1 in subspace and 1 in subspace and 2 in subspace
