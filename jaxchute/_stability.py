@@ -97,3 +97,12 @@ def leading_eigenvalue_on_cells(t, H, theta, params, weight: str = "phi", sign_o
     callers that ask "stable?" alone, at about half the cost (`_spectral_abscissa`)."""
     M = stability_matrix_on_cells(t, H, theta, params, weight)
     return spectral_abscissa(M, sign_only=sign_only).value
+
+
+def leading_eigenvalue_is_below(t, H, theta, params, bound):
+    """Whether every eigenvalue's real part lies below `bound`, from the steady temperature
+    on the cell centres: the sign of the spectral abscissa of M - bound I (`sign_only`,
+    so the squarings stop once it is certain)."""
+    M = stability_matrix_on_cells(t, H, theta, params)
+    shifted = M - bound * jnp.eye(M.shape[0], dtype=M.dtype)
+    return spectral_abscissa(shifted, sign_only=True).value < 0

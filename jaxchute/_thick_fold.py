@@ -30,7 +30,7 @@ from . import _multiple_shooting as ms
 from ._kernel import integrate
 from ._newton import Step, newton
 from ._options import Options
-from ._stability import leading_eigenvalue_on_cells
+from ._stability import leading_eigenvalue_is_below
 
 
 def _extended(w, H, params, options, quad):
@@ -252,7 +252,7 @@ def is_marginal(w, H, params, options: Options):
     theta = w[2 * m]
     t = ms.temperature_on_cells(w[:m], H, theta, params, options)
     bound = _MARGINAL * jnp.maximum(1.0, (H / 250.0) ** 2)
-    return leading_eigenvalue_on_cells(t, H, theta, params) < bound
+    return leading_eigenvalue_is_below(t, H, theta, params, bound)
 
 
 # Bounds on one continuation step of the fold (radians; log tH): see `continue_fold`.

@@ -48,3 +48,24 @@ def test_the_verdict_does_not_depend_on_the_weight_or_the_grid(paper):
             jax.vmap(lambda t_: leading_eigenvalue_on_cells(t_, H, th, paper, weight))  # noqa: B023
         )(jnp.asarray(t))
         np.testing.assert_array_equal(np.asarray(lam) < 0, expected, err_msg=f"{n_cells} {weight}")
+
+
+def test_below_a_bound_is_the_shifted_spectrums_sign(paper):
+    """`leading_eigenvalue_is_below` (the thick fold's marginal check) against the oracle's
+    leading eigenvalue at every root of (40, 22.5 deg), on the oracle's own steady
+    temperatures: true for a bound above it, false below, the bound 2e-3 of |lambda| (plus
+    the 1e-3 relative agreement of the two grids) away on either side."""
+    from jaxchute._stability import leading_eigenvalue_is_below
+
+    H, th = 40.0, np.deg2rad(22.5)
+    roots = oracle.roots(H, th)
+    lam = np.array([oracle.leading_eigenvalue(r, H, th, n=200) for r in roots])
+    z = (np.arange(128) + 0.5) * H / 128  # cell centres, bottom first
+    t = np.stack([oracle.shoot(r, H, th, dense=z[::-1])[::-1, 1] for r in roots])
+    margin = 3e-3 * np.abs(lam)
+    bounds = np.concatenate([lam + margin, lam - margin])
+    below = jax.jit(jax.vmap(lambda t_, c: leading_eigenvalue_is_below(t_, H, th, paper, c)))(
+        jnp.asarray(np.concatenate([t, t])), jnp.asarray(bounds)
+    )
+    expected = np.concatenate([np.ones(len(roots), bool), np.zeros(len(roots), bool)])
+    np.testing.assert_array_equal(np.asarray(below), expected)
