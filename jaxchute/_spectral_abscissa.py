@@ -39,10 +39,11 @@ eigenvalue within it of the imaginary axis, with $|\lambda|$ near $\|M\|_1$, is 
 slightly stable). States left undecided (a complex pair that is unstable, an eigenvalue
 within $\delta$ of zero) run to the horizon and are read as above.
 
-Checked against `numpy.linalg.eigvals` on 175 steady states (thin and thick layers, the
+Checked against `numpy.linalg.eigvals` on 179 steady states (thin and thick layers, the
 paper's and fitted parameters, stable and unstable, real and complex leading eigenvalues):
-at most 6e-10 apart, the accuracy of `geev` itself on these matrices (eps times their norm)
-(`python benchmarks/spectral_abscissa_check.py`).
+at most 4.5e-10 apart, the accuracy of `geev` itself on these matrices (eps times their
+norm); with `sign_only`, no verdict differs from eigvals' sign, at 18.6 squarings instead of
+32 on average (`python benchmarks/spectral_abscissa_check.py`).
 """
 
 import equinox as eqx
