@@ -29,9 +29,15 @@ of 27-38 at stable and unstable roots from H = 5 to 80, the paper's and fitted p
 - stable: $\log\|E\|_1 / T$ bounds every $\log|p(\tau\lambda)|/\tau$ from above at every
   $T$ (a norm bounds the spectral radius), so once it is below $-\delta$ every eigenvalue
   lies left of $-\delta$, whatever the start vectors and however close the eigenvalues;
-- unstable: a Ritz vector $q$ of $E$ with $\|Mq - \mu q\| \le$ `tol` $\|M\|_1$ and $\mu >
-  \delta$ is (to that residual) an eigenvector with an eigenvalue right of $\delta$: maybe
-  not the leading one, which is why only the sign is certain there.
+- unstable: a Ritz vector $q$ of $E$ with $\|Mq - \mu q\| = r \le$ `tol` $\|M\|_1$ and
+  $\mu > \delta_u$ is an eigenvector of a matrix within $r$ of $M$, with an eigenvalue
+  right of zero: maybe not the leading one, which is why only the sign is certain there.
+  How far $\mu$ can lie from $M$'s own eigenvalues depends on how far from normal $M$ is:
+  $r$ times the eigenvector condition for a simple eigenvalue, but $\sqrt{r\|M\|}$ for a
+  nearly defective pair ($7.9\times10^{-6}$ from every eigenvalue at a complex pair and a
+  real eigenvalue within $10^{-6}$ of it, found by the property test). So
+  $\delta_u = 10^{-6}\|M\|_1$ (that square root at the largest $r$); unstable states
+  with a smaller leading eigenvalue run to the horizon.
 $\delta = 10^{-10}\|M\|_1$, above the rounding of $\log\|E\|_1 / T$ (about $10^{-13}
 \|M\|_1$). Both readings rank eigenvalues by $|p(\tau\lambda)|$, which differs from
 $e^{\tau\lambda}$ by $|\tau\lambda|^5/120$: the full readout shares that limit (an
@@ -81,19 +87,25 @@ def _starts(n, dtype):
 
 
 def _margin(M):
-    """delta of `sign_only`: above the rounding of log||E||_1 / T."""
+    """delta of `sign_only`'s stable bound: above the rounding of log||E||_1 / T."""
     return 1e-10 * _norm1(M)
+
+
+def _unstable_margin(M):
+    """delta_u of `sign_only`'s unstable Ritz value: beyond sqrt(tol) ||M||_1, the reach of
+    a Ritz residual of tol ||M||_1 at a nearly defective pair (module docstring)."""
+    return 1e-6 * _norm1(M)
 
 
 def _sign_is_certain(M, E, log_norm, T, tol):
     """The stable bound or the unstable Ritz vector of `sign_only` (module docstring)."""
-    delta = _margin(M)
     y = E @ _starts(M.shape[0], M.dtype)[:, 0]
     q = y / jnp.linalg.norm(y)
     Mq = M @ q
     mu = q @ Mq
-    unstable = (jnp.linalg.norm(Mq - mu * q) <= tol * _norm1(M)) & (mu > delta)
-    return (log_norm < -delta * T) | unstable
+    residual_small = jnp.linalg.norm(Mq - mu * q) <= tol * _norm1(M)
+    unstable = residual_small & (mu > _unstable_margin(M))
+    return (log_norm < -_margin(M) * T) | unstable
 
 
 def _exponential(M, horizon, tol, sign_only) -> _Squaring:

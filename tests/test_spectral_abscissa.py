@@ -10,6 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.linalg import eigvals
 
 from jaxchute._spectral_abscissa import spectral_abscissa
@@ -123,3 +125,37 @@ def test_sign_only_decides_as_lapack_with_a_bound_or_an_eigenvalue():
         else:  # an eigenvalue's real part, to its Ritz vector's residual (tol ||M||_1)
             assert np.min(np.abs(spectrum.real - v)) <= 1e-12 * scale, (v, spectrum[:4])
     assert -1 in subspace and 1 in subspace and 2 in subspace
+
+
+_sign_one = jax.jit(lambda M: spectral_abscissa(M, sign_only=True))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    leading=st.floats(1e-4, 3.0) | st.floats(-3.0, -1e-4),
+    omega=st.sampled_from([0.0, 0.0, 0.05, 1.0, 20.0]),
+    second=st.floats(-3.0, 3.0),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_sign_only_verdict_on_random_non_normal_spectra(leading, omega, second, seed):
+    """Random non-normal matrices V D V^-1 (32 x 32: one compilation) with a real or complex
+    leading eigenvalue 1e-4 to 3 either side of zero, a second eigenvalue anywhere below
+    it and a stiff tail to -1e4: the verdict is eigvals' sign, a stable value is an upper
+    bound of the abscissa and an unstable one an eigenvalue (to its Ritz residual's reach).
+    Its first run found a complex pair at 1 +- 0.05i beside a real 1 - 1e-6, where the
+    Ritz value lay 7.9e-6 from every eigenvalue: the unstable margin is 1e-6 ||M||_1."""
+    second = min(second, leading - 1e-6)
+    lead = _pair(leading, omega) if omega > 0 else np.diag([leading])
+    blocks = [lead, np.diag([second])]
+    k = sum(b.shape[0] for b in blocks)
+    blocks.append(np.diag(-np.geomspace(3.5, 1e4, 32 - k)))
+    M = _with_spectrum(blocks, seed=seed)
+    got = _sign_one(jnp.asarray(M))
+    value, spectrum = float(got.value), eigvals(M)
+    abscissa = float(np.max(spectrum.real))
+    assert np.sign(value) == np.sign(abscissa), (value, abscissa)
+    if abscissa < 0:
+        assert abscissa - 1e-9 <= value < 0
+    else:  # to the reach of its Ritz residual (sqrt(tol) ||M||_1 at a nearly defective pair)
+        scale = np.sum(np.abs(M), axis=0).max()
+        assert np.min(np.abs(spectrum.real - value)) <= 1e-6 * scale, (value, spectrum[:4])
