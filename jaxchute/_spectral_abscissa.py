@@ -24,8 +24,8 @@ and crushes the stiff ones, so
    rate $\log\|e^{TM}\|_1 / T$, accurate to about $\log(\mathrm{cond})/T \approx 10^{-5}$.
 
 Where only the sign is needed (is this state stable?), `sign_only` stops the squarings as
-soon as it is certain, at about half of them on the states of this problem (13-18 squarings
-of 27-38 at stable and unstable roots from H = 5 to 80, the paper's and fitted parameters):
+soon as it is certain: on the states of this problem after 19.5 of 32 squarings on average,
+a stable root (H = 5 to 80, the paper's and fitted parameters) after 13-18 of 27-38:
 - stable: $\log\|E\|_1 / T$ bounds every $\log|p(\tau\lambda)|/\tau$ from above at every
   $T$ (a norm bounds the spectral radius), so once it is below $-\delta$ every eigenvalue
   lies left of $-\delta$, whatever the start vectors and however close the eigenvalues;
@@ -48,7 +48,7 @@ within $\delta$ of zero) run to the horizon and are read as above.
 Checked against `numpy.linalg.eigvals` on 179 steady states (thin and thick layers, the
 paper's and fitted parameters, stable and unstable, real and complex leading eigenvalues):
 at most 4.5e-10 apart, the accuracy of `geev` itself on these matrices (eps times their
-norm); with `sign_only`, no verdict differs from eigvals' sign, at 18.6 squarings instead of
+norm); with `sign_only`, no verdict differs from eigvals' sign, at 19.5 squarings instead of
 32 on average (`python benchmarks/spectral_abscissa_check.py`).
 """
 
