@@ -1,7 +1,7 @@
 """The spectral abscissa from matrix products (`_spectral_abscissa`) against LAPACK's
 non-symmetric eigensolver on the stability matrices of many steady states.
 
-    python benchmarks/spectral_abscissa_check.py      # about 2 minutes on 2 cores
+    python benchmarks/spectral_abscissa_check.py      # about 4 minutes on 2 cores
 
 Every steady state of `flowing_states` at 35 points: 10 chosen (thin and thick layers,
 the paper's parameters and those of the fit of Pouliquen & Forterre's law with all four
@@ -10,7 +10,11 @@ largest real part of the spectrum of its stability matrix by `spectral_abscissa`
 `numpy.linalg.eigvals`, and which reading the abscissa used (1: a line, 2: a plane,
 0: the growth rate). Prints the worst difference and the counts; and the same for
 `sign_only` (the stability verdict alone, as phase diagrams and fold sweeps ask it): the
-verdicts that differ from LAPACK's sign, and the squarings of both ways.
+verdicts that differ from LAPACK's sign, and the squarings of both ways. Then `sign_only`
+on 1500 random non-normal 32 x 32 matrices V D V^-1 (seed 123) whose leading eigenvalues
+cluster: a real or complex leading eigenvalue 1e-4 to 3 either side of zero, a real one
+1e-9 to 3 below it, in 30 % of them a complex pair between, and a stiff tail to -1e4:
+wrong signs, and how far an unstable value lies from every eigenvalue (over ||M||_1).
 """
 
 import collections
@@ -72,5 +76,51 @@ def main():
     )
 
 
+def _with_spectrum(blocks, rng):
+    """A non-normal matrix V D V^-1 whose spectrum is that of the block-diagonal D."""
+    n = sum(b.shape[0] for b in blocks)
+    D = np.zeros((n, n))
+    i = 0
+    for b in blocks:
+        D[i : i + b.shape[0], i : i + b.shape[0]] = b
+        i += b.shape[0]
+    V = np.eye(n) + 0.3 * rng.standard_normal((n, n)) / np.sqrt(n)
+    return V @ D @ np.linalg.inv(V)
+
+
+def _pair(alpha, omega):
+    return np.array([[alpha, omega], [-omega, alpha]])
+
+
+def clustered(n_cases=1500, seed=123):
+    rng = np.random.default_rng(seed)
+    Ms = []
+    for _ in range(n_cases):
+        lead = float(rng.choice([-1, 1]) * 10 ** rng.uniform(-4, 0.5))
+        omega = float(rng.choice([0, 0, 1e-3, 0.05, 1, 20]))
+        gap = 10 ** rng.uniform(-9, 0.5)
+        blocks = [_pair(lead, omega) if omega > 0 else np.diag([lead]), np.diag([lead - gap])]
+        if rng.random() < 0.3:
+            blocks.append(_pair(lead - gap * rng.random(), float(rng.uniform(0, 2))))
+        k = sum(b.shape[0] for b in blocks)
+        blocks.append(np.diag(-np.geomspace(3.5, 1e4, 32 - k)))
+        Ms.append(_with_spectrum(blocks, rng))
+    Ms = np.stack(Ms)
+    got = jax.jit(jax.vmap(lambda M: spectral_abscissa(M, sign_only=True)))(jnp.asarray(Ms))
+    wrong, reach = 0, 0.0
+    for M, value in zip(Ms, np.asarray(got.value)):
+        spectrum = np.linalg.eigvals(M)
+        abscissa = spectrum.real.max()
+        wrong += int(np.sign(value) != np.sign(abscissa))
+        if abscissa > 0:
+            distance = np.min(np.abs(spectrum.real - value))
+            reach = max(reach, distance / np.abs(M).sum(axis=0).max())
+    print(
+        f"sign_only on {n_cases} clustered random spectra: {wrong} wrong signs; an unstable "
+        f"value at most {reach:.1e} ||M||_1 from every eigenvalue's real part"
+    )
+
+
 if __name__ == "__main__":
     main()
+    clustered()
