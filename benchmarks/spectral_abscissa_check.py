@@ -18,6 +18,8 @@ wrong signs, and how far an unstable value lies from every eigenvalue (over ||M|
 """
 
 import collections
+import pathlib
+import sys
 
 import jax
 
@@ -76,23 +78,11 @@ def main():
     )
 
 
-def _with_spectrum(blocks, rng):
-    """A non-normal matrix V D V^-1 whose spectrum is that of the block-diagonal D."""
-    n = sum(b.shape[0] for b in blocks)
-    D = np.zeros((n, n))
-    i = 0
-    for b in blocks:
-        D[i : i + b.shape[0], i : i + b.shape[0]] = b
-        i += b.shape[0]
-    V = np.eye(n) + 0.3 * rng.standard_normal((n, n)) / np.sqrt(n)
-    return V @ D @ np.linalg.inv(V)
-
-
-def _pair(alpha, omega):
-    return np.array([[alpha, omega], [-omega, alpha]])
-
-
 def clustered(n_cases=1500, seed=123):
+    # the construction of the tests' known spectra (tests/test_spectral_abscissa.py)
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+    from test_spectral_abscissa import _pair, _with_spectrum  # noqa: PLC0415
+
     rng = np.random.default_rng(seed)
     Ms = []
     for _ in range(n_cases):
@@ -104,7 +94,7 @@ def clustered(n_cases=1500, seed=123):
             blocks.append(_pair(lead - gap * rng.random(), float(rng.uniform(0, 2))))
         k = sum(b.shape[0] for b in blocks)
         blocks.append(np.diag(-np.geomspace(3.5, 1e4, 32 - k)))
-        Ms.append(_with_spectrum(blocks, rng))
+        Ms.append(_with_spectrum(blocks, seed=int(rng.integers(1 << 30))))
     Ms = np.stack(Ms)
     got = jax.jit(jax.vmap(lambda M: spectral_abscissa(M, sign_only=True)))(jnp.asarray(Ms))
     wrong, reach = 0, 0.0
