@@ -22,12 +22,12 @@ segments' linearisations, by forward mode compressed by a colouring of its spars
 are damped so that $\log t$ moves by at most 1 and every pressure stays positive.
 
 The initial guess comes from single shooting at `Options.H_switch`, where it is accurate,
-continued in H by geometric steps (ratio `Options.ms_growth`). Between steps the node states
-are rescaled with the bulk similarity of thick layers: deep in the layer the local balance
-fixes alpha = t/(p + t), so p - p0 and t grow in proportion to H at fixed zeta while
-$\hat q$ does not change. Derivatives of the solution come from the implicit function theorem
-on the multiple-shooting system (`implicit_nodes`, through `_implicit`), never from the
-Newton iterations.
+continued in H by geometric steps (ratio up to `Options.ms_state_growth`). Between steps
+the node states are rescaled with the bulk similarity of thick layers: deep in the layer
+the local balance fixes alpha = t/(p + t), so p - p0 and t grow in proportion to H at
+fixed zeta while $\hat q$ does not change. Derivatives of the solution come from the
+implicit function theorem on the multiple-shooting system (`implicit_nodes`, through
+`_implicit`), never from the Newton iterations.
 """
 
 import functools as ft
@@ -330,15 +330,24 @@ class _PathState(eqx.Module):
 
 
 def continuation(
-    step, rescale_fn, w0, start, end, options: Options, first_growth=None, n_secant=None
+    step,
+    rescale_fn,
+    w0,
+    start,
+    end,
+    options: Options,
+    first_growth=None,
+    n_secant=None,
+    max_growth=None,
 ):
     """Continue a solution w0 at (H, theta) = `start` to `end` along the path
     H = H_a (H_b/H_a)**lam, theta = theta_a + (theta_b - theta_a) lam, lam from 0 to 1, with
     adaptive steps: the first is a thickness ratio `first_growth` (default
     `Options.ms_first_growth`; a quarter of the path when H does not change); each converged
-    step grows by 1.5 (at most a ratio `Options.ms_growth`), each failed one is halved and
-    retried from the last converged state. `step(w_guess, H, theta)` returns
-    (w, converged); `rescale_fn(w, H_old, H_new)` maps a solution to a guess.
+    step grows by 1.5 (at most a ratio `max_growth`, default `Options.ms_growth`), each
+    failed one is halved and retried from the last converged state. `step(w_guess, H,
+    theta)` returns (w, converged); `rescale_fn(w, H_old, H_new)` maps a solution to a
+    guess.
 
     The guess is the rescaling plus a secant on the first `n_secant` entries of w (default
     all): the rescaling's miss on the last converged step, per unit lam, times this step's
@@ -348,13 +357,14 @@ def continuation(
     40 -> 1000: 83 Newton iterations instead of 150, 2.8 s instead of 5.6.) Returns
     (w, converged)."""
     first_growth = options.ms_first_growth if first_growth is None else first_growth
+    max_growth = options.ms_growth if max_growth is None else max_growth
     n_secant = w0.shape[0] if n_secant is None else n_secant
     (H_a, th_a), (H_b, th_b) = start, end
     log_ratio = jnp.log(H_b / H_a)
     moves_H = jnp.abs(log_ratio) > 1e-12
     safe = jnp.where(moves_H, jnp.abs(log_ratio), 1.0)
     d_first = jnp.where(moves_H, jnp.minimum(jnp.log(first_growth) / safe, 1.0), 0.25)
-    d_max = jnp.where(moves_H, jnp.minimum(jnp.log(options.ms_growth) / safe, 1.0), 1.0)
+    d_max = jnp.where(moves_H, jnp.minimum(jnp.log(max_growth) / safe, 1.0), 1.0)
 
     def point(lam):
         return H_a * jnp.exp(log_ratio * lam), th_a + (th_b - th_a) * lam
@@ -392,7 +402,17 @@ def continuation(
 
 def continue_states(u_a, start, end, params, options: Options):
     """Continue a multiple-shooting solution from (H_a, theta_a) to (H, theta) (see
-    `continuation`). Returns (u, converged)."""
+    `continuation`), in steps of thickness ratio `Options.ms_state_first_growth` up to
+    `Options.ms_state_growth`. Returns (u, converged).
+
+    Why longer steps than the fold continuations take: a stable state is a regular root of
+    the multiple-shooting system, and the bulk rescaling predicts it well. From H_switch =
+    80 at the paper's parameters (theta_stop + 0.02 to + 6 deg) ratios (2, 4) reached H =
+    400 in 2 Newton solves of 10-12 iterations instead of 6 solves of 24-28 with (1.1, 2),
+    and H = 1000 in 3 (16-17 iterations) instead of 7-9 (31-35), with the same tH to 1e-10;
+    (1.3, 3) and (3, 3) failed steps at H = 1000. The fold continuations keep
+    (`ms_first_growth`, `ms_growth`) = (1.1, 2): with (2, 4) h_stop(20.1) took 24 solves
+    instead of 7 (`benchmarks/thick_fold_work.py`)."""
     return continuation(
         lambda u, H_, th_: ms_newton(u, H_, th_, params, options),
         lambda u, h0, h1: rescale(u, h0, h1, end[1], params, options),
@@ -400,6 +420,8 @@ def continue_states(u_a, start, end, params, options: Options):
         start,
         end,
         options,
+        first_growth=options.ms_state_first_growth,
+        max_growth=options.ms_state_growth,
     )
 
 

@@ -59,8 +59,11 @@ class Options(eqx.Module):
       grain diameters.
     - `ms_theta_lift`: degrees by which the single-shooting start of a thick layer is
       steeper than the requested angle (the continuation path then descends to it).
-    - `ms_first_growth`, `ms_growth`: first and largest ratio of successive thicknesses in
-      the adaptive continuation in H; `ms_max_steps` bounds its steps.
+    - `ms_state_first_growth`, `ms_state_growth`: first and largest ratio of successive
+      thicknesses in the adaptive continuation of a thick layer's stable state in H (from
+      its single-shooting start); `ms_max_steps` bounds its steps.
+    - `ms_first_growth`, `ms_growth`: the same for the continuations of the threshold (the
+      fold) of thick layers.
     - `ms_iters`: maximum Newton iterations of multiple shooting per continuation step.
     """
 
@@ -88,6 +91,8 @@ class Options(eqx.Module):
     fold_H_switch: float = eqx.field(static=True, default=40.0)
     n_segments: int = eqx.field(static=True, default=64)
     ms_theta_lift: float = eqx.field(static=True, default=2.0)
+    ms_state_first_growth: float = eqx.field(static=True, default=2.0)
+    ms_state_growth: float = eqx.field(static=True, default=4.0)
     ms_first_growth: float = eqx.field(static=True, default=1.1)
     ms_growth: float = eqx.field(static=True, default=2.0)
     ms_max_steps: int = eqx.field(static=True, default=40)
