@@ -1,6 +1,8 @@
 """Single-point run times after compilation: a few concrete calls, median of 5.
 
-    PYTHONPATH=/path/to/checkout python benchmarks/single_point.py [OUT.json]
+    PYTHONPATH=/path/to/checkout python benchmarks/single_point.py [OUT.json [WORD]]
+
+(WORD: only the rows whose name contains it.)
 
 Run it at two checkouts one after the other (a `git worktree` each) to compare them side
 by side on one machine; each process uses a fresh compilation cache, and the first call of
@@ -15,6 +17,8 @@ import time
 import jax
 
 jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+
 import jaxchute as jc  # noqa: E402
 
 ROWS = {
@@ -28,13 +32,24 @@ ROWS = {
     "solve(400, 22.0)": lambda i: jc.solve(400.0, 22.0 + 1e-6 * i).tH,
     "h_stop(20.1), H_stop 60": lambda i: jc.h_stop(20.1 + 1e-6 * i),
     "theta_c()": lambda i: jc.theta_c(jc.Params(b=0.111 + 1e-9 * i)).theta_c_deg,
+    # phase points (second look off): one thick layer, and a batch below theta_inf
+    "phase_diagram(400, 22.0)": lambda i: (
+        jc.phase_diagram(400.0, 22.0 + 1e-6 * i, second_look=False).tH
+    ),
+    "phase_diagram, 8 points at 19.5 deg (below theta_inf), H 20-1000": lambda i: (
+        jc.phase_diagram(BELOW_H, 19.5 + 1e-6 * i, second_look=False).n_roots
+    ),
 }
+BELOW_H = jnp.array([100.0, 160.0, 250.0, 400.0, 1000.0, 20.0, 40.0, 60.0])
 
 
 def main():
     jc.enable_compilation_cache(tempfile.mkdtemp())
     out = {}
+    word = sys.argv[2] if len(sys.argv) > 2 else ""
     for name, f in ROWS.items():
+        if word not in name:
+            continue
         jax.block_until_ready(f(0))
         times = []
         for i in range(1, 6):

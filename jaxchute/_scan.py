@@ -11,7 +11,8 @@ from tqdm import tqdm
 
 from . import _missed_states
 from . import _programs as programs
-from ._inputs import prepare
+from ._bulk import theta_inf_rad
+from ._inputs import inputs_valid, prepare
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
@@ -25,10 +26,11 @@ class PhaseDiagram(eqx.Module):
     `flowing`: a linearly stable flowing state exists. `tH`: its top temperature (NaN when
     jammed). `n_roots`: number of steady flowing states found (stable or not; one more where
     the second look found the stable state; for H > `Options.H_switch` 1 or 0, the stable
-    state alone). `every_root_sought`: False where `n_roots` is known to leave states out:
-    the thick layers (the stable state alone was sought) and the points where the second
-    look found the stable state (the scan stepped over the fold that bore it, and over its
-    unstable partner). `result`: status.
+    state alone; 0 below theta_inf, where no state exists). `every_root_sought`: False
+    where `n_roots` is known to leave states out: the thick layers above theta_inf (the
+    stable state alone was sought) and the points where the second look found the stable
+    state (the scan stepped over the fold that bore it, and over its unstable partner).
+    `result`: status.
     """
 
     flowing: Bool[Array, "..."]
@@ -58,18 +60,41 @@ def _padding() -> PhaseDiagram:
     )
 
 
+def _below_bound() -> PhaseDiagram:
+    """A point below the bulk bound theta_inf: jammed, and no steady state exists."""
+    return PhaseDiagram(
+        flowing=jnp.asarray(False),
+        tH=jnp.asarray(jnp.nan),
+        n_roots=jnp.zeros((), dtype=int),
+        result=RESULTS.jammed,
+        every_root_sought=jnp.asarray(True),
+    )
+
+
 def _chunk_of(H, theta_deg, real, params, options, max_roots, thick_path, lanes):
     """One chunk: `lax.map` over groups of `lanes` points, each group vmapped (static).
     A padding lane (`real` False) is skipped where lanes are sequential (`lax.cond`); in a
     vmapped group (`vmap` turns the `cond` into a select) it is computed with the others,
-    as a padding lane always was: on an accelerator in parallel, on a CPU at its cost."""
+    as a padding lane always was: on an accelerator in parallel, on a CPU at its cost.
+
+    A point below the bulk bound theta_inf is skipped the same way: there heating is below
+    dissipation at every depth of every layer, so no steady state exists at all
+    (docs/model.md) and the point is jammed with no roots, every root sought. Why decide it
+    before the scan: a thick layer there flows at its single-shooting start (theta + 2
+    deg), and its multiple-shooting continuation fails only at the fold, after 12 halved
+    steps (0.2-0.4 s a point at the paper's parameters, from theta_stop(80) - 2 = 18.0 deg
+    to theta_inf = 19.79 deg). The bound is computed once per chunk; 1e-9 deg below it is
+    kept as a margin for its rounding."""
+    bound_deg = jnp.rad2deg(theta_inf_rad(jax.lax.stop_gradient(params)))
 
     def f(a):
         h, th, real_ = a
         point = lambda: classify(h, th, params, options, max_roots, thick_path)  # noqa: E731
-        return jax.lax.cond(real_, point, _padding)
+        below = (th < bound_deg - 1e-9) & inputs_valid(h, th, params)
+        which = jnp.where(real_, jnp.where(below, 1, 2), 0)
+        return jax.lax.switch(which, [_padding, _below_bound, point])
 
-    if lanes >= H.shape[0]:
+    if lanes >= H.shape[0] > 1:  # (a chunk of one point is a `lax.map`: its `switch` skips)
         return jax.vmap(f)((H, theta_deg, real))
     return jax.lax.map(f, (H, theta_deg, real), batch_size=lanes if lanes > 1 else None)
 
@@ -111,7 +136,9 @@ def phase_diagram(
     ones only while no stable root is found). A layer thicker than `Options.H_switch` does
     so at its single-shooting start and continues the stable state by multiple shooting, as
     `flowing_states` does. `n_roots` is the number of steady states (for a thick layer 1 or
-    0: its unstable states are not sought, `every_root_sought` is False).
+    0: its unstable states are not sought, `every_root_sought` is False). A point below
+    the bulk bound `theta_inf` is jammed with no state, decided without a scan (no layer of
+    any thickness has a steady state there; skipped like a padding lane).
     The flattened batch runs in chunks of `chunk_size` points through one compiled program
     (the last chunk is padded, so no chunk recompiles; a batch smaller than `chunk_size`
     is padded to the next power of two, so that small batches of different sizes share

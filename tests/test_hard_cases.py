@@ -337,6 +337,17 @@ def test_theta_inf_matches_the_oracle_at_random_parameters(a, b, beta, alpha0):
 @pytest.mark.slow
 @region_settings(20)
 @given(**FIT_REGION, H=st.floats(2.0, 40.0), dtheta=st.floats(0.02, 20.0))
+# a draw of 2026-12-24: the stable root (tH 0.5074993) is the upper root of a pair 8.5e-5
+# wide in tH at a hump top, which the 40-point window scan below steps over
+@example(
+    a=4.9661976343420715,
+    b=0.999999940395357,
+    beta=3.0,
+    alpha0=0.12369351651513032,
+    z0=0.11829994150663421,
+    H=29.62688991121167,
+    dtheta=1.6026544837854313,
+)
 def test_the_verdict_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, H, dtheta):
     """solve's verdict with a good status is the oracle's: a flowing state is a root of the
     oracle's F (its own brentq within 1e-8) and stable by the oracle's spectrum; a jammed
@@ -356,6 +367,11 @@ def test_the_verdict_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, H
     elif bool(sol.flowing):
         x = float(sol.tH)
         near = oracle.roots(H, th, par, n=40, lo=0.98 * x, hi=1.02 * x)
+        if not (near.size and np.min(np.abs(near / x - 1)) < 1e-8):
+            # a pair narrower than that scan's spacing: is x a root of the oracle's F? A
+            # sign change of F within 1e-7 of x says so (and brentq then refines it); this
+            # checks the answer, it does not start a search from it
+            near = oracle.roots(H, th, par, n=3, lo=(1 - 1e-7) * x, hi=(1 + 1e-7) * x)
         assert near.size and np.min(np.abs(near / x - 1)) < 1e-8, (x, near)
         # the sign near a fold, where the marginal mode is the branch's own derivative, is
         # the same on 128 cells (jaxchute) and 400 nodes (the oracle)

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
+from fit_region import FITTED
 
 import jaxchute as jc
 
@@ -40,6 +41,30 @@ def test_phase_diagram_matches_pointwise(fig2_solutions, paper):
     np.testing.assert_array_equal(np.asarray(three.n_roots), np.asarray(pd.n_roots[:3]))
 
 
+@pytest.mark.parametrize("name", ["paper", "forterre_pouliquen_2003"])
+def test_below_the_bulk_bound_no_state_exists(name):
+    """Below theta_inf no layer has a steady state (heating below dissipation at every
+    depth): `phase_diagram` says so without a scan (jammed, no roots, every root sought),
+    and the oracle's own scan of F finds no sign change there. Thin layers, the program of
+    the test above (chunks of 4); the thick ones are in the slow test below."""
+    params = jc.Params(**FITTED.get(name, {}))
+    bound = np.rad2deg(oracle.theta_inf(params_dict(params)))
+    np.testing.assert_allclose(float(jc.theta_inf(params)), bound, rtol=1e-10)
+    H = np.array([5.0, 40.0, 80.0, 20.0])
+    theta = np.array([bound - 1e-3, bound - 0.1, bound - 2.0, 10.0])
+    pd = jc.phase_diagram(jnp.array(H), jnp.array(theta), params, chunk_size=4)
+    assert not np.any(np.asarray(pd.flowing)) and np.all(np.isnan(np.asarray(pd.tH)))
+    np.testing.assert_array_equal(np.asarray(pd.n_roots), 0)
+    assert np.all(np.asarray(pd.every_root_sought))
+    assert set(jc.result_messages(pd.result)) == {jc.RESULTS[jc.RESULTS.jammed]}
+    for h, th in zip(H[:3], theta[:3], strict=True):
+        assert len(oracle.roots(h, np.deg2rad(th), params_dict(params), n=120)) == 0, (h, th)
+
+
+def params_dict(params):
+    return {k: float(getattr(params, k)) for k in ("a", "b", "beta", "alpha0", "z0")}
+
+
 @pytest.mark.slow  # a program of its own (~10 s of compilation): the CI's CPU runs lanes = 1
 def test_phase_diagram_in_lock_step_lanes_broadcasts(paper):
     """lanes = the chunk (the accelerators' default: one vmapped batch), a column of H
@@ -56,7 +81,8 @@ def test_phase_diagram_in_lock_step_lanes_broadcasts(paper):
 @pytest.mark.slow  # the thick-layer (multiple-shooting) program of phase_diagram
 def test_phase_diagram_of_thick_layers_matches_pointwise_solves(paper):
     """Thin and thick layers in one batch, the thick ones on both sides of their threshold
-    (theta_stop(200) = 20.0019 deg), in lanes of 3 evaluated in lock-step."""
+    (theta_stop(200) = 20.0019 deg), in lanes of 3 evaluated in lock-step; then a batch
+    below theta_inf, thick layers among them."""
     H = jnp.array([200.0, 200.0, 1000.0, 40.0, 300.0, 5.0])
     theta = jnp.array([20.01, 20.0, 22.0, 22.5, 25.0, 22.0])
     pd = jc.phase_diagram(H, theta, paper, chunk_size=6, lanes=3)
@@ -67,3 +93,13 @@ def test_phase_diagram_of_thick_layers_matches_pointwise_solves(paper):
         assert bool(sol.flowing) == bool(pd.flowing[i]), i
         if bool(sol.flowing):
             np.testing.assert_allclose(float(pd.tH[i]), float(sol.tH), rtol=1e-9)
+    # below theta_inf (19.7906 deg): no state, decided without a scan; the continuation
+    # from the flowing start at theta + 2 deg (solve) fails there too
+    H = jnp.array([100.0, 400.0, 1000.0, 300.0, 5.0, 160.0])
+    theta = jnp.array([19.5, 19.0, 18.5, 19.79, 19.0, 18.1])
+    below = jc.phase_diagram(H, theta, paper, chunk_size=6, lanes=3)
+    assert not np.any(np.asarray(below.flowing))
+    np.testing.assert_array_equal(np.asarray(below.n_roots), 0)
+    assert np.all(np.asarray(below.every_root_sought))
+    for i in (0, 1, 3):
+        assert not bool(jc.solve(float(H[i]), float(theta[i]), paper, throw=False).flowing)
