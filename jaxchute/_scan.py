@@ -49,26 +49,24 @@ def classify(H, theta_deg, params, options, max_roots, thick_path):
     )
 
 
-def _padding() -> PhaseDiagram:
-    """What a padding lane of a chunk returns (dropped by `phase_diagram`)."""
+def _no_state(result) -> PhaseDiagram:
     return PhaseDiagram(
         flowing=jnp.asarray(False),
         tH=jnp.asarray(jnp.nan),
         n_roots=jnp.zeros((), dtype=int),
-        result=RESULTS.invalid_input,
+        result=result,
         every_root_sought=jnp.asarray(True),
     )
+
+
+def _padding() -> PhaseDiagram:
+    """What a padding lane of a chunk returns (dropped by `phase_diagram`)."""
+    return _no_state(RESULTS.invalid_input)
 
 
 def _below_bound() -> PhaseDiagram:
     """A point below the bulk bound theta_inf: jammed, and no steady state exists."""
-    return PhaseDiagram(
-        flowing=jnp.asarray(False),
-        tH=jnp.asarray(jnp.nan),
-        n_roots=jnp.zeros((), dtype=int),
-        result=RESULTS.jammed,
-        every_root_sought=jnp.asarray(True),
-    )
+    return _no_state(RESULTS.jammed)
 
 
 def _chunk_of(H, theta_deg, real, params, options, max_roots, thick_path, lanes):
