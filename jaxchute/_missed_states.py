@@ -75,7 +75,8 @@ _branch_state_jit = eqx.filter_jit(_branch_state)
 
 def _along_branch(threshold, H, theta_deg, params, options):
     """(tH, max_eigenvalue, followed) of the stable branch at theta_deg, from the fold."""
-    args = (jnp.log(threshold.tH), threshold.theta_stop_deg, H, theta_deg, params)
+    x_f, theta_f_deg = jnp.log(threshold.tH), threshold.theta_stop_deg
+    args = (x_f, theta_f_deg, as_float64(H), as_float64(theta_deg), params)
     point = programs.run("stable_branch", _branch_state, _branch_state_jit, args, (options,))
     return float(jnp.exp(point.x)), float(point.max_eigenvalue), bool(point.ok)
 
@@ -115,11 +116,16 @@ def second_look(H, theta_deg, params, options: Options, candidate, progress=Fals
         failed=np.zeros(n, bool),
     )
     open_ = np.asarray(candidate, bool) & (theta_deg > float(theta_inf(params)))
+    thresholds = {}  # by H: a row of a grid at one thickness computes its threshold once
     for i in np.argsort(-H, kind="stable"):
         if not open_[i]:
             continue
-        _say(progress, "threshold", H[i], theta_deg[i])
-        thr = theta_stop(H[i], params, options=options, full_output=True, throw=False)
+        if H[i] not in thresholds:
+            _say(progress, "threshold", H[i], theta_deg[i])
+            thresholds[H[i]] = theta_stop(
+                H[i], params, options=options, full_output=True, throw=False
+            )
+        thr = thresholds[H[i]]
         if not bool(jnp.isfinite(thr.theta_stop_deg)):
             # no threshold: a failed search cannot certify "jammed" (`not_converged`); a
             # threshold known not to exist in range (no stable state below H_max, say)

@@ -164,3 +164,27 @@ def test_a_failed_threshold_certifies_nothing(monkeypatch, status, expected):
     H, theta = MISSED[3]
     states = jc.flowing_states(H, theta, PARAMS, throw=False)
     assert states.result == (jc.RESULTS.jammed if expected is None else expected)
+
+
+def test_a_row_at_one_thickness_computes_its_threshold_once(monkeypatch):
+    """A phase-diagram grid's row of jammed points at one H asks for theta_stop(H) once
+    (it used to ask at every point above the threshold: about 1 s each). The points below
+    the threshold are certified by it; those above are sought along the branch (stubbed
+    here: the search itself is tested above)."""
+    from jaxchute import _threshold
+
+    calls = []
+    real = _threshold.theta_stop
+
+    def counted(H, *args, **kwargs):
+        calls.append(float(H))
+        return real(H, *args, **kwargs)
+
+    monkeypatch.setattr(_threshold, "theta_stop", counted)
+    monkeypatch.setattr(_missed_states, "_along_branch", lambda *a: (0.6, -1.0, True))
+    H = np.full(5, 30.0)
+    theta = np.array([21.0, 21.5, 22.0, 22.5, 23.0])  # theta_stop(30) = 21.61 deg
+    look = _missed_states.second_look(H, theta, PARAMS, jc.Options(), np.ones(5, bool))
+    assert calls == [30.0]
+    np.testing.assert_array_equal(look.found, [False, False, True, True, True])
+    assert not look.failed.any()
