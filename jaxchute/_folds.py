@@ -172,7 +172,8 @@ def _top_pair(H, theta, params, options, known=None):
         lambda: scan_residual(H, theta, params, options),
     )
     xs, f = scan.x, jnp.where(scan.usable, scan.value, -jnp.inf)
-    down = (f[:-1] > 0) & (f[1:] <= 0)  # + to -: the upper root of a pair
+    # + to -: the upper root of a pair (not at the unfilled slots, x = +inf)
+    down = (f[:-1] > 0) & (f[1:] <= 0) & jnp.isfinite(xs[1:])
     idx = jnp.arange(xs.shape[0] - 1)
     i = jnp.max(jnp.where(down, idx, -1))
     has = i >= 0

@@ -28,6 +28,9 @@ class Options(eqx.Module):
     - `tH_min`, `tH_max`: range of the scan of the top temperature t(H).
     - `refine_levels`, `refine_intervals`, `refine_points`: adaptive refinement of the scan
       (levels x intervals x points extra evaluations) where narrow pairs of roots hide.
+    - `refine_top_levels`: at most this many further refinements of the top of the root
+      range (`refine_intervals` intervals from the one below the largest sign change up),
+      each only while it still looks suspicious: the stable state sits there.
     - `hump_tops`: dips of |F| towards zero, between scan points of one sign, whose
       extremum is found (by regula falsi on dF/dx) to see whether F crosses zero there: a
       pair of roots narrower than the scan's spacing, just past the fold that created it.
@@ -77,6 +80,7 @@ class Options(eqx.Module):
     tH_min: float = eqx.field(static=True, default=1e-10)
     tH_max: float = eqx.field(static=True, default=1e3)
     refine_levels: int = eqx.field(static=True, default=2)
+    refine_top_levels: int = eqx.field(static=True, default=2)
     refine_intervals: int = eqx.field(static=True, default=6)
     refine_points: int = eqx.field(static=True, default=12)
     hump_tops: int = eqx.field(static=True, default=2)

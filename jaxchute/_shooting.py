@@ -276,6 +276,11 @@ class ResidualScan(eqx.Module):
     value: Float[Array, " n"]
     usable: Bool[Array, " n"]  # the integration succeeded and F is finite
 
+    def all_usable(self):
+        """Whether every point evaluated is usable (the slots of a level that did not run,
+        at x = +inf, are not points)."""
+        return jnp.all(self.usable | jnp.isposinf(self.x))
+
 
 def _scan_options(options: Options) -> Options:
     """The options of the scan's integrations: the looser of the scan's and the solver's
@@ -339,7 +344,16 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
     at H = 100), below any affordable uniform spacing. After the uniform scan, the
     `options.refine_intervals` most suspicious intervals (`_suspicion`: a cliff, a hump
     close to zero, or a neighbour's trend that would cross zero inside) are each refined
-    with `options.refine_points` interior points, `options.refine_levels` times.
+    with `options.refine_points` interior points, `options.refine_levels` times. Then,
+    up to `options.refine_top_levels` times and only while it is still suspicious
+    (`_top_suspicious`), the top of the root range is refined once more: the stable state
+    is the upper root of the top pair, and at the parameters that fits of experimental
+    data reach it sits on the face of a cliff of F (a fall by 1e3 within 1e-3 in tH) among
+    pairs 1e-4 to 1e-3 wide. At the fit of forterre_pouliquen_2003, 74 angles at H = 40,
+    two levels missed it at 13 angles, these levels at 1. (Ranking the top cliff first
+    within the two levels did as well there, but displaced the refinement that finds a
+    pair at 0.132 beside a root at 0.129: `test_hard_cases`.) The slots of a level not run
+    hold x = +inf and are not points (`ResidualScan.all_usable`).
 
     Every evaluation goes through one vmapped batch of `refine_intervals * refine_points`
     trial points (one compiled integration for the whole scan): the uniform grid is
@@ -359,9 +373,16 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
         _, idx = jax.lax.top_k(_suspicion(xs, f, ok), options.refine_intervals)
         return (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
 
+    def top_refinement(xs, f, ok):
+        idx = _top_window(xs, f, ok, options.refine_intervals)
+        return (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
+
     def level(k, scan: ResidualScan):
         uniform = jax.lax.dynamic_slice(grid, (jnp.minimum(k, n_blocks - 1) * batch,), (batch,))
-        new_x = jnp.where(k < n_blocks, uniform, refinement(scan.x, scan.value, scan.usable))
+        refine = jax.lax.cond(
+            k < n_blocks + options.refine_levels, refinement, top_refinement, *scan_arrays(scan)
+        )
+        new_x = jnp.where(k < n_blocks, uniform, refine)
         s = jax.vmap(lambda x_: shoot(x_, H, theta, params, coarse, slope=False))(new_x)
         # fixed-size buffers: unfilled slots hold +inf and sort last
         xs = jax.lax.dynamic_update_slice(scan.x, new_x, (k * batch,))
@@ -370,14 +391,59 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
         order = jnp.argsort(xs)
         return ResidualScan(x=xs[order], value=f[order], usable=ok[order])
 
-    return jax.lax.fori_loop(0, n_blocks + options.refine_levels, level, empty_scan(options))
+    n_levels = n_blocks + options.refine_levels
+    scan = jax.lax.fori_loop(0, n_levels, level, empty_scan(options))
+
+    def more(c: _TopLevels):  # the top of the root range, while it is still suspicious
+        top = _top_suspicious(c.scan, options.refine_intervals)
+        return (c.k < n_levels + options.refine_top_levels) & top
+
+    def once_more(c: _TopLevels):
+        return _TopLevels(c.k + 1, level(c.k, c.scan))
+
+    return jax.lax.while_loop(more, once_more, _TopLevels(jnp.asarray(n_levels), scan)).scan
+
+
+class _TopLevels(eqx.Module):
+    k: Array  # the next level
+    scan: ResidualScan
+
+
+def scan_arrays(scan: ResidualScan):
+    return scan.x, scan.value, scan.usable
+
+
+def _top_sign_change(f, ok):
+    """Index of the largest interval of the scan across which F changes sign (-1: none)."""
+    change = ok[:-1] & ok[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
+    return jnp.max(jnp.where(change, jnp.arange(change.shape[0]), -1))
+
+
+def _top_window(xs, f, ok, k):
+    """The `k` intervals from the one below the largest sign change up (clipped to the
+    evaluated points)."""
+    last = jnp.sum(jnp.isfinite(xs)) - 2  # the last interval with both ends evaluated
+    start = jnp.clip(_top_sign_change(f, ok) - 1, 0, jnp.maximum(last - k + 1, 0))
+    return jnp.clip(start + jnp.arange(k), 0, last)
+
+
+def _top_suspicious(scan: ResidualScan, k: int):
+    """Whether the top of the root range (`_top_window`) still holds an interval that
+    `_suspicion` scores above 1 (a hump carried past zero, a jump), or whether the largest
+    sign change itself scores (a cliff, or a turn against a neighbour's trend)."""
+    xs, f, ok = scan_arrays(scan)
+    top = _top_sign_change(f, ok)
+    score = _suspicion(xs, f, ok)
+    window = score[_top_window(xs, f, ok, k)]
+    return (top >= 0) & (jnp.any(window > 1.0) | (score[jnp.maximum(top, 0)] > 0.0))
 
 
 def empty_scan(options: Options) -> ResidualScan:
     """A scan of `scan_residual`'s size with nothing evaluated (every point unusable; the
     unfilled slots hold +inf and sort last)."""
     batch = options.refine_intervals * options.refine_points
-    n_total = -(-options.n_scan // batch) * batch + options.refine_levels * batch
+    levels = options.refine_levels + options.refine_top_levels
+    n_total = -(-options.n_scan // batch) * batch + levels * batch
     return ResidualScan(
         x=jnp.full(n_total, jnp.inf),
         value=jnp.zeros(n_total),

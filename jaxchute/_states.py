@@ -120,7 +120,6 @@ def _states_and_nodes(
     theta = jnp.deg2rad(theta_deg)
     thick, H_a, theta_a = _single_shooting_start(H, theta, options, switch)
     scan = scan_residual(H_a, theta_a, params, options)
-    usable = scan.usable
     br = root_brackets(scan, H_a, theta_a, params, options, max_roots)
     lane = br.on
 
@@ -138,11 +137,11 @@ def _states_and_nodes(
     order = jnp.argsort(jnp.where(good, roots.x, jnp.inf))
     good_sorted = good[order]
     nan = jnp.nan
-    fail = jnp.any(lane & ~roots.converged) | ~jnp.all(usable)
+    fail = jnp.any(lane & ~roots.converged) | ~scan.all_usable()
     result = _status(
         valid,
         fail,
-        jnp.all(usable),
+        scan.all_usable(),
         jnp.any(stable & (jnp.abs(roots.slope) > options.max_slope)),
         br.n_found > max_roots,
         jnp.any(stable),
@@ -335,7 +334,7 @@ def _largest_stable_root(H, theta, params, options, max_roots, valid) -> _TopRoo
 
     zero, no = jnp.asarray(0.0), jnp.asarray(False)
     v = jax.lax.while_loop(cond, body, _Visit(jnp.asarray(0), no, zero, zero, no))
-    all_usable = jnp.all(scan.usable)
+    all_usable = scan.all_usable()
     return _TopRoot(v.stable, v.x, v.slope, v.failed | ~all_usable, all_usable, n_change)
 
 

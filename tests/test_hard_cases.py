@@ -277,12 +277,31 @@ def test_a_pair_beside_a_root_is_found_at_its_hump_top():
     assert bool(sol.flowing) and float(sol.tH) == found[-1]  # the largest root, stable
 
 
-# A known limit: random examples still show narrow pairs missed by the scan, e.g. (a, b,
-# beta, alpha0, z0, H, dtheta) = (1.0, 0.17374, 2.91414, 0.12280, 0.74844, 55.046, 5.3404):
-# roots 1.2709, 1.4032, 1.5026 in one interval whose cliff the refinement does not reach;
-# the second look adds the stable 1.5026 and `every_root_sought` is False (honest, but this
-# test asks for every root).
-# Run with JAXCHUTE_FUZZ=1 (new random examples; not in CI until the scan is fixed).
+def test_a_pair_on_the_face_of_the_top_cliff_is_found():
+    """Once a known limit of the scan (found by fuzzing): roots 1.2709, 1.4032, 1.5026 in
+    one interval whose cliff two levels of refinement did not reach; the second look
+    added the stable 1.5026 alone. The refinement of the top of the root range finds them
+    and a pair beside them, 1.4274 and 1.4306, which the oracle's 800-point scan steps
+    over: each is a sign change of the oracle's F within 2e-6. Ten roots exist: the
+    eight largest are reported, and the status says so."""
+    case = dict(a=1.0, b=0.17374, beta=2.91414, alpha0=0.12280, z0=0.74844, H=55.046)
+    sol, th, par = _solve_at(**case, dtheta=5.3404)
+    assert sol.result == jc.RESULTS.too_many_roots
+    found = np.asarray(sol.states.tH)
+    dense = oracle.roots(case["H"], th, par, n=800)
+    assert len(dense) == 9
+    for r in dense[3:]:  # the six largest of the oracle's roots, among the eight reported
+        assert np.min(np.abs(found / r - 1)) < 1e-8, (r, found)
+    pair = found[(found > 1.41) & (found < 1.5)]
+    assert len(pair) == 2
+    for r in pair:
+        F = [oracle.residual(r * (1 + e), case["H"], th, par) for e in (-2e-6, 2e-6)]
+        assert np.sign(F[0]) != np.sign(F[1]), r
+    assert bool(sol.flowing) and float(sol.tH) == found[-1] and bool(sol.states.every_root_sought)
+
+
+# Run with JAXCHUTE_FUZZ=1 (new random examples; not in CI: some draws still find narrow
+# pairs that the scan steps over).
 @pytest.mark.skipif(not FUZZ, reason="a known limit of the root scan: set JAXCHUTE_FUZZ=1")
 @settings(SLOW_EXAMPLES, max_examples=20)
 @given(**RANDOM_PARAMS)

@@ -36,8 +36,10 @@ def _oracle_state_at(tH, H, theta_deg, par=POULIQUEN, rel=1e-9):
 # (found by random 64-point phase diagrams; 22 of the first one's 64 verdicts were wrong).
 # 34.82 is a thin layer, solved by following the branch from its fold; the others are
 # continued by multiple shooting from H = 40. (33.84, 22.459) was the thin one until the
-# scan refined its cliffs: `test_a_pair_in_a_cliff_is_found_by_the_scan`.
-MISSED = [(34.82, 22.502), (56.4, 22.055), (73.37, 21.579), (68.8, 21.738)]
+# scan refined its cliffs: `test_a_pair_in_a_cliff_is_found_by_the_scan`; (56.4, 22.055)
+# and (68.8, 21.738) were here until it refined the top of its root range:
+# `test_the_scan_finds_the_states_at_the_top_of_its_root_range`.
+MISSED = [(34.82, 22.502), (73.37, 21.579), (67.9158, 21.8907), (74.8067, 22.6597)]
 
 
 def test_phase_diagram_finds_the_states_the_scan_misses():
@@ -102,6 +104,25 @@ def test_a_pair_in_a_cliff_is_found_by_the_scan():
     assert np.asarray(states.stable).sum() == 1 and bool(states.stable[n - 1])
 
 
+# (H, theta): stable states on the face of a cliff of F at the top of the root range, a
+# pair 1e-4 to 1e-3 wide beside a plunge of F by 1e3, which two levels of refinement left
+# unresolved (then found by the second look); the third and fourth refinement of the top
+# of the range (`_shooting._top_suspicious`) find them. At (68.8, 21.738) the stable root's
+# slope exceeds `Options.max_slope`: found, and reported `ill_conditioned`.
+AT_THE_TOP = [(56.4, 22.055), (32.4054, 22.6307), (49.78, 22.6375), (68.8, 21.738)]
+
+
+def test_the_scan_finds_the_states_at_the_top_of_its_root_range():
+    H, theta = (np.array(c) for c in zip(*AT_THE_TOP))
+    pd = jc.phase_diagram(H, theta, PARAMS, second_look=False)  # 4 points, as above
+    assert np.all(np.asarray(pd.flowing))
+    expected = [jc.RESULTS.successful] * 3 + [jc.RESULTS.ill_conditioned]
+    np.testing.assert_array_equal(np.asarray(pd.result._value), [r._value for r in expected])
+    for h, th, tH in zip(H, theta, np.asarray(pd.tH)):
+        found = _oracle_state_at(tH, h, th)  # as above: a stable root of the oracle's F
+        assert found is not None and found[1] < 0, (h, th)
+
+
 @pytest.mark.parametrize("side", [1, -1])
 def test_a_hair_either_side_of_a_fitted_threshold(side):
     """1e-6 relative from theta_stop(30) at the fitted parameters: flowing above (the pair
@@ -136,8 +157,8 @@ def test_a_state_sought_in_vain_is_not_converged_never_jammed(monkeypatch):
     assert states.result == jc.RESULTS.not_converged
     with pytest.raises(RuntimeError, match="did not converge"):
         jc.flowing_states(H, theta, PARAMS)
-    # the other points lie below theta_stop(30) = 21.61 deg: jammed, certified (two of
-    # them by the threshold at H = 68.8, which is lower, as theta_stop falls with H)
+    # the other points lie below theta_stop(30) = 21.61 deg: jammed, certified (by the
+    # threshold at H = 74.8, which is lower, as theta_stop falls with H, or by their own)
     H4, theta4 = np.array([H, 30.0, 30.0, 30.0]), np.array([theta, 21.0, 21.2, 21.5])
     pd = jc.phase_diagram(H4, theta4, PARAMS)  # 4 points: the program of test_scan
     np.testing.assert_array_equal(
