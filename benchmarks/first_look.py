@@ -2,14 +2,15 @@
 misses a stable state that the second look then finds, with the top of the root range
 refined (`Options.refine_top_levels`, default) and without (`refine_top_levels=0`, the
 scan before it), measured side by side in one run; and how many of 120 random thin points
-(`phase_verdicts.points`) pay a further level at all.
+(`phase_verdicts.points`) pay a further level at all; then the first look's time per point
+at the paper's parameters, before and after, alternated in one run.
 
     python benchmarks/first_look.py OUT.json
 
 Rows of 74 angles, theta_inf + 0.05 ... + 7.35 deg in steps of 0.1, at H = 40 and 80, at
 the paper's parameters and at the fits of pouliquen_forterre_2002 and
 forterre_pouliquen_2003. The reference verdict is the default `phase_diagram` (with the
-second look). Counts, not times: a first-look miss costs a second look (0.3-1 s a point).
+second look). A first-look miss costs a second look (0.3-1 s a point).
 Not a test: the oracle checks of the states found are in tests/test_second_look.py.
 """
 
@@ -61,8 +62,37 @@ def main(out_path):
         n = int(np.sum(np.asarray(pays_batch(H[:120], th[:120], jc.Params(**values)))))
         out[f"{name}_random_thin_paying_a_top_level"] = n
         print(f"{name}: {n} of 120 random thin points pay a further level", flush=True)
+    out["per_point_ms"] = _per_point_times(jc, variants)
     with open(out_path, "w") as f:
         json.dump(out, f, indent=1)
+
+
+def _per_point_times(jc, variants, n_rep=4):
+    """The first look's time per point at the paper's parameters, before and after,
+    alternated in one run (median of `n_rep`): bench.py's mixed points, kind by kind."""
+    import time
+
+    from bench import MIXED_KINDS, _mixed_points
+
+    H, th, kind = _mixed_points(jc, 0, quick=False)
+    times = {f"{k}_{v}": [] for k in MIXED_KINDS for v in variants}
+    for rep in range(n_rep + 1):  # the first pass compiles
+        for name in MIXED_KINDS:
+            sel = kind == name
+            for tag, options in variants.items():
+                t0 = time.perf_counter()
+                pd = jc.phase_diagram(H[sel], th[sel], chunk_size=int(sel.sum()),
+                                      second_look=False, options=options)  # fmt: skip
+                pd.flowing.block_until_ready()
+                if rep:
+                    times[f"{name}_{tag}"].append((time.perf_counter() - t0) / sel.sum() * 1e3)
+    out = {key: float(np.median(v)) for key, v in times.items()}
+    for name in MIXED_KINDS:
+        before, after = out[f"{name}_before"], out[f"{name}_after"]
+        n = int(np.sum(kind == name))
+        print(f"first look per point, paper's parameters, {name} ({n} points): "
+              f"{before:.1f} ms before, {after:.1f} ms after", flush=True)  # fmt: skip
+    return out
 
 
 if __name__ == "__main__":
