@@ -380,7 +380,7 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
     def level(k, scan: ResidualScan):
         uniform = jax.lax.dynamic_slice(grid, (jnp.minimum(k, n_blocks - 1) * batch,), (batch,))
         refine = jax.lax.cond(
-            k < n_blocks + options.refine_levels, refinement, top_refinement, *scan_arrays(scan)
+            k < n_blocks + options.refine_levels, refinement, top_refinement, *_scan_arrays(scan)
         )
         new_x = jnp.where(k < n_blocks, uniform, refine)
         s = jax.vmap(lambda x_: shoot(x_, H, theta, params, coarse, slope=False))(new_x)
@@ -405,11 +405,13 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
 
 
 class _TopLevels(eqx.Module):
+    """Loop state of the further refinements at the top of the root range."""
+
     k: Array  # the next level
     scan: ResidualScan
 
 
-def scan_arrays(scan: ResidualScan):
+def _scan_arrays(scan: ResidualScan):
     return scan.x, scan.value, scan.usable
 
 
@@ -431,7 +433,7 @@ def _top_suspicious(scan: ResidualScan, k: int):
     """Whether the top of the root range (`_top_window`) still holds an interval that
     `_suspicion` scores above 1 (a hump carried past zero, a jump), or whether the largest
     sign change itself scores (a cliff, or a turn against a neighbour's trend)."""
-    xs, f, ok = scan_arrays(scan)
+    xs, f, ok = _scan_arrays(scan)
     top = _top_sign_change(f, ok)
     score = _suspicion(xs, f, ok)
     window = score[_top_window(xs, f, ok, k)]
