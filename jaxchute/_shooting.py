@@ -369,19 +369,18 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
     grid = jnp.linspace(jnp.log(options.tH_min), jnp.log(options.tH_max), n_grid)
     frac = jnp.arange(1, options.refine_points + 1) / (options.refine_points + 1)
 
-    def refinement(xs, f, ok):
-        _, idx = jax.lax.top_k(_suspicion(xs, f, ok), options.refine_intervals)
-        return (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
+    def most_suspicious(xs, f, ok):
+        return jax.lax.top_k(_suspicion(xs, f, ok), options.refine_intervals)[1]
 
-    def top_refinement(xs, f, ok):
-        idx = _top_window(xs, f, ok, options.refine_intervals)
-        return (xs[idx][:, None] + frac[None, :] * (xs[idx + 1] - xs[idx])[:, None]).ravel()
+    def top_of_range(xs, f, ok):  # (int32, as top_k's indices)
+        return _top_window(xs, f, ok, options.refine_intervals).astype(jnp.int32)
 
     def level(k, scan: ResidualScan):
         uniform = jax.lax.dynamic_slice(grid, (jnp.minimum(k, n_blocks - 1) * batch,), (batch,))
-        refine = jax.lax.cond(
-            k < n_blocks + options.refine_levels, refinement, top_refinement, *_scan_arrays(scan)
-        )
+        regular = k < n_blocks + options.refine_levels
+        idx = jax.lax.cond(regular, most_suspicious, top_of_range, *_scan_arrays(scan))
+        x = scan.x  # the interior points of the intervals idx
+        refine = (x[idx][:, None] + frac[None, :] * (x[idx + 1] - x[idx])[:, None]).ravel()
         new_x = jnp.where(k < n_blocks, uniform, refine)
         s = jax.vmap(lambda x_: shoot(x_, H, theta, params, coarse, slope=False))(new_x)
         # fixed-size buffers: unfilled slots hold +inf and sort last
