@@ -295,7 +295,7 @@ def _scan_options(options: Options) -> Options:
 _CLIFF = 2.0  # a sign change more than this many times steeper than both neighbours is refined
 
 
-def _suspicion(xs, f, ok):
+def _suspicion(xs, f, ok, linear_jumps=True):
     """How likely each interval of the scan (both ends of one sign) is to hide a pair of
     roots: the largest of
     - the jump of F across it over its smaller end value (a cliff, or a hump close to zero);
@@ -306,7 +306,10 @@ def _suspicion(xs, f, ok):
       well away from it.
     An interval with a sign change (already bracketed) scores only when a neighbour's trend
     heads away from zero at its end (by how far), or, below 1, when it is more than
-    `_CLIFF` times steeper than both neighbours; one with an unusable end, -1."""
+    `_CLIFF` times steeper than both neighbours; one with an unusable end, -1. Without
+    `linear_jumps` (static), a jump across an interval whose slope is within a factor
+    `_CLIFF` of both neighbours' does not count: F is locally linear there, and its end
+    lies near zero only because a simple root lies just beyond it."""
     a, b = f[:-1], f[1:]
     both = ok[:-1] & ok[1:]
     same = jnp.sign(a) == jnp.sign(b)
@@ -318,6 +321,8 @@ def _suspicion(xs, f, ok):
     from_right = jnp.concatenate([slope[1:], zero])  # the right neighbour's, at x_{i+1}
     past_zero_left = -jnp.sign(a) * from_left * width / (jnp.abs(a) + 1e-300)
     past_zero_right = jnp.sign(b) * from_right * width / (jnp.abs(b) + 1e-300)
+    if not linear_jumps:
+        jump = jnp.where(_locally_linear(slope, from_left, from_right), 0.0, jump)
     score = jnp.maximum(jump, jnp.maximum(past_zero_left, past_zero_right))
     # A sign change against a neighbour's trend (F heading away from zero at that end, yet
     # crossing it inside) hides an extremum, and may hide a pair besides the root that the
@@ -335,6 +340,17 @@ def _suspicion(xs, f, ok):
     cliff = jnp.where(steep > _CLIFF, 1.0 - 1.0 / steep, -1.0)
     crossing = jnp.maximum(jnp.where(against, turn, -1.0), cliff)
     return jnp.where(both, jnp.where(same, score, crossing), -1.0)
+
+
+def _locally_linear(slope, from_left, from_right):
+    """Whether an interval's slope is within a factor `_CLIFF` of both neighbours' (same
+    sign): no cliff, no turn."""
+
+    def close(other):
+        ratio = slope / jnp.where(other == 0, jnp.inf, other)
+        return (ratio > 1.0 / _CLIFF) & (ratio < _CLIFF)
+
+    return close(from_left) & close(from_right)
 
 
 def scan_residual(H, theta, params, options: Options) -> ResidualScan:
@@ -430,11 +446,14 @@ def _top_window(xs, f, ok, k):
 
 def _top_suspicious(scan: ResidualScan, k: int):
     """Whether the top of the root range (`_top_window`) still holds an interval that
-    `_suspicion` scores above 1 (a hump carried past zero, a jump), or whether the largest
-    sign change itself scores (a cliff, or a turn against a neighbour's trend)."""
+    `_suspicion` scores above 1 (a hump carried past zero, a jump where F is not locally
+    linear), or whether the largest sign change itself scores (a cliff, or a turn against a
+    neighbour's trend). A jump where F is linear is a scan point that landed next to a
+    simple root: near a jamming threshold, 0.02 deg above it at H = 10, refinement after
+    refinement only zoomed in on the stable root (F 2e-4, 2e-5, 1e-6 at the point below)."""
     xs, f, ok = _scan_arrays(scan)
     top = _top_sign_change(f, ok)
-    score = _suspicion(xs, f, ok)
+    score = _suspicion(xs, f, ok, linear_jumps=False)
     window = score[_top_window(xs, f, ok, k)]
     return (top >= 0) & (jnp.any(window > 1.0) | (score[jnp.maximum(top, 0)] > 0.0))
 

@@ -123,6 +123,28 @@ def test_the_scan_finds_the_states_at_the_top_of_its_root_range():
         assert found is not None and found[1] < 0, (h, th)
 
 
+def _scan_of(F):
+    from jaxchute._shooting import ResidualScan  # noqa: PLC0415 - private, this test's only
+
+    x = np.linspace(0.0, 1.0, F.shape[0])
+    return ResidualScan(x=jnp.asarray(x), value=jnp.asarray(F), usable=jnp.ones(F.shape, bool))
+
+
+def test_the_top_is_refined_at_a_cliff_not_beside_a_simple_root():
+    """The further top levels run where F may hide a pair at the top of its root range, not
+    where a scan point landed next to a simple root: there the point's small |F| is a large
+    jump relative to it, but F is linear (near a threshold, refinement after refinement had
+    only zoomed in on the stable root)."""
+    from jaxchute._shooting import _top_suspicious  # noqa: PLC0415 - private
+
+    x = np.linspace(0.0, 1.0, 40)
+    linear = 1.0 - x / (x[30] + 1e-4)  # a simple root 1e-4 above the scan point x[30]
+    assert not bool(_top_suspicious(_scan_of(linear), 6))
+    cliff = linear.copy()
+    cliff[31:] -= 50.0  # the same root, on a plunge of F 50 times its neighbours' fall
+    assert bool(_top_suspicious(_scan_of(cliff), 6))
+
+
 @pytest.mark.parametrize("side", [1, -1])
 def test_a_hair_either_side_of_a_fitted_threshold(side):
     """1e-6 relative from theta_stop(30) at the fitted parameters: flowing above (the pair
