@@ -24,7 +24,12 @@ def test_roots_match_dense_scipy_scan(H, theta, paper):
     # the shooting tolerance is rtol 1e-10; roots measured within 3e-10 of the oracle's
     np.testing.assert_allclose(np.asarray(states.tH[:n]), expected, rtol=1e-9)
     assert np.all(np.isnan(np.asarray(states.tH[n:])))
-    assert np.all(np.abs(np.asarray(states.residual[:n])) < 1e-8)
+    # each a zero of F: its Newton correction F / F' within 1e-11 (1 + |log tH|) in log tH
+    # (Newton stops at steps below 1e-12 (1 + |log tH|); |F| itself scales with the slope,
+    # 1.2e4 at the top root of (60, 22 deg))
+    x = np.log(np.asarray(states.tH[:n]))
+    correction = np.asarray(states.residual[:n]) / np.asarray(states.slope[:n])
+    assert np.all(np.abs(correction) < 1e-11 * (1 + np.abs(x)))
 
 
 def test_small_roots_found(paper):
