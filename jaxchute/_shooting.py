@@ -295,7 +295,7 @@ def _scan_options(options: Options) -> Options:
 _CLIFF = 2.0  # a sign change more than this many times steeper than both neighbours is refined
 
 
-def _suspicion(xs, f, ok, linear_jumps=True):
+def _suspicion(xs, f, ok, count_linear_jumps=True):
     """How likely each interval of the scan (both ends of one sign) is to hide a pair of
     roots: the largest of
     - the jump of F across it over its smaller end value (a cliff, or a hump close to zero);
@@ -307,7 +307,7 @@ def _suspicion(xs, f, ok, linear_jumps=True):
     An interval with a sign change (already bracketed) scores only when a neighbour's trend
     heads away from zero at its end (by how far), or, below 1, when it is more than
     `_CLIFF` times steeper than both neighbours; one with an unusable end, -1. Without
-    `linear_jumps` (static), a jump across an interval whose slope is within a factor
+    `count_linear_jumps` (static), a jump across an interval whose slope is within a factor
     `_CLIFF` of both neighbours' does not count: F is locally linear there, and its end
     lies near zero only because a simple root lies just beyond it."""
     a, b = f[:-1], f[1:]
@@ -321,7 +321,7 @@ def _suspicion(xs, f, ok, linear_jumps=True):
     from_right = jnp.concatenate([slope[1:], zero])  # the right neighbour's, at x_{i+1}
     past_zero_left = -jnp.sign(a) * from_left * width / (jnp.abs(a) + 1e-300)
     past_zero_right = jnp.sign(b) * from_right * width / (jnp.abs(b) + 1e-300)
-    if not linear_jumps:
+    if not count_linear_jumps:
         jump = jnp.where(_locally_linear(slope, from_left, from_right), 0.0, jump)
     score = jnp.maximum(jump, jnp.maximum(past_zero_left, past_zero_right))
     # A sign change against a neighbour's trend (F heading away from zero at that end, yet
@@ -453,7 +453,7 @@ def _top_suspicious(scan: ResidualScan, k: int):
     refinement only zoomed in on the stable root (F 2e-4, 2e-5, 1e-6 at the point below)."""
     xs, f, ok = _scan_arrays(scan)
     top = _top_sign_change(f, ok)
-    score = _suspicion(xs, f, ok, linear_jumps=False)
+    score = _suspicion(xs, f, ok, count_linear_jumps=False)
     window = score[_top_window(xs, f, ok, k)]
     return (top >= 0) & (jnp.any(window > 1.0) | (score[jnp.maximum(top, 0)] > 0.0))
 
