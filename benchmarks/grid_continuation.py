@@ -1,7 +1,8 @@
 """Would a phase-diagram grid be cheaper solved by continuation from point to point? A
 probe of the "cheap start" lever: along a row of angles at one thickness, each point's
-stable state sought by Newton from the previous angle's stable state, or from the line
-through the previous two (the scan's states: where the continuation fails, the scan
+stable state sought by Newton from the previous angle's stable state, from the line
+through the previous two, or from the previous state's tangent of F = 0 in theta (the
+scan's states: where the continuation fails, the scan
 would be the fallback; 8 Newton steps, clipped to 0.05
 in log tH, at the solver's tolerances) and its stability checked (the sign of the spectral
 abscissa, as the scan's verdict does), point after point (`lax.map`); against the scan's
@@ -56,7 +57,21 @@ def _row_program(jc):
 
         return jax.lax.map(point, (thetas, x_prev))
 
-    return eqx.filter_jit(row)
+    def tangent_start(H, thetas, p, x_prev):
+        """x at each angle predicted by the tangent of F = 0 at the previous angle's state:
+        x_prev - F_theta / F_x * dtheta (one integration with two tangent directions)."""
+        from jaxchute._kernel import integrate
+        from jaxchute._shooting import THETA, X, _top, pack
+
+        def one(th_prev, th, x0):
+            U = jnp.eye(pack(x0, H, th_prev, p).shape[0])[jnp.array([X, THETA])]
+            jet = integrate(_top(p), pack(x0, H, th_prev, p), U, 0.0, 1.0, o, order=1)
+            return x0 - jet.first[1, 2] / jet.first[0, 2] * (th - th_prev)
+
+        th_prev = jnp.concatenate([thetas[:1], thetas[:-1]])  # x_prev: at these angles
+        return jax.vmap(one)(th_prev, thetas, x_prev)
+
+    return eqx.filter_jit(row), eqx.filter_jit(tangent_start)
 
 
 def main(out_path):
@@ -67,7 +82,7 @@ def main(out_path):
 
     import jaxchute as jc
 
-    row = _row_program(jc)
+    row, tangent_start = _row_program(jc)
     out = {}
     for name in ("paper", "pouliquen"):
         p = jc.Params(**SETS[name])
@@ -84,6 +99,10 @@ def main(out_path):
                 "previous": x[:-1],  # the previous angle's stable state
                 "secant": np.concatenate([x[:1], 2 * x[1:-1] - x[:-2]]),  # extrapolated
             }
+            th_all = jnp.deg2rad(jnp.asarray(theta))
+            x_before = np.concatenate([x[:1], x[:-1]])  # each angle's previous state
+            tangent = tangent_start(jnp.asarray(H), th_all, p, jnp.asarray(x_before))
+            predictors["tangent"] = np.asarray(tangent)[1:]  # not timed: one shot a point
             for tag, x_pred in predictors.items():
                 th = jnp.deg2rad(jnp.asarray(theta[1:]))
                 args = (jnp.asarray(H), th, p, jnp.asarray(x_pred))
