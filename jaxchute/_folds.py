@@ -198,15 +198,6 @@ def _top_pair(H, theta, params, options, known=None):
     return stable, x_top, x_run
 
 
-class _Sweep(eqx.Module):
-    """Loop state of the bracketing sweep."""
-
-    k: jax.Array  # sweep index (of the first stable grid value once `hit`)
-    hit: jax.Array  # a stable state was found on the grid
-    x_hi: jax.Array  # top of the stable pair's F-hump at the stable grid value
-    x_run: jax.Array  # that hump's extent (see `_top_pair`)
-
-
 class _Bisection(eqx.Module):
     """Loop state of the bisections of the bracket (`_bisected`)."""
 
@@ -237,29 +228,6 @@ def _grid(fixed, params, options, mode, H_last):
 def _at(y, fixed, mode):
     """(H, theta) at the value y of the swept variable."""
     return (jnp.exp(y), fixed) if mode == "H" else (fixed, y)
-
-
-def _sweep(y_at, n_sweep, fixed, params, options, mode, active) -> _Sweep:
-    """The first of the values `y_at(0), ..., y_at(n_sweep - 1)` of y = log H (or theta)
-    with a stable state (`lax.while_loop`: the sweep stops there, so the thick, expensive
-    end of an ascending H grid is integrated only when the fold lies there, and no lane
-    waits for the slowest grid value, as a vmapped grid did: 4x slower). Nothing is swept
-    where not `active`."""
-
-    def cond(s: _Sweep):
-        return ~s.hit & (s.k < n_sweep) & active
-
-    def body(s: _Sweep):
-        stable, x_top, x_run = _top_pair(*_at(y_at(s.k), fixed, mode), params, options)
-        return _Sweep(
-            k=jnp.where(stable, s.k, s.k + 1),
-            hit=stable,
-            x_hi=jnp.where(stable, x_top, s.x_hi),
-            x_run=jnp.where(stable, x_run, s.x_run),
-        )
-
-    init = _Sweep(jnp.asarray(0), jnp.asarray(False), jnp.asarray(0.0), jnp.zeros(2))
-    return jax.lax.while_loop(cond, body, init)
 
 
 def _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, active) -> _Bisection:
@@ -301,8 +269,9 @@ _ATTEMPTS = 3  # folds tried: in the sweep's bracket, then below each that was n
 _FALLBACK_BISECTIONS = 12
 
 
-# the stages of `solve_fold`'s search once bracketed
-_NEWTON, _ABOVE, _BISECT, _DONE = 0, 1, 2, 3
+# the stages of `solve_fold`'s search: the sweep, then (once bracketed) Newton with the
+# probe below its fold, the probe above it, the fallback's halvings; done
+_SWEEP, _NEWTON, _ABOVE, _BISECT, _DONE = 0, 1, 2, 3, 4
 
 
 class _Attempt(eqx.Module):
@@ -350,9 +319,33 @@ def _newton_tests(u, converged, J, a: _Attempt, y_lo, width):
     return converged & inside & birth & near
 
 
-def _search_step(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mode, found):
-    """One step of the search once bracketed: Newton from `a.top` and the probe below its
-    fold (stage `_NEWTON`), or the probe above it (stage `_ABOVE`). A fold is accepted as
+class _Newton(eqx.Module):
+    """What a search step's Newton leaves for the rest of the step (`_after_probe`): the
+    fold `u`, G's Jacobian `J` there, whether it is accepted so far (`ok`), whether the
+    fallback starts (`fallback`), the probe below the fold and the fallback's midpoint."""
+
+    u: jax.Array
+    J: jax.Array
+    ok: jax.Array
+    fallback: jax.Array
+    below: jax.Array
+    mid: jax.Array
+
+
+class _Probe(eqx.Module):
+    """Where a step tests for a stable state (`_top_pair`): at y, with the known bracket
+    `upper` of the pair's upper root where `use`; nothing is integrated where not `test`."""
+
+    y: jax.Array
+    upper: tuple
+    use: jax.Array
+    test: jax.Array
+
+
+def _newton_part(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mode, found):
+    """The first half of a step of the search once bracketed (`_after_probe` is the
+    second): Newton from `a.top`, and where to probe next, below its fold (stage
+    `_NEWTON`) or above it (stage `_ABOVE`). A fold is accepted as
     the stable state's birth only where Newton's tests pass (`_newton_tests`), no stable
     state lies 1e-5 (relative) below it, and the pair's upper root is stable 1e-5 above.
 
@@ -374,8 +367,8 @@ def _search_step(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     alpha0 = 0.0075, z0 = 0.736, H = 20), the bracket [grid_lo, top] is halved
     `_FALLBACK_BISECTIONS` times by the sweep's own test and Newton starts again from the
     top of the stable pair's hump at its upper end (once per search).
-    The probes and the fallback's halvings are the sweep's own test (`_top_pair`), one call
-    site: compiled once more, not three times."""
+    The probes and the fallback's halvings are the sweep's own test (`_top_pair`), at the
+    sweep's own call site (`_solve_step`): compiled once, not four times."""
     newton, bisect = a.stage == _NEWTON, a.stage == _BISECT
     start = jnp.where(found & newton, a.top, jnp.nan)  # (a NaN start stops Newton at once)
     u, converged, J = _fold_newton(start, fixed, params, options, mode)
@@ -388,34 +381,36 @@ def _search_step(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     below, above, upper = _probe_points(u, J, mode)
     mid = 0.5 * (a.lo + a.top[1])
     y = jnp.where(bisect, mid, jnp.where(newton, below, above))
-    stable, x_top, x_run = jax.lax.cond(
-        ok | bisect,
-        lambda: _top_pair(
-            *_at(y, fixed, mode), params, options, (*upper, a.stage == _ABOVE)
-        ),  # fmt: skip
-        lambda: (jnp.asarray(False), a.top[0], a.x_run),
-    )
+    probe = _Probe(y=y, upper=upper, use=a.stage == _ABOVE, test=ok | bisect)
+    return _Newton(u=u, J=J, ok=ok, fallback=fallback, below=below, mid=mid), probe
+
+
+def _after_probe(a: _Attempt, t: _Newton, stable, x_top, x_run, grid_lo) -> _Attempt:
+    """The search's next state from its Newton part `t` and the probe's answer."""
+    newton, bisect = a.stage == _NEWTON, a.stage == _BISECT
     # below a fold with a stable state beneath it, a new start (above the sweep's
     # stable-free grid value)
-    again = newton & ok & stable & (below > grid_lo) & (a.n + 1 < _ATTEMPTS)
+    again = newton & t.ok & stable & (t.below > grid_lo) & (a.n + 1 < _ATTEMPTS)
     halved = bisect & stable  # the upper end moves down, to a stable state's hump
     k = a.k + bisect.astype(int)
-    stage = jnp.where(again, _NEWTON, jnp.where(newton & ok & ~stable, _ABOVE, _DONE))
-    stage = jnp.where(fallback, _BISECT, stage)
+    stage = jnp.where(again, _NEWTON, jnp.where(newton & t.ok & ~stable, _ABOVE, _DONE))
+    stage = jnp.where(t.fallback, _BISECT, stage)
     stage = jnp.where(bisect, jnp.where(k < _FALLBACK_BISECTIONS, _BISECT, _NEWTON), stage)
     return _Attempt(
         stage=stage,
         n=a.n + newton.astype(int),
         top=jnp.where(
-            again, jnp.stack([x_top, below]), jnp.where(halved, jnp.stack([x_top, mid]), a.top)
+            again,
+            jnp.stack([x_top, t.below]),
+            jnp.where(halved, jnp.stack([x_top, t.mid]), a.top),
         ),
         x_run=jnp.where(again | halved, x_run, a.x_run),
-        u=u,
-        J=J,
-        ok=jnp.where(newton, ok & ~stable, jnp.where(bisect, False, ok & stable)),
-        lo=jnp.where(fallback, grid_lo, jnp.where(bisect & ~stable, mid, a.lo)),
+        u=t.u,
+        J=t.J,
+        ok=jnp.where(newton, t.ok & ~stable, jnp.where(bisect, False, t.ok & stable)),
+        lo=jnp.where(t.fallback, grid_lo, jnp.where(bisect & ~stable, t.mid, a.lo)),
         k=k,
-        bisected=a.bisected | fallback,
+        bisected=a.bisected | t.fallback,
     )
 
 
@@ -454,12 +449,80 @@ def born_here(u, fixed, params, options, mode, active=True):
     return ~stable_below & upper_stable
 
 
+class _Search(eqx.Module):
+    """Loop state of `solve_fold`: the sweep's grid index `k` (stage `_SWEEP`); once the
+    sweep ends, whether it `found` a bracket, the bracket's lower grid value `grid_lo`, the
+    bisections' narrower bracket, and the `attempt` of the search from there."""
+
+    k: jax.Array
+    found: jax.Array
+    grid_lo: jax.Array
+    bracket: _Bisection
+    attempt: _Attempt
+
+
+def _bracketed(k, hit, x_hi, x_run, ys, bisect):
+    """The search's state where the sweep ended at grid index k (the first stable grid
+    value where `hit`): a stable state at the lowest grid value is not a bracket; without
+    a stable grid value the bracket is the grid's last interval (not `found`). `bisect(y_lo,
+    y_hi, found)` narrows the bracket."""
+    found = hit & (k > 0)
+    k = jnp.where(hit, jnp.maximum(k, 1), ys.shape[0] - 1)
+    y_lo = ys[k - 1]
+    b = bisect(y_lo, ys[k], found)
+    top = jnp.stack([b.x_hi, b.y_hi])
+    zero, no = jnp.asarray(0), jnp.asarray(False)
+    first = _Attempt(
+        jnp.asarray(_NEWTON), zero, top, x_run, top, jnp.eye(2), found, y_lo, zero, no
+    )
+    return _Search(k=k, found=found, grid_lo=y_lo, bracket=b, attempt=first)
+
+
+def _solve_step(s: _Search, ys, n_sweep, fixed, params, options, mode) -> _Search:
+    """One step of `solve_fold`: a grid value of the sweep (stage `_SWEEP`), or a step of
+    the search once bracketed (`_newton_part`, then `_after_probe`). Both test for a stable
+    state by the same call of `_top_pair`: the scan, the refinement of the largest root and
+    its spectrum, the largest part of the program, are compiled once (the sweep and the
+    search in loops of their own compiled it twice: 20-22 s of h_stop's compilation, 12-14 s with
+    one).
+
+    The sweep stops at the first grid value with a stable state, so the thick, expensive end
+    of an ascending H grid is integrated only when the fold lies there, and no lane waits
+    for the slowest grid value, as a vmapped grid did (4x slower). Where it stops, the
+    bisections of the bracket follow in the same step."""
+    a = s.attempt
+    sweeping = a.stage == _SWEEP
+    t, probe = _newton_part(a, s.grid_lo, s.bracket, fixed, params, options, mode, s.found)
+    y = jnp.where(sweeping, ys[jnp.minimum(s.k, ys.shape[0] - 1)], probe.y)
+    stable, x_top, x_run = jax.lax.cond(
+        sweeping | probe.test,
+        lambda: _top_pair(
+            *_at(y, fixed, mode), params, options, (*probe.upper, probe.use & ~sweeping)
+        ),  # fmt: skip
+        lambda: (jnp.asarray(False), a.top[0], a.x_run),
+    )
+    searched = dataclasses.replace(s, attempt=_after_probe(a, t, stable, x_top, x_run, s.grid_lo))
+    # the sweep's next grid value, or the bracket where it stops
+    k = jnp.where(stable, s.k, s.k + 1)
+    stop = stable | (k >= n_sweep)
+    x_hi, x_run = jnp.where(stable, x_top, 0.0), jnp.where(stable, x_run, jnp.zeros(2))
+
+    def bisect(y_lo, y_hi, found):
+        on = found & stop & sweeping  # (nothing is bisected in the search's steps)
+        return _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, on)
+
+    swept = _bracketed(k, stable, x_hi, x_run, ys, bisect)
+    on = dataclasses.replace(s, k=k)
+    swept = jax.tree_util.tree_map(lambda p, q: jnp.where(stop, p, q), swept, on)
+    return jax.tree_util.tree_map(lambda p, q: jnp.where(sweeping, p, q), swept, searched)
+
+
 def solve_fold(fixed, params, options, mode, active=True, H_last=None):
     """The stable branch's fold at the fixed variable: an ascending sweep of a coarse grid
     of y = log H (or theta) brackets it, bisections narrow the bracket, then Newton and
-    probes either side of its fold (`_search_step`) until a fold is accepted as the birth
-    of the stable state or none can be. Returns (u, ok, found, result), u the implicit
-    function theorem's (derivatives) where `ok`.
+    probes either side of its fold (`_newton_part`) until a fold is accepted as the birth
+    of the stable state or none can be, all in one loop (`_solve_step`). Returns (u, ok,
+    found, result), u the implicit function theorem's (derivatives) where `ok`.
 
     Where not `active` (an angle at or below theta_inf, invalid input) nothing is swept and
     no bracket is `found` (`beyond_range`). With `H_last` (mode "H", a static float) the
@@ -469,23 +532,23 @@ def solve_fold(fixed, params, options, mode, active=True, H_last=None):
     # through every loop); only `implicit_fold` at the answer is differentiated.
     fixed_, params_ = jax.lax.stop_gradient((fixed, params))
     ys, n_sweep = _grid(fixed_, params_, options, mode, H_last)
-    sw = _sweep(lambda k: ys[k], n_sweep, fixed_, params_, options, mode, active)
-    # a stable state at the lowest grid value is not a bracket; without a stable grid value
-    # the bracket is the grid's last interval (not `found`)
-    found = sw.hit & (sw.k > 0)
-    k = jnp.where(sw.hit, jnp.maximum(sw.k, 1), ys.shape[0] - 1)
-    y_lo = ys[k - 1]
-    b = _bisected(y_lo, ys[k], sw.x_hi, sw.x_run, fixed_, params_, options, mode, found)
-    top = jnp.stack([b.x_hi, b.y_hi])
-    zero, no = jnp.asarray(0), jnp.asarray(False)
-    first = _Attempt(
-        jnp.asarray(_NEWTON), zero, top, sw.x_run, top, jnp.eye(2), found, y_lo, zero, no
+
+    def unbisected(y_lo, y_hi, found):
+        return _Bisection(jnp.asarray(0), y_lo, y_hi, jnp.asarray(0.0), jnp.asarray(False))
+
+    idle = _bracketed(jnp.asarray(0), jnp.asarray(False), 0.0, jnp.zeros(2), ys, unbisected)
+    sweep = dataclasses.replace(
+        idle,
+        k=jnp.asarray(0),
+        attempt=dataclasses.replace(idle.attempt, stage=jnp.asarray(_SWEEP)),
     )
-    a = jax.lax.while_loop(
-        lambda a: a.stage != _DONE,
-        lambda a: _search_step(a, y_lo, b, fixed_, params_, options, mode, found),
+    first = jax.tree_util.tree_map(lambda p, q: jnp.where(active, p, q), sweep, idle)
+    s = jax.lax.while_loop(
+        lambda s: s.attempt.stage != _DONE,
+        lambda s: _solve_step(s, ys, n_sweep, fixed_, params_, options, mode),
         first,
     )
+    a, found = s.attempt, s.found
     determined = fold_determined(a.u, a.J, fixed_, params_, options, mode, a.ok)
     u = implicit_fold(a.u, fixed, params, options, mode, a.ok)
     result = RESULTS.where(
