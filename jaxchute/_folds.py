@@ -18,6 +18,7 @@ Gradients come from the implicit function theorem on the fold system.
 """
 
 import dataclasses
+import functools as ft
 
 import equinox as eqx
 import jax
@@ -270,8 +271,9 @@ _FALLBACK_BISECTIONS = 12
 
 
 # the stages of `solve_fold`'s search: the sweep, then (once bracketed) Newton with the
-# probe below its fold, the probe above it, the fallback's halvings; done
-_SWEEP, _NEWTON, _ABOVE, _BISECT, _DONE = 0, 1, 2, 3, 4
+# probe below its fold, the probe above it, the fallback's halvings; done; and before the
+# sweep, where a start is given, Newton from it (`fold_curve`'s continuation)
+_SWEEP, _NEWTON, _ABOVE, _BISECT, _DONE, _CONTINUE = 0, 1, 2, 3, 4, 5
 
 
 class _Attempt(eqx.Module):
@@ -342,6 +344,19 @@ class _Probe(eqx.Module):
     test: jax.Array
 
 
+def _continued(u, converged, J, u_prev, mode):
+    """Whether Newton's fold u, started from a neighbouring point's fold u_prev
+    (`fold_curve`), is the same branch's: converged, near (tH and H within a factor e,
+    theta within 5 degrees), a birth (F has a maximum in x and rises with y), and
+    monotone: the stable branch's H_stop grows as theta falls, its theta_stop falls as H
+    grows, so a continued fold that turns back is another fold."""
+    jump = jnp.array([1.0, 1.0 if mode == "H" else jnp.deg2rad(5.0)])
+    near = jnp.all(jnp.abs(u - u_prev) < jump)
+    birth = (J[1, 0] < 0) & (J[0, 1] > 0)
+    monotone = u[1] >= u_prev[1] if mode == "H" else u[1] <= u_prev[1]
+    return converged & near & birth & monotone
+
+
 def _newton_part(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mode, found):
     """The first half of a step of the search once bracketed (`_after_probe` is the
     second): Newton from `a.top`, and where to probe next, below its fold (stage
@@ -369,19 +384,21 @@ def _newton_part(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     top of the stable pair's hump at its upper end (once per search).
     The probes and the fallback's halvings are the sweep's own test (`_top_pair`), at the
     sweep's own call site (`_solve_step`): compiled once, not four times."""
-    newton, bisect = a.stage == _NEWTON, a.stage == _BISECT
+    newton, bisect, cont = a.stage == _NEWTON, a.stage == _BISECT, a.stage == _CONTINUE
     start = jnp.where(found & newton, a.top, jnp.nan)  # (a NaN start stops Newton at once)
+    start = jnp.where(cont, a.u, start)
     u, converged, J = _fold_newton(start, fixed, params, options, mode)
     y_lo = jnp.where(a.n == 0, b.y_lo, grid_lo)  # (a misled bisection's y_lo is too high)
     passed = found & _newton_tests(u, converged, J, a, y_lo, b.y_hi - b.y_lo)
     fallback = newton & found & ~passed & ~a.bisected
-    u = jnp.where(newton, jnp.where(passed, u, a.top), a.u)
-    J = jnp.where(newton, J, a.J)
-    ok = jnp.where(newton, passed, a.ok)
+    continued = _continued(u, converged, J, a.u, mode)
+    u = jnp.where(newton | cont, jnp.where(passed | cont, u, a.top), a.u)
+    J = jnp.where(newton | cont, J, a.J)
+    ok = jnp.where(newton, passed, jnp.where(cont, continued, a.ok))
     below, above, upper = _probe_points(u, J, mode)
     mid = 0.5 * (a.lo + a.top[1])
     y = jnp.where(bisect, mid, jnp.where(newton, below, above))
-    probe = _Probe(y=y, upper=upper, use=a.stage == _ABOVE, test=ok | bisect)
+    probe = _Probe(y=y, upper=upper, use=a.stage == _ABOVE, test=(ok | bisect) & ~cont)
     return _Newton(u=u, J=J, ok=ok, fallback=fallback, below=below, mid=mid), probe
 
 
@@ -478,7 +495,7 @@ def _bracketed(k, hit, x_hi, x_run, ys, bisect):
     return _Search(k=k, found=found, grid_lo=y_lo, bracket=b, attempt=first)
 
 
-def _solve_step(s: _Search, ys, n_sweep, fixed, params, options, mode) -> _Search:
+def _solve_step(s: _Search, restart: _Search, ys, n_sweep, fixed, params, options, mode):
     """One step of `solve_fold`: a grid value of the sweep (stage `_SWEEP`), or a step of
     the search once bracketed (`_newton_part`, then `_after_probe`). Both test for a stable
     state by the same call of `_top_pair`: the scan, the refinement of the largest root and
@@ -489,7 +506,10 @@ def _solve_step(s: _Search, ys, n_sweep, fixed, params, options, mode) -> _Searc
     The sweep stops at the first grid value with a stable state, so the thick, expensive end
     of an ascending H grid is integrated only when the fold lies there, and no lane waits
     for the slowest grid value, as a vmapped grid did (4x slower). Where it stops, the
-    bisections of the bracket follow in the same step."""
+    bisections of the bracket follow in the same step.
+
+    A continuation's Newton (stage `_CONTINUE`) is the search's own call of Newton: its
+    fold, where `_continued` holds, is the answer, else the search starts at `restart`."""
     a = s.attempt
     sweeping = a.stage == _SWEEP
     t, probe = _newton_part(a, s.grid_lo, s.bracket, fixed, params, options, mode, s.found)
@@ -514,10 +534,20 @@ def _solve_step(s: _Search, ys, n_sweep, fixed, params, options, mode) -> _Searc
     swept = _bracketed(k, stable, x_hi, x_run, ys, bisect)
     on = dataclasses.replace(s, k=k)
     swept = jax.tree_util.tree_map(lambda p, q: jnp.where(stop, p, q), swept, on)
-    return jax.tree_util.tree_map(lambda p, q: jnp.where(sweeping, p, q), swept, searched)
+    done = dataclasses.replace(
+        s,
+        found=jnp.asarray(True),
+        attempt=dataclasses.replace(a, stage=_DONE, u=t.u, J=t.J, ok=t.ok),
+    )
+    continued = jax.tree_util.tree_map(lambda p, q: jnp.where(t.ok, p, q), done, restart)
+    select = ft.partial(jax.tree_util.tree_map, lambda p, q: jnp.where(sweeping, p, q))
+    out = select(swept, searched)
+    return jax.tree_util.tree_map(
+        lambda p, q: jnp.where(a.stage == _CONTINUE, p, q), continued, out
+    )
 
 
-def solve_fold(fixed, params, options, mode, active=True, H_last=None):
+def solve_fold(fixed, params, options, mode, active=True, H_last=None, start=None):
     """The stable branch's fold at the fixed variable: an ascending sweep of a coarse grid
     of y = log H (or theta) brackets it, bisections narrow the bracket, then Newton and
     probes either side of its fold (`_newton_part`) until a fold is accepted as the birth
@@ -527,7 +557,9 @@ def solve_fold(fixed, params, options, mode, active=True, H_last=None):
     Where not `active` (an angle at or below theta_inf, invalid input) nothing is swept and
     no bracket is `found` (`beyond_range`). With `H_last` (mode "H", a static float) the
     sweep ends at the first grid value >= H_last: where no stable state is found up to
-    there, no bracket is `found`."""
+    there, no bracket is `found`. With `start` = (u0, use): where `use`, Newton from the
+    fold u0 of a neighbouring point first, its answer taken where it passes `_continued`,
+    and the search as above only where it does not."""
     # The search and Newton carry no derivatives (under `jax.jvp` they would carry tangents
     # through every loop); only `implicit_fold` at the answer is differentiated.
     fixed_, params_ = jax.lax.stop_gradient((fixed, params))
@@ -543,10 +575,18 @@ def solve_fold(fixed, params, options, mode, active=True, H_last=None):
         attempt=dataclasses.replace(idle.attempt, stage=jnp.asarray(_SWEEP)),
     )
     first = jax.tree_util.tree_map(lambda p, q: jnp.where(active, p, q), sweep, idle)
+    if start is not None:
+        u0, use = jax.lax.stop_gradient(start)
+        cont = dataclasses.replace(
+            first, attempt=dataclasses.replace(first.attempt, stage=jnp.asarray(_CONTINUE), u=u0)
+        )
+        init = jax.tree_util.tree_map(lambda p, q: jnp.where(use, p, q), cont, first)
+    else:
+        init = first
     s = jax.lax.while_loop(
         lambda s: s.attempt.stage != _DONE,
-        lambda s: _solve_step(s, ys, n_sweep, fixed_, params_, options, mode),
-        first,
+        lambda s: _solve_step(s, first, ys, n_sweep, fixed_, params_, options, mode),
+        init,
     )
     a, found = s.attempt, s.found
     determined = fold_determined(a.u, a.J, fixed_, params_, options, mode, a.ok)
@@ -584,43 +624,20 @@ def fold_curve(fixed, params, options, mode, bracket_every_point=False):
     fixed, params = jax.lax.stop_gradient((fixed, params))  # derivatives: `implicit_fold`
     order = jnp.argsort(-fixed if mode == "H" else fixed)
     sorted_fixed = fixed[order]
-    jump = jnp.array([1.0, 1.0 if mode == "H" else jnp.deg2rad(5.0)])
     lim = theta_inf_rad(params)
-
-    def full(f):
-        return solve_fold(f, params, options, mode)
-
-    def skipped(f):
-        return jnp.zeros(2), jnp.asarray(False), jnp.asarray(False), RESULTS.jammed
 
     def step(carry, f):
         u_prev, ok_prev = carry
-
-        def continued():
-            u, conv, J = _fold_newton(u_prev, f, params, options, mode)
-            near = jnp.all(jnp.abs(u - u_prev) < jump)
-            birth = (J[1, 0] < 0) & (J[0, 1] > 0)
-            # the stable branch's H_stop grows as theta falls, its theta_stop falls as H
-            # grows: a continued fold that turns back is another fold
-            monotone = u[1] >= u_prev[1] if mode == "H" else u[1] <= u_prev[1]
-            good = conv & near & birth & monotone
-            return u, good, fold_determined(u, J, f, params, options, mode, good)
-
-        u_c, ok_c, determined_c = jax.lax.cond(
-            ok_prev & ~jnp.asarray(bracket_every_point),
-            continued,
-            lambda: (u_prev, jnp.asarray(False), jnp.asarray(True)),
-        )
         jammed = (f <= lim) if mode == "H" else jnp.asarray(False)
-        branch = jnp.where(ok_c, 0, jnp.where(jammed, 1, 2))
-        out = jax.lax.switch(
-            branch,
-            [
-                lambda f: (u_c, jnp.asarray(True), jnp.asarray(True), _status_of(determined_c)),
-                skipped,
-                full,
-            ],
-            f,
+        start = (u_prev, ok_prev & ~jnp.asarray(bracket_every_point))
+        # (one program: the continuation's Newton is the search's own, `solve_fold`)
+        u, ok, found, result = solve_fold(f, params, options, mode, ~jammed, start=start)
+        skip = jammed & ~ok  # no fold, no search below theta_inf (a continued fold counts)
+        out = (
+            jnp.where(skip, 0.0, u),
+            ok & ~skip,
+            found & ~skip,
+            RESULTS.where(skip, RESULTS.jammed, result),
         )
         return (out[0], out[1]), out
 
