@@ -407,20 +407,21 @@ def scan_residual(H, theta, params, options: Options) -> ResidualScan:
         return ResidualScan(x=xs[order], value=f[order], usable=ok[order])
 
     n_levels = n_blocks + options.refine_levels
-    scan = jax.lax.fori_loop(0, n_levels, level, empty_scan(options))
 
-    def more(c: _TopLevels):  # the top of the root range, while it is still suspicious
+    def more(c: _Levels):  # every regular level, then the top while it is still suspicious
         top = _top_suspicious(c.scan, options.refine_intervals)
-        return (c.k < n_levels + options.refine_top_levels) & top
+        return (c.k < n_levels) | ((c.k < n_levels + options.refine_top_levels) & top)
 
-    def once_more(c: _TopLevels):
-        return _TopLevels(c.k + 1, level(c.k, c.scan))
+    def once_more(c: _Levels):
+        return _Levels(c.k + 1, level(c.k, c.scan))
 
-    return jax.lax.while_loop(more, once_more, _TopLevels(jnp.asarray(n_levels), scan)).scan
+    # (one loop, one call of `level`: the batch of shots is compiled once)
+    return jax.lax.while_loop(more, once_more, _Levels(jnp.asarray(0), empty_scan(options))).scan
 
 
-class _TopLevels(eqx.Module):
-    """Loop state of the further refinements at the top of the root range."""
+class _Levels(eqx.Module):
+    """Loop state of the scan's levels: the uniform blocks, the regular refinements, then
+    the further refinements at the top of the root range."""
 
     k: Array  # the next level
     scan: ResidualScan
