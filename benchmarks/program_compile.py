@@ -1,12 +1,23 @@
-"""Tracing, lowering and XLA compilation of one program, theta_stop's for a thin layer
-(the bracketing search: sweep, bisections, Newton and the probes of its fold), jitted
-alone in this process: what a change to the search costs in compilation.
+"""Tracing, lowering and XLA compilation of single programs, each jitted alone in this
+process: what a change to the search costs (or saves) in compilation.
 
-    PYTHONPATH=/path/to/checkout python benchmarks/program_compile.py
+    PYTHONPATH=/path/to/checkout python benchmarks/program_compile.py [NAME,...] [--json OUT]
 
-Run it at two checkouts one after the other to compare them. Not a test.
+NAME is one of the programs below (default: theta_stop, the thin layer's bracketing
+search: sweep, bisections, Newton and the probes of its fold). Each is traced and lowered
+once, then compiled with the options of jaxchute's stored programs. Besides the times it
+prints the StableHLO's size, its while loops and how many inlined copies of each diffrax
+solve the program holds once XLA inlines its calls (a function called from two places is
+compiled twice): the count that the compilation follows.
+
+Run it at two checkouts one after the other (twice, alternated: this machine's speed
+varies by 1.5x within minutes) to compare them. Not a test.
 """
 
+import argparse
+import collections
+import json
+import re
 import time
 
 import jax
@@ -15,22 +26,114 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import jaxchute as jc  # noqa: E402
-from jaxchute import _threshold  # noqa: E402
+from jaxchute import _programs, _scan, _threshold  # noqa: E402
+
+OPTIONS = jc.Options()
+P = jc.Params()
+
+
+def _programs_to_time():
+    o = OPTIONS
+    return {
+        # h_stop's first program (single shooting's search in H)
+        "h_stop": (
+            lambda t, p: _threshold._h_stop(t, p, o, "single"),
+            (jnp.array(22.0), P),
+        ),
+        # theta_stop of a thin layer (the search in theta)
+        "theta_stop": (
+            lambda H, p: _threshold._theta_stop(H, p, o, False),
+            (jnp.array([20.0]), P),
+        ),
+        # a phase-diagram chunk of 4 thin points, lanes sequential (the CPU's default)
+        "phase_chunk": (
+            lambda h, t, r, p: _scan._chunk_of(h, t, r, p, o, 8, False, 1),
+            (jnp.full(4, 20.0), jnp.full(4, 22.0), jnp.full(4, True), P),
+        ),
+        # the H_stop curve (continuation in theta, the search as its fallback)
+        "hstop_curve": (
+            lambda th, p: _threshold._hstop_curve(th, p, o),
+            (jnp.array([22.0, 23.0]), P),
+        ),
+        # theta_stop of thick layers from a thin layer's fold (multiple shooting)
+        "theta_stop_from_anchor": (
+            lambda u, Ha, H, p: _threshold._theta_stop_from_anchor(u, Ha, H, p, o),
+            (jnp.array([0.0, 0.36]), jnp.asarray(40.0), jnp.array([250.0, 500.0, 1000.0]), P),
+        ),
+    }
+
+
+def inlined_solves(text: str) -> dict:
+    """Copies of each `diffeqsolve` function once every call is inlined: the product of
+    the call counts along each path from `main` in the module's call graph."""
+    heads = list(re.finditer(r"func\.func (?:private |public )?@([\w.\-]+)", text))
+    calls = {}
+    for i, m in enumerate(heads):
+        end = heads[i + 1].start() if i + 1 < len(heads) else len(text)
+        calls[m.group(1)] = collections.Counter(
+            re.findall(r"call @([\w.\-]+)", text[m.start() : end])
+        )
+    order, seen = [], set()
+
+    def visit(f):  # post-order: callees before callers
+        if f not in seen:
+            seen.add(f)
+            for g in calls.get(f, {}):
+                visit(g)
+            order.append(f)
+
+    visit("main")
+    copies = collections.Counter({"main": 1})
+    for f in reversed(order):  # callers before callees
+        for g, c in calls.get(f, {}).items():
+            copies[g] += copies[f] * c
+    return {f: n for f, n in copies.items() if f.startswith("diffeqsolve")}
 
 
 def main():
-    options = jc.Options()
-    f = jax.jit(lambda H, p: _threshold._theta_stop(H, p, options, False))
-    t0 = time.perf_counter()
-    traced = f.trace(jnp.array([20.0]), jc.Params())
-    t1 = time.perf_counter()
-    lowered = traced.lower()
-    t2 = time.perf_counter()
-    text = lowered.as_text()
-    lowered.compile()
-    t3 = time.perf_counter()
-    print(f"trace {t1 - t0:.2f} s, lower {t2 - t1:.2f} s, compile {t3 - t2:.2f} s")
-    print(f"StableHLO: {len(text)} characters, {text.count('stablehlo.while')} while loops")
+    ap = argparse.ArgumentParser()
+    ap.add_argument("names", nargs="?", default="theta_stop")
+    ap.add_argument("--json", default=None, help="append the rows to this JSON file")
+    args = ap.parse_args()
+    table = _programs_to_time()
+    rows = []
+    for name in args.names.split(","):
+        fn, fn_args = table[name]
+        t0 = time.perf_counter()
+        traced = jax.jit(fn).trace(*fn_args)
+        t1 = time.perf_counter()
+        lowered = traced.lower()
+        t2 = time.perf_counter()
+        text = lowered.as_text()
+        lowered.compile(_programs.compiler_options())
+        t3 = time.perf_counter()
+        solves = inlined_solves(text)
+        row = dict(
+            program=name,
+            trace_s=round(t1 - t0, 2),
+            lower_s=round(t2 - t1, 2),
+            compile_s=round(t3 - t2, 2),
+            stablehlo_chars=len(text),
+            while_loops=text.count("stablehlo.while"),
+            inlined_solves=sum(solves.values()),
+        )
+        rows.append(row)
+        print(
+            f"{name}: trace {row['trace_s']:.2f} s, lower {row['lower_s']:.2f} s, "
+            f"compile {row['compile_s']:.2f} s; StableHLO {len(text)} characters, "
+            f"{row['while_loops']} while loops, {row['inlined_solves']} inlined diffrax "
+            f"solves ({len(solves)} distinct)",
+            flush=True,
+        )
+        jax.clear_caches()
+    if args.json:
+        try:
+            with open(args.json) as f:
+                old = json.load(f)
+        except FileNotFoundError:
+            old = []
+        with open(args.json, "w") as f:
+            json.dump(old + rows, f, indent=1)
 
 
 if __name__ == "__main__":
