@@ -15,9 +15,7 @@ varies by 1.5x within minutes) to compare them. Not a test.
 """
 
 import argparse
-import collections
 import json
-import re
 import time
 
 import jax
@@ -63,33 +61,6 @@ def _programs_to_time():
     }
 
 
-def inlined_solves(text: str) -> dict:
-    """Copies of each `diffeqsolve` function once every call is inlined: the product of
-    the call counts along each path from `main` in the module's call graph."""
-    heads = list(re.finditer(r"func\.func (?:private |public )?@([\w.\-]+)", text))
-    calls = {}
-    for i, m in enumerate(heads):
-        end = heads[i + 1].start() if i + 1 < len(heads) else len(text)
-        calls[m.group(1)] = collections.Counter(
-            re.findall(r"call @([\w.\-]+)", text[m.start() : end])
-        )
-    order, seen = [], set()
-
-    def visit(f):  # post-order: callees before callers
-        if f not in seen:
-            seen.add(f)
-            for g in calls.get(f, {}):
-                visit(g)
-            order.append(f)
-
-    visit("main")
-    copies = collections.Counter({"main": 1})
-    for f in reversed(order):  # callers before callees
-        for g, c in calls.get(f, {}).items():
-            copies[g] += copies[f] * c
-    return {f: n for f, n in copies.items() if f.startswith("diffeqsolve")}
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("names", nargs="?", default="theta_stop")
@@ -107,7 +78,7 @@ def main():
         text = lowered.as_text()
         lowered.compile(_programs.compiler_options())
         t3 = time.perf_counter()
-        solves = inlined_solves(text)
+        solves = _programs.inlined_copies(text)
         row = dict(
             program=name,
             trace_s=round(t1 - t0, 2),

@@ -16,11 +16,13 @@ used. Where a program cannot be exported (a custom call outside JAX's stable set
 read back, the entry point is traced as usual.
 """
 
+import collections
 import contextlib
 import hashlib
 import importlib.metadata
 import pathlib
 import pickle
+import re
 
 import jax
 import jax.numpy as jnp
@@ -339,3 +341,32 @@ def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept, t
         return value, _contract(J, value, primals, tangents)
 
     return f(*leaves)
+
+
+def inlined_copies(stablehlo: str, prefix: str = "diffeqsolve") -> dict:
+    """Copies of each function of a lowered module (its StableHLO text) whose name starts
+    with `prefix` once every call is inlined, as XLA inlines them before compiling: the sum
+    over the call paths from `main` of the product of the call counts along each. A solve
+    called from two places is compiled twice; the count is what a program's compilation
+    time follows (`benchmarks/program_compile.py`, tests/test_program_size.py)."""
+    heads = list(re.finditer(r"func\.func (?:private |public )?@([\w.\-]+)", stablehlo))
+    calls = {}
+    for i, m in enumerate(heads):
+        end = heads[i + 1].start() if i + 1 < len(heads) else len(stablehlo)
+        body = stablehlo[m.start() : end]
+        calls[m.group(1)] = collections.Counter(re.findall(r"call @([\w.\-]+)", body))
+    order, seen = [], set()
+
+    def visit(f):  # post-order: callees before callers
+        if f not in seen:
+            seen.add(f)
+            for g in calls.get(f, {}):
+                visit(g)
+            order.append(f)
+
+    visit("main")
+    copies = collections.Counter({"main": 1})
+    for f in reversed(order):  # callers before callees
+        for g, c in calls.get(f, {}).items():
+            copies[g] += copies[f] * c
+    return {f: n for f, n in copies.items() if f.startswith(prefix)}

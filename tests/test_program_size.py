@@ -1,0 +1,68 @@
+"""Each kernel is compiled once per program: the searches call their heaviest parts from
+one place.
+
+XLA inlines every call before compiling, so a function called from two places in a program
+is compiled twice, and a diffrax solve with the loops around it is the largest part of any
+program. On 2026-12-24 the threshold programs held 11 to 13 inlined solves (the sweep's
+test, the continuation's Newton and the root scan's batch of shots each had two call
+sites) and compiled in 18-27 s; with one call site each, 6 solves and 9-15 s
+(docs/benchmarks.md, "One call site per kernel"). These tests lower the programs (no
+compilation) and count the copies (`_programs.inlined_copies`), so that a change which
+adds a second call site fails here, not a week later in a latency rerun. The bounds are
+the counts of distinct integrations each program needs, plus the order-1 shot that both
+the hump-top bisections and the bracketed Newton on a root call.
+"""
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+import jaxchute as jc
+from jaxchute import _programs, _threshold
+
+OPTIONS = jc.Options()
+
+
+def _copies(fn, *args):
+    text = jax.jit(fn).trace(*args).lower().as_text()
+    return _programs.inlined_copies(text)
+
+
+def test_inlined_copies_counts_every_call_path():
+    # main calls f twice and g once; f calls g: g is compiled three times, f twice
+    text = "\n".join(
+        [
+            "func.func public @main() { call @f() call @f() call @g() }",
+            "func.func private @f() { call @g() }",
+            "func.func private @g() { }",
+        ]
+    )
+    assert _programs.inlined_copies(text, prefix="") == {"main": 1, "f": 2, "g": 3}
+
+
+@pytest.mark.parametrize(
+    "name, fn, args, bound",
+    [
+        # the search in H: root scan, Newton on a root, its stability profile, the fold
+        # Newton, the fold error at other tolerances; the order-1 shot twice
+        (
+            "h_stop",
+            lambda t, p: _threshold._h_stop(t, p, OPTIONS, "single"),
+            (jnp.array(22.0), jc.Params()),
+            6,
+        ),
+        # the curve: the same search, the continuation's Newton being the search's own
+        # (slow: 7-9 s of tracing a second program in CI's budget; run with -m slow)
+        pytest.param(
+            "hstop_curve",
+            lambda th, p: _threshold._hstop_curve(th, p, OPTIONS),
+            (jnp.array([22.0, 23.0]), jc.Params()),
+            6,
+            marks=pytest.mark.slow,
+        ),
+    ],
+)
+def test_each_solve_is_inlined_once_per_call_site_needed(name, fn, args, bound):
+    copies = _copies(fn, *args)
+    assert len(copies) == 5, (name, copies)  # five distinct integrations
+    assert sum(copies.values()) <= bound, (name, copies)
