@@ -360,7 +360,8 @@ def _continued(u, converged, J, u_prev, mode):
 def _newton_part(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mode, found):
     """The first half of a step of the search once bracketed (`_after_probe` is the
     second): Newton from `a.top`, and where to probe next, below its fold (stage
-    `_NEWTON`) or above it (stage `_ABOVE`). A fold is accepted as
+    `_NEWTON`) or above it (stage `_ABOVE`); in stage `_CONTINUE`, Newton from a
+    neighbour's fold `a.u` and its tests (`_continued`), no probe. A fold is accepted as
     the stable state's birth only where Newton's tests pass (`_newton_tests`), no stable
     state lies 1e-5 (relative) below it, and the pair's upper root is stable 1e-5 above.
 
@@ -500,8 +501,9 @@ def _solve_step(s: _Search, restart: _Search, ys, n_sweep, fixed, params, option
     the search once bracketed (`_newton_part`, then `_after_probe`). Both test for a stable
     state by the same call of `_top_pair`: the scan, the refinement of the largest root and
     its spectrum, the largest part of the program, are compiled once (the sweep and the
-    search in loops of their own compiled it twice: 20-22 s of h_stop's compilation, 12-14 s with
-    one).
+    search in loops of their own compiled it twice; h_stop's program with one call
+    compiles in about two thirds of the time: docs/benchmarks.md, "One call site per
+    kernel").
 
     The sweep stops at the first grid value with a stable state, so the thick, expensive end
     of an ascending H grid is integrated only when the fold lies there, and no lane waits
