@@ -4,7 +4,9 @@ process: what a change to the search costs (or saves) in compilation.
     PYTHONPATH=/path/to/checkout python benchmarks/program_compile.py [NAME,...] [--json OUT]
 
 NAME is one of the programs below (default: theta_stop, the thin layer's bracketing
-search: sweep, bisections, Newton and the probes of its fold). Each is traced and lowered
+search: sweep, bisections, Newton and the probes of its fold; also h_stop's, a phase-diagram
+chunk's, hstop_curve's, the thick chain's, h_stop's derivatives at its fold, one fit step
+and the fit's folds). Each is traced and lowered
 once, then compiled with the options of jaxchute's stored programs. Besides the times it
 prints the StableHLO's size, its while loops and how many inlined copies of each diffrax
 solve the program holds once XLA inlines its calls (a function called from two places is
@@ -17,6 +19,7 @@ varies by 1.5x within minutes) to compare them. Not a test.
 import argparse
 import json
 import time
+from pathlib import Path
 
 import jax
 
@@ -24,8 +27,9 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import jaxchute as jc  # noqa: E402
-from jaxchute import _programs, _scan, _threshold  # noqa: E402
+from jaxchute import _fit, _programs, _scan, _threshold  # noqa: E402
 
+FITS = Path(__file__).resolve().parent.parent / "fits"
 OPTIONS = jc.Options()
 P = jc.Params()
 
@@ -58,7 +62,42 @@ def _programs_to_time():
             lambda u, Ha, H, p: _threshold._theta_stop_from_anchor(u, Ha, H, p, o),
             (jnp.array([0.0, 0.36]), jnp.asarray(40.0), jnp.array([250.0, 500.0, 1000.0]), P),
         ),
+        # the derivatives of h_stop at its known fold (what `jax.grad(jc.h_stop)` compiles
+        # after the value's program): the implicit function theorem, no search
+        "h_stop_tangent": (
+            lambda xs, out: _programs._with_jacobian_at(_threshold._h_stop_at)(
+                xs, out, o, "single"
+            ),
+            (
+                (jnp.array(22.0), P),
+                jax.eval_shape(
+                    lambda t, p: _threshold._h_stop(t, p, o, "single"), jnp.array(22.0), P
+                ),
+            ),
+        ),  # fmt: skip
+        # one fit step (Levenberg-Marquardt, residual "theta", b and z0 free) on the
+        # shipped Pouliquen & Forterre 2002 set; the folds at its start are only shapes here
+        "fit_step": _fit_step(),
+        # the fit's folds at every data point (fold_curve: continuation, bracketing fallback)
+        "fit_folds": (
+            lambda H, p, every: _fit._full_of(H, p, every, o, "theta"),
+            (jnp.array([5.0, 10.0, 20.0]), P, jnp.asarray(False)),
+        ),
     }
+
+
+def _fit_step():
+    data = jc.load_hstop_csv(FITS / "pouliquen_forterre_2002_glass.csv")
+    optimizer = _fit._wrapped(None)
+    base = _fit.prepare_params(P)
+    problem, _ = _fit._problem_of(data, _fit.DEFAULT_FREE, "theta", {}, base, optimizer, OPTIONS)
+    z = _fit.z_of(base, problem.free)
+    us = jnp.zeros((len(data), 2))
+    arrays = (
+        z, optimizer.init(z), us, problem.fixed, problem.target, problem.scale,
+        problem.weight, problem.base, problem.prior, problem.free_mask, 1.0 - problem.free_mask,
+    )  # fmt: skip
+    return lambda *a: _fit._step_of(*a, optimizer, OPTIONS, "theta"), arrays
 
 
 def main():

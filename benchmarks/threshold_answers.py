@@ -87,7 +87,8 @@ def compare(old_path, new_path):
     print(f"{len(old.files)} answers, {len(old.files) - differ} bitwise equal, {differ} differ")
 
 
-def main():
+def main(collectors=(_thresholds, _curves)):
+    """`--compare OLD NEW`, or the answers of each `collector(jax, jc, out)` saved."""
     if sys.argv[1] == "--compare":
         return compare(sys.argv[2], sys.argv[3])
     import jax
@@ -96,8 +97,8 @@ def main():
     import jaxchute as jc
 
     out = {}
-    _thresholds(jax, jc, out)
-    _curves(jax, jc, out)
+    for collect in collectors:
+        collect(jax, jc, out)
     np.savez(sys.argv[1], **out)
     print(f"{len(out)} answers written to {sys.argv[1]}")
 

@@ -311,10 +311,17 @@ def _step_of(
     update. z holds every fittable parameter; those not in `free_mask` keep their base
     values. The columns of `frozen` parameters (the ones not free, and a profile's fixed
     one) are zero, so they do not move. Returns the new z and state, the folds at z, the
-    loss, gradient norm, whether every fold was tracked, r and J at z, and the folds at the
-    new z (tracked from those at z; those at z where that fails): where the next step
-    starts, so that its trial points are one step from their start, not two (12-44 % fewer
-    steps on the shipped sets, `benchmarks/fit_optimisers.py`).
+    loss, gradient norm, whether every fold was tracked, r and J at z, and the folds'
+    linear prediction at the new z (u where a fold has none): where the next step's
+    tracking starts, so that its trial points are one step from their start, not two
+    (12-44 % fewer steps on the shipped sets, `benchmarks/fit_optimisers.py`). With
+    Levenberg-Marquardt that tracking is the one the accepted trial made (the same start,
+    the same z), done once more instead of a third time here: the folds at the new z are
+    not tracked in this step (a third copy of the tracking, one diffrax solve of four in
+    the compiled step, `benchmarks/program_compile.py fit_step`). Where the tracking from
+    the prediction fails (only possible where the optimiser did not evaluate the loss at
+    its step, as a first-order one such as adam does not), the next step loses that fold
+    and the descent re-solves it (a repair).
 
     Every fold at a trial point (the optimiser's `value_fn`) and at the new z is tracked
     from its linear prediction u + (du/dz)(z_new - z), du/dz coming with J from the same
@@ -360,8 +367,9 @@ def _step_of(
         grad, opt_state, z, value=loss, grad=grad, value_fn=value_fn, residuals=r, jacobian=J
     )
     z_new = optax.apply_updates(z, updates)
-    u_new, ok_new = folds_at(z_new)
-    u_next = jnp.where(ok_new[:, None], jax.lax.stop_gradient(u_new), u)
+    # the next step's folds start from their prediction at z_new; tracked here, they would
+    # be a third copy of the tracking in this program (see the docstring)
+    u_next = u + dU @ (z_new - z)
     return z_new, opt_state, u, loss, optax.tree.norm(grad), all_ok, r, J, u_next
 
 

@@ -43,9 +43,16 @@ def _identity_jvp(primals, tangents):
     nondiff, diff = eqx.partition(args, no_tangent, is_leaf=_is_none)
     t_diff = eqx.filter(t_args, lambda x: x is not None, is_leaf=_is_none)
 
-    J = jax.jacfwd(lambda u: residual(u, args))(solution)
-    _, dR = jax.jvp(lambda d: residual(solution, eqx.combine(d, nondiff)), (diff,), (t_diff,))
+    # J and dR from one linearisation: the residual's integration (its custom_jvp rule, the
+    # kernel's variational equations in every input direction) is traced once and both
+    # derivatives are linear maps of it. (jacfwd for J and a jvp for dR held two copies
+    # of the same integration, and XLA compiled both: one diffrax solve fewer in every
+    # gradient program, `benchmarks/program_compile.py`.)
+    _, linear = jax.linearize(lambda u, d: residual(u, eqx.combine(d, nondiff)), solution, diff)
     n = solution.shape[0]
+    no_change = jtu.tree_map(jnp.zeros_like, diff)
+    J = jax.vmap(lambda e: linear(e, no_change), out_axes=1)(jnp.eye(n, dtype=solution.dtype))
+    dR = linear(jnp.zeros_like(solution), t_diff)
     good = ok & jnp.all(jnp.isfinite(J)) & (jnp.abs(jnp.linalg.det(J)) > 0)
     J = jnp.where(good, J, jnp.eye(n))
     dR = jnp.where(good, dR, 0.0)
