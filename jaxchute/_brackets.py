@@ -9,13 +9,15 @@ Two kinds, both read off the residual scan (`_shooting.scan_residual`):
   narrower than any scan spacing: a grid alone could not promise it, the extremum can.
 """
 
+import functools as ft
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from ._options import Options
-from ._shooting import ResidualScan, shoot
+from ._shooting import ResidualScan, ShotIteration, iterate
 
 
 class HumpTop(eqx.Module):
@@ -47,6 +49,47 @@ def _falsi_point(lo, hi, g_lo, g_hi):
     return jnp.where(jnp.isfinite(x) & (x > lo) & (x < hi), x, 0.5 * (lo + hi))
 
 
+def _falsi_update(s: _FalsiState, shot, xtol) -> _FalsiState:
+    g = shot.slope
+    first, second = s.k == 0, s.k == 1
+    same = jnp.sign(g) == jnp.sign(s.g_lo)
+    g_lo = jnp.where(first | (~second & same), g, s.g_lo)
+    g_hi = jnp.where(second | (~first & ~same), g, s.g_hi)
+    lo = jnp.where(~first & ~second & same, s.x, s.lo)
+    hi = jnp.where(~first & ~second & ~same, s.x, s.hi)
+    # Illinois: halve the stale end's value, so that end moves too (superlinear)
+    g_lo = jnp.where((s.k >= 3) & ~same & (s.x_eval == s.hi), 0.5 * g_lo, g_lo)
+    g_hi = jnp.where((s.k >= 3) & same & (s.x_eval == s.lo), 0.5 * g_hi, g_hi)
+    bracketed = jnp.where(second, jnp.sign(g) != jnp.sign(s.g_lo), s.bracketed)
+    x_next = jnp.where(first, s.hi, _falsi_point(lo, hi, g_lo, g_hi))
+    small = jnp.abs(x_next - s.x) < xtol * (1.0 + jnp.abs(s.x))
+    done = (
+        (second & ~bracketed)
+        | ~jnp.isfinite(g)
+        | ~shot.ok
+        | ((s.k >= 2) & (small | (g == 0) | (hi - lo < xtol)))
+    )
+    return _FalsiState(s.k + 1, lo, hi, g_lo, g_hi, x_next, s.x, shot.value, done, bracketed)
+
+
+def hump_iteration(lo, hi, xtol=1e-12, active=True) -> ShotIteration:
+    """`hump_top`'s iteration, for `_shooting.iterate` (`hump_answer` reads its answer)."""
+    lo, hi = jax.lax.stop_gradient((lo, hi))
+    nan = jnp.asarray(jnp.nan)
+    init = _FalsiState(
+        jnp.asarray(0), lo, hi, nan, nan, lo, nan, nan, ~jnp.asarray(active), jnp.asarray(False)
+    )
+    return ShotIteration(init, ft.partial(_falsi_update, xtol=xtol))
+
+
+def hump_answer(s: _FalsiState) -> HumpTop:
+    return HumpTop(
+        x=s.x_eval,
+        value=s.value,
+        converged=s.done & s.bracketed & jnp.isfinite(s.value) & (s.k > 2),
+    )
+
+
 def hump_top(lo, hi, H, theta, params, options: Options, xtol=1e-12, active=True) -> HumpTop:
     """Where F turns on [lo, hi], and its value there: the root of dF/dx by the Illinois
     regula falsi, on the kernel's first variational equation.
@@ -61,42 +104,8 @@ def hump_top(lo, hi, H, theta, params, options: Options, xtol=1e-12, active=True
     and its `Bisection` converges linearly.)
     `converged` is False where dF/dx does not change sign on [lo, hi] or an integration
     fails; where not `active` nothing is evaluated."""
-    lo, hi = jax.lax.stop_gradient((lo, hi))
-    nan = jnp.asarray(jnp.nan)
-
-    def body(s: _FalsiState):
-        shot = shoot(s.x, H, theta, params, options)
-        g = shot.slope
-        first, second = s.k == 0, s.k == 1
-        same = jnp.sign(g) == jnp.sign(s.g_lo)
-        g_lo = jnp.where(first | (~second & same), g, s.g_lo)
-        g_hi = jnp.where(second | (~first & ~same), g, s.g_hi)
-        lo = jnp.where(~first & ~second & same, s.x, s.lo)
-        hi = jnp.where(~first & ~second & ~same, s.x, s.hi)
-        # Illinois: halve the stale end's value, so that end moves too (superlinear)
-        g_lo = jnp.where((s.k >= 3) & ~same & (s.x_eval == s.hi), 0.5 * g_lo, g_lo)
-        g_hi = jnp.where((s.k >= 3) & same & (s.x_eval == s.lo), 0.5 * g_hi, g_hi)
-        bracketed = jnp.where(second, jnp.sign(g) != jnp.sign(s.g_lo), s.bracketed)
-        x_next = jnp.where(first, s.hi, _falsi_point(lo, hi, g_lo, g_hi))
-        small = jnp.abs(x_next - s.x) < xtol * (1.0 + jnp.abs(s.x))
-        done = (
-            (second & ~bracketed)
-            | ~jnp.isfinite(g)
-            | ~shot.ok
-            | ((s.k >= 2) & (small | (g == 0) | (hi - lo < xtol)))
-        )
-        return _FalsiState(s.k + 1, lo, hi, g_lo, g_hi, x_next, s.x, shot.value, done, bracketed)
-
-    def cond(s: _FalsiState):
-        return (s.k < options.newton_iters) & ~s.done
-
-    init = _FalsiState(0, lo, hi, nan, nan, lo, nan, nan, ~jnp.asarray(active), False)
-    s = jax.lax.while_loop(cond, body, init)
-    return HumpTop(
-        x=s.x_eval,
-        value=s.value,
-        converged=s.done & s.bracketed & jnp.isfinite(s.value) & (s.k > 2),
-    )
+    (s,) = iterate((hump_iteration(lo, hi, xtol, active),), 0, H, theta, params, options)
+    return hump_answer(s)
 
 
 class Brackets(eqx.Module):

@@ -18,14 +18,13 @@ Gradients come from the implicit function theorem on the fold system.
 """
 
 import dataclasses
-import functools as ft
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._brackets import hump_top
+from ._brackets import HumpTop, hump_answer, hump_iteration
 from ._bulk import theta_inf_rad
 from ._implicit import implicit_solution
 from ._newton import Step, newton
@@ -35,10 +34,12 @@ from ._shooting import (
     N_INPUTS,
     THETA,
     FoldJet,
-    bracketed_newton,
     empty_scan,
     fold_jet,
     fold_residual_of_inputs,
+    iterate,
+    newton_iteration,
+    newton_root,
     pack,
     scan_residual,
     shoot,
@@ -160,12 +161,25 @@ def implicit_fold(u_star, fixed, params, options, mode, ok=True):
     return implicit_solution(u_star, ok, FoldResidual(options, mode), (fixed, params))
 
 
-def _top_pair(H, theta, params, options, known=None):
+class _PairTest(eqx.Module):
+    """`_top_pair`'s answer: whether the largest root is stable, the top of its hump and
+    the hump's extent; with `hump`, the top of the known hump instead (`top`)."""
+
+    stable: jax.Array
+    x_top: jax.Array
+    x_run: jax.Array
+    top: HumpTop
+
+
+def _top_pair(H, theta, params, options, known=None, hump=False) -> _PairTest:
     """On a coarse x scan: whether the largest root is stable, the top of its hump, and the
     hump's extent (the scan points just outside its positive run of F, around both roots
     of the pair). With `known` = (lo, hi, use): where `use`, the root refined is instead the
     one in [lo, hi] (F > 0 at lo, < 0 at hi, in about the ratio 1 : -4: a pair's upper
-    root)."""
+    root). Where `hump` (traced; with `use`), [lo, hi] is a hump's extent and only its top
+    is found (`_brackets.hump_top`'s regula falsi, the bisections' test): no root, no
+    spectrum. The root's Newton and the hump's regula falsi are one loop with one call of
+    the kernel (`_shooting.iterate`), so a search compiles the order-one shot once."""
     use = jnp.asarray(False) if known is None else known[2]
     scan = jax.lax.cond(  # (no scan where the root's bracket is known)
         use,
@@ -183,9 +197,17 @@ def _top_pair(H, theta, params, options, known=None):
     if known is not None:
         lo, hi = jnp.where(use, known[0], lo), jnp.where(use, known[1], hi)
         f_lo, f_hi, has = jnp.where(use, 1.0, f_lo), jnp.where(use, -4.0, f_hi), has | use
-    root = bracketed_newton(lo, hi, f_lo, f_hi, H, theta, params, options, active=has)
+    hump = jnp.asarray(hump)
+    newton, falsi = iterate(
+        (
+            newton_iteration(lo, hi, f_lo, f_hi, active=has & ~hump),
+            hump_iteration(lo, hi, active=hump),
+        ),
+        hump.astype(int), H, theta, params, options,
+    )  # fmt: skip
+    root = newton_root(newton)
     lam = jax.lax.cond(
-        has & root.converged,
+        has & root.converged & ~hump,
         lambda: leading_eigenvalue(root.x, H, theta, params, options, sign_only=True),
         lambda: jnp.asarray(jnp.inf),
     )
@@ -196,11 +218,11 @@ def _top_pair(H, theta, params, options, known=None):
     in_run = (j > last_neg) & (j <= i)
     x_top = xs[jnp.argmax(jnp.where(in_run, f, -jnp.inf))]
     x_run = jnp.stack([xs[jnp.maximum(last_neg, 0)], xs[i + 1]])
-    return stable, x_top, x_run
+    return _PairTest(stable, x_top, x_run, hump_answer(falsi))
 
 
 class _Bisection(eqx.Module):
-    """Loop state of the bisections of the bracket (`_bisected`)."""
+    """The bracket of the fold and its bisections so far (`_halved`)."""
 
     n: jax.Array
     y_lo: jax.Array
@@ -231,33 +253,26 @@ def _at(y, fixed, mode):
     return (jnp.exp(y), fixed) if mode == "H" else (fixed, y)
 
 
-def _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, active) -> _Bisection:
-    """`Options.fold_bisections` halvings of [y_lo, y_hi], each keeping the half whose
-    upper end still has the stable pair found at y_hi.
+def _halved(b: _Bisection, y, top: HumpTop, options) -> tuple:
+    """One of the `Options.fold_bisections` halvings of the bracket [y_lo, y_hi] (stage
+    `_HALVE` of `_solve_step`), each keeping the half whose upper end still has the stable
+    pair found at y_hi: the next bracket, and whether another halving follows.
 
-    Whether the pair exists at the midpoint is the sign of F at the top of its hump
-    (`_brackets.hump_top` over the hump's extent at y_hi): a few shots, where a scan for
-    every root, Newton on the largest and its stability cost 5-20 times more. The pair is
-    followed, not found again: below y_hi it shrinks towards its fold, which is what the
-    bisections bracket. (Where the hump's top cannot be found, bisection stops.)"""
-
-    def cond(b: _Bisection):
-        return (b.n < options.fold_bisections) & ~b.stop & active
-
-    def body(b: _Bisection):
-        y = 0.5 * (b.y_lo + b.y_hi)
-        top = hump_top(x_run[0], x_run[1], *_at(y, fixed, mode), params, options)
-        pair = top.converged & (top.value > 0)
-        return _Bisection(
-            n=b.n + 1,
-            y_lo=jnp.where(top.converged & ~pair, y, b.y_lo),
-            y_hi=jnp.where(pair, y, b.y_hi),
-            x_hi=jnp.where(pair, top.x, b.x_hi),
-            stop=~top.converged,
-        )
-
-    init = _Bisection(jnp.asarray(0), y_lo, y_hi, x_hi, jnp.asarray(False))
-    return jax.lax.while_loop(cond, body, init)
+    Whether the pair exists at the midpoint y is the sign of F at the top of its hump
+    (`top`: `_brackets.hump_top` over the hump's extent at the sweep's y_hi): a few shots,
+    where a scan for every root, Newton on the largest and its stability cost 5-20 times
+    more. The pair is followed, not found again: below y_hi it shrinks towards its fold,
+    which is what the bisections bracket. (Where the hump's top cannot be found, bisection
+    stops.)"""
+    pair = top.converged & (top.value > 0)
+    b = _Bisection(
+        n=b.n + 1,
+        y_lo=jnp.where(top.converged & ~pair, y, b.y_lo),
+        y_hi=jnp.where(pair, y, b.y_hi),
+        x_hi=jnp.where(pair, top.x, b.x_hi),
+        stop=~top.converged,
+    )
+    return b, (b.n < options.fold_bisections) & ~b.stop
 
 
 # How far either side of a fold found its birth is checked (relative, in H or theta): far
@@ -270,10 +285,11 @@ _ATTEMPTS = 3  # folds tried: in the sweep's bracket, then below each that was n
 _FALLBACK_BISECTIONS = 12
 
 
-# the stages of `solve_fold`'s search: the sweep, then (once bracketed) Newton with the
-# probe below its fold, the probe above it, the fallback's halvings; done; and before the
-# sweep, where a start is given, Newton from it (`fold_curve`'s continuation)
-_SWEEP, _NEWTON, _ABOVE, _BISECT, _DONE, _CONTINUE = 0, 1, 2, 3, 4, 5
+# the stages of `solve_fold`'s search: the sweep, then (once bracketed) the bisections of
+# its bracket, Newton with the probe below its fold, the probe above it, the fallback's
+# halvings; done; and before the sweep, where a start is given, Newton from it
+# (`fold_curve`'s continuation)
+_SWEEP, _NEWTON, _ABOVE, _BISECT, _DONE, _CONTINUE, _HALVE = 0, 1, 2, 3, 4, 5, 6
 
 
 class _Attempt(eqx.Module):
@@ -452,7 +468,7 @@ def birth_probes(u, fixed, params, options, mode, active=True):
 
         def stable_at(probe):  # below (a scan) then above (the known bracket): one call site
             y, use = probe
-            return _top_pair(*_at(y, fixed, mode), params, options, (*upper, use))[0]
+            return _top_pair(*_at(y, fixed, mode), params, options, (*upper, use)).stable
 
         stable = jax.lax.map(stable_at, (jnp.stack([below, above]), jnp.array([False, True])))
         return stable[0], stable[1]
@@ -479,20 +495,20 @@ class _Search(eqx.Module):
     attempt: _Attempt
 
 
-def _bracketed(k, hit, x_hi, x_run, ys, bisect):
+def _bracketed(k, hit, x_hi, x_run, ys, halve):
     """The search's state where the sweep ended at grid index k (the first stable grid
     value where `hit`): a stable state at the lowest grid value is not a bracket; without
-    a stable grid value the bracket is the grid's last interval (not `found`). `bisect(y_lo,
-    y_hi, found)` narrows the bracket."""
+    a stable grid value the bracket is the grid's last interval (not `found`). Where
+    `halve` (static) and a bracket is found, its bisections come first (stage `_HALVE`),
+    else Newton."""
     found = hit & (k > 0)
     k = jnp.where(hit, jnp.maximum(k, 1), ys.shape[0] - 1)
     y_lo = ys[k - 1]
-    b = bisect(y_lo, ys[k], found)
-    top = jnp.stack([b.x_hi, b.y_hi])
     zero, no = jnp.asarray(0), jnp.asarray(False)
-    first = _Attempt(
-        jnp.asarray(_NEWTON), zero, top, x_run, top, jnp.eye(2), found, y_lo, zero, no
-    )
+    b = _Bisection(zero, y_lo, ys[k], jnp.asarray(x_hi, dtype=float), no)
+    top = jnp.stack([b.x_hi, b.y_hi])
+    stage = jnp.where(found & halve, _HALVE, _NEWTON)
+    first = _Attempt(stage, zero, top, x_run, top, jnp.eye(2), found, y_lo, zero, no)
     return _Search(k=k, found=found, grid_lo=y_lo, bracket=b, attempt=first)
 
 
@@ -508,32 +524,41 @@ def _solve_step(s: _Search, restart: _Search, ys, n_sweep, fixed, params, option
     The sweep stops at the first grid value with a stable state, so the thick, expensive end
     of an ascending H grid is integrated only when the fold lies there, and no lane waits
     for the slowest grid value, as a vmapped grid did (4x slower). Where it stops, the
-    bisections of the bracket follow in the same step.
+    bisections of the bracket follow, one a step (stage `_HALVE`, `_halved`), their hump
+    tops by the same call of `_top_pair`: its loop on shots is also the root's Newton
+    (`_shooting.iterate`), so the order-one shot is compiled once (the bisections in a
+    loop of their own compiled it twice).
 
     A continuation's Newton (stage `_CONTINUE`) is the search's own call of Newton: its
     fold, where `_continued` holds, is the answer, else the search starts at `restart`."""
     a = s.attempt
-    sweeping = a.stage == _SWEEP
+    sweeping, halving = a.stage == _SWEEP, a.stage == _HALVE
     t, probe = _newton_part(a, s.grid_lo, s.bracket, fixed, params, options, mode, s.found)
+    mid = 0.5 * (s.bracket.y_lo + s.bracket.y_hi)
     y = jnp.where(sweeping, ys[jnp.minimum(s.k, ys.shape[0] - 1)], probe.y)
-    stable, x_top, x_run = jax.lax.cond(
-        sweeping | probe.test,
-        lambda: _top_pair(
-            *_at(y, fixed, mode), params, options, (*probe.upper, probe.use & ~sweeping)
-        ),  # fmt: skip
-        lambda: (jnp.asarray(False), a.top[0], a.x_run),
+    y = jnp.where(halving, mid, y)
+    lo, hi = (jnp.where(halving, a.x_run[i], probe.upper[i]) for i in (0, 1))
+    use = (probe.use & ~sweeping) | halving
+    nan = jnp.asarray(jnp.nan)
+    test = jax.lax.cond(
+        sweeping | probe.test | halving,
+        lambda: _top_pair(*_at(y, fixed, mode), params, options, (lo, hi, use), halving),
+        lambda: _PairTest(jnp.asarray(False), a.top[0], a.x_run, HumpTop(nan, nan, use & ~use)),
     )
+    stable, x_top, x_run = test.stable, test.x_top, test.x_run
     searched = dataclasses.replace(s, attempt=_after_probe(a, t, stable, x_top, x_run, s.grid_lo))
+    # a bisection of the bracket; after the last, Newton from the top of the pair's hump
+    b, more = _halved(s.bracket, mid, test.top, options)
+    top = jnp.stack([b.x_hi, b.y_hi])
+    stage = jnp.where(more, _HALVE, _NEWTON)
+    halved = dataclasses.replace(
+        s, bracket=b, attempt=dataclasses.replace(a, stage=stage, top=top, u=top)
+    )
     # the sweep's next grid value, or the bracket where it stops
     k = jnp.where(stable, s.k, s.k + 1)
     stop = stable | (k >= n_sweep)
     x_hi, x_run = jnp.where(stable, x_top, 0.0), jnp.where(stable, x_run, jnp.zeros(2))
-
-    def bisect(y_lo, y_hi, found):
-        on = found & stop & sweeping  # (nothing is bisected in the search's steps)
-        return _bisected(y_lo, y_hi, x_hi, x_run, fixed, params, options, mode, on)
-
-    swept = _bracketed(k, stable, x_hi, x_run, ys, bisect)
+    swept = _bracketed(k, stable, x_hi, x_run, ys, options.fold_bisections > 0)
     on = dataclasses.replace(s, k=k)
     swept = jax.tree_util.tree_map(lambda p, q: jnp.where(stop, p, q), swept, on)
     done = dataclasses.replace(
@@ -542,8 +567,8 @@ def _solve_step(s: _Search, restart: _Search, ys, n_sweep, fixed, params, option
         attempt=dataclasses.replace(a, stage=_DONE, u=t.u, J=t.J, ok=t.ok),
     )
     continued = jax.tree_util.tree_map(lambda p, q: jnp.where(t.ok, p, q), done, restart)
-    select = ft.partial(jax.tree_util.tree_map, lambda p, q: jnp.where(sweeping, p, q))
-    out = select(swept, searched)
+    out = jax.tree_util.tree_map(lambda p, q: jnp.where(sweeping, p, q), swept, searched)
+    out = jax.tree_util.tree_map(lambda p, q: jnp.where(halving, p, q), halved, out)
     return jax.tree_util.tree_map(
         lambda p, q: jnp.where(a.stage == _CONTINUE, p, q), continued, out
     )
@@ -567,10 +592,7 @@ def solve_fold(fixed, params, options, mode, active=True, H_last=None, start=Non
     fixed_, params_ = jax.lax.stop_gradient((fixed, params))
     ys, n_sweep = _grid(fixed_, params_, options, mode, H_last)
 
-    def unbisected(y_lo, y_hi, found):
-        return _Bisection(jnp.asarray(0), y_lo, y_hi, jnp.asarray(0.0), jnp.asarray(False))
-
-    idle = _bracketed(jnp.asarray(0), jnp.asarray(False), 0.0, jnp.zeros(2), ys, unbisected)
+    idle = _bracketed(jnp.asarray(0), jnp.asarray(False), 0.0, jnp.zeros(2), ys, False)
     sweep = dataclasses.replace(
         idle,
         k=jnp.asarray(0),

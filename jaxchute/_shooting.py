@@ -16,6 +16,7 @@ are the kernel's variational equations, never autodiff through diffrax.
 
 import dataclasses
 import functools as ft
+from collections.abc import Callable
 
 import diffrax as dfx
 import equinox as eqx
@@ -193,6 +194,84 @@ class _NewtonState(eqx.Module):
     done: Array
 
 
+class ShotIteration(eqx.Module):
+    """A one-dimensional iteration that evaluates one shot per pass (`iterate`): its loop
+    `state` (a module with the pass count `k`, the point `x` to evaluate next and `done`)
+    and `update(state, shot)`, its next state (static)."""
+
+    state: eqx.Module
+    update: Callable = eqx.field(static=True)
+
+
+def iterate(iterations, which, H, theta, params, options: Options):
+    """The iteration `iterations[which]` (`which` traced) run until done or
+    `options.newton_iters` passes, in one loop whichever it is, with one call of `shoot`.
+    XLA compiles a function once per call site, and the integration is the largest part of
+    such a loop: a search that runs Newton on a root at one step and the hump top's
+    regula falsi at another (`_folds._top_pair`) compiled the kernel twice. Returns every
+    iteration's state, the others' as they started."""
+    which = jnp.asarray(which)
+
+    def chosen(values):
+        return jnp.stack([jnp.asarray(v) for v in values])[which]
+
+    def cond(states):
+        k, done = chosen([s.k for s in states]), chosen([s.done for s in states])
+        return (k < options.newton_iters) & ~done
+
+    def body(states):
+        shot = shoot(chosen([s.x for s in states]), H, theta, params, options)
+        return tuple(
+            jax.tree_util.tree_map(
+                lambda n, o, i=i: jnp.where(which == i, n, o), it.update(s, shot), s
+            )
+            for i, (it, s) in enumerate(zip(iterations, states))
+        )
+
+    return jax.lax.while_loop(cond, body, tuple(it.state for it in iterations))
+
+
+def _newton_update(s: _NewtonState, shot: Shot, xtol) -> _NewtonState:
+    same = jnp.sign(shot.value) == jnp.sign(s.f_lo)
+    lo = jnp.where(same, s.x, s.lo)
+    hi = jnp.where(same, s.hi, s.x)
+    f_lo = jnp.where(same, shot.value, s.f_lo)
+    newton = s.x - shot.value / shot.slope
+    bisect = (
+        ~jnp.isfinite(newton)
+        | (newton <= lo)
+        | (newton >= hi)
+        | (jnp.abs(2.0 * shot.value) > jnp.abs(s.step_old * shot.slope))
+    )
+    x_next = jnp.where(bisect, 0.5 * (lo + hi), newton)
+    step = jnp.abs(x_next - s.x)
+    done = (step < xtol * (1.0 + jnp.abs(s.x))) | (shot.value == 0) | (hi - lo < xtol)
+    return _NewtonState(s.k + 1, lo, hi, f_lo, x_next, shot, s.x, step, done)
+
+
+def newton_iteration(lo, hi, f_lo, f_hi, xtol=1e-12, active=True) -> ShotIteration:
+    """`bracketed_newton`'s iteration, for `iterate` (`newton_root` reads its answer)."""
+    lo, hi = jax.lax.stop_gradient((lo, hi))
+    nan = jnp.asarray(jnp.nan)
+    blank = Shot(nan, nan, jnp.asarray(False), jnp.asarray(False))
+    done = ~jnp.asarray(active)
+    init = _NewtonState(
+        jnp.asarray(0), lo, hi, f_lo, _chord_start(lo, hi, f_lo, f_hi), blank, nan, hi - lo,
+        done,
+    )  # fmt: skip
+    return ShotIteration(init, ft.partial(_newton_update, xtol=xtol))
+
+
+def newton_root(s: _NewtonState, xtol=1e-12) -> Root:
+    return Root(
+        x=s.x_eval,
+        value=s.shot.value,
+        slope=s.shot.slope,
+        reached_bottom=s.shot.reached_bottom,
+        converged=s.done & _is_root(s.shot, s.x_eval, xtol),
+    )
+
+
 def bracketed_newton(
     lo, hi, f_lo, f_hi, H, theta, params, options: Options, xtol=1e-12, active=True
 ) -> Root:
@@ -212,43 +291,9 @@ def bracketed_newton(
     Where not `active` nothing is evaluated (`converged` False): under `vmap`, a padding
     lane would otherwise iterate on a bracket without a root, and every lane with it.
     """
-    lo, hi = jax.lax.stop_gradient((lo, hi))
-    nan = jnp.asarray(jnp.nan)
-
-    def body(s: _NewtonState):
-        shot = shoot(s.x, H, theta, params, options)
-        same = jnp.sign(shot.value) == jnp.sign(s.f_lo)
-        lo = jnp.where(same, s.x, s.lo)
-        hi = jnp.where(same, s.hi, s.x)
-        f_lo = jnp.where(same, shot.value, s.f_lo)
-        newton = s.x - shot.value / shot.slope
-        bisect = (
-            ~jnp.isfinite(newton)
-            | (newton <= lo)
-            | (newton >= hi)
-            | (jnp.abs(2.0 * shot.value) > jnp.abs(s.step_old * shot.slope))
-        )
-        x_next = jnp.where(bisect, 0.5 * (lo + hi), newton)
-        step = jnp.abs(x_next - s.x)
-        done = (step < xtol * (1.0 + jnp.abs(s.x))) | (shot.value == 0) | (hi - lo < xtol)
-        return _NewtonState(s.k + 1, lo, hi, f_lo, x_next, shot, s.x, step, done)
-
-    def cond(s: _NewtonState):
-        return (s.k < options.newton_iters) & ~s.done
-
-    blank = Shot(nan, nan, jnp.asarray(False), jnp.asarray(False))
-    done = ~jnp.asarray(active)
-    init = _NewtonState(
-        0, lo, hi, f_lo, _chord_start(lo, hi, f_lo, f_hi), blank, nan, hi - lo, done
-    )
-    s = jax.lax.while_loop(cond, body, init)
-    return Root(
-        x=s.x_eval,
-        value=s.shot.value,
-        slope=s.shot.slope,
-        reached_bottom=s.shot.reached_bottom,
-        converged=s.done & _is_root(s.shot, s.x_eval, xtol),
-    )
+    (s,) = iterate((newton_iteration(lo, hi, f_lo, f_hi, xtol, active),), 0, H, theta,
+                   params, options)  # fmt: skip
+    return newton_root(s, xtol)
 
 
 def _chord_start(lo, hi, f_lo, f_hi):

@@ -5,12 +5,12 @@ XLA inlines every call before compiling, so a function called from two places in
 is compiled twice, and a diffrax solve with the loops around it is the largest part of any
 program. On 2026-12-24 the threshold programs held 11 to 13 inlined solves (the sweep's
 test, the continuation's Newton and the root scan's batch of shots each had two call
-sites) and compiled in 18-27 s; with one call site each, 6 solves and 9-15 s
-(docs/benchmarks.md, "One call site per kernel"). These tests lower the programs (no
+sites) and compiled in 18-27 s; with one call site each, 6 solves and 9-15 s; with the
+hump-top bisections' regula falsi and the root's Newton in one loop on shots
+(`_shooting.iterate`), 5 (docs/benchmarks.md, "One call site per kernel"). These tests lower the programs (no
 compilation) and count the copies (`_programs.inlined_copies`), so that a change which
-adds a second call site fails here, not a week later in a latency rerun. The bounds are
-the counts of distinct integrations each program needs, plus the order-1 shot that both
-the hump-top bisections and the bracketed Newton on a root call.
+adds a second call site fails here, not a week later in a latency rerun. The bound is
+the count of distinct integrations each program needs: one copy of each.
 """
 
 import jax
@@ -43,13 +43,13 @@ def test_inlined_copies_counts_every_call_path():
 @pytest.mark.parametrize(
     "name, fn, args, bound",
     [
-        # the search in H: root scan, Newton on a root, its stability profile, the fold
-        # Newton, the fold error at other tolerances; the order-1 shot twice
+        # the search in H: root scan, the order-1 shot (Newton on a root, the hump tops),
+        # the root's stability profile, the fold Newton, the fold error at other tolerances
         (
             "h_stop",
             lambda t, p: _threshold._h_stop(t, p, OPTIONS, "single"),
             (jnp.array(22.0), jc.Params()),
-            6,
+            5,
         ),
         # the curve: the same search, the continuation's Newton being the search's own
         # (slow: 7-9 s of tracing a second program in CI's budget; run with -m slow)
@@ -57,7 +57,7 @@ def test_inlined_copies_counts_every_call_path():
             "hstop_curve",
             lambda th, p: _threshold._hstop_curve(th, p, OPTIONS),
             (jnp.array([22.0, 23.0]), jc.Params()),
-            6,
+            5,
             marks=pytest.mark.slow,
         ),
     ],
