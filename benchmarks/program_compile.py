@@ -64,26 +64,23 @@ def _programs_to_time():
         ),
         # the derivatives of h_stop at its known fold (what `jax.grad(jc.h_stop)` compiles
         # after the value's program): the implicit function theorem, no search
-        "h_stop_tangent": (
-            lambda xs, out: _programs._with_jacobian_at(_threshold._h_stop_at)(
-                xs, out, o, "single"
-            ),
-            (
-                (jnp.array(22.0), P),
-                jax.eval_shape(
-                    lambda t, p: _threshold._h_stop(t, p, o, "single"), jnp.array(22.0), P
-                ),
-            ),
-        ),  # fmt: skip
+        "h_stop_tangent": _h_stop_tangent,
         # one fit step (Levenberg-Marquardt, residual "theta", b and z0 free) on the
         # shipped Pouliquen & Forterre 2002 set; the folds at its start are only shapes here
-        "fit_step": _fit_step(),
+        "fit_step": _fit_step,
         # the fit's folds at every data point (fold_curve: continuation, bracketing fallback)
         "fit_folds": (
             lambda H, p, every: _fit._full_of(H, p, every, o, "theta"),
             (jnp.array([5.0, 10.0, 20.0]), P, jnp.asarray(False)),
         ),
     }
+
+
+def _h_stop_tangent():
+    o = OPTIONS
+    out = jax.eval_shape(lambda t, p: _threshold._h_stop(t, p, o, "single"), jnp.array(22.0), P)
+    at = _programs._with_jacobian_at(_threshold._h_stop_at)
+    return lambda xs, out: at(xs, out, o, "single"), ((jnp.array(22.0), P), out)
 
 
 def _fit_step():
@@ -108,7 +105,9 @@ def main():
     table = _programs_to_time()
     rows = []
     for name in args.names.split(","):
-        fn, fn_args = table[name]
+        entry = table[name]  # (built here: the entries that trace to build are not timed)
+        fn, fn_args = entry() if callable(entry) else entry
+        jax.clear_caches()
         t0 = time.perf_counter()
         traced = jax.jit(fn).trace(*fn_args)
         t1 = time.perf_counter()

@@ -2,7 +2,7 @@
 
     PYTHONPATH=/path/to/checkout python benchmarks/single_point.py [OUT.json [WORD]]
 
-(WORD: only the rows whose name contains it.)
+(WORD: only the rows whose name contains it; several, comma-separated: any of them.)
 
 Run it at two checkouts one after the other (a `git worktree` each) to compare them side
 by side on one machine; each process uses a fresh compilation cache, and the first call of
@@ -15,6 +15,7 @@ import tempfile
 import time
 
 import jax
+import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
@@ -28,6 +29,7 @@ ROWS = {
     "h_stop(19.0), below theta_inf": lambda i: jc.h_stop(19.0 + 1e-6 * i),
     "h_stop(22.0), H_stop 10.6": lambda i: jc.h_stop(22.0 + 1e-6 * i),
     "h_stop(21.0), H_stop 19.1": lambda i: jc.h_stop(21.0 + 1e-6 * i),
+    "hstop_curve, 8 angles 21-26 deg": lambda i: jc.hstop_curve(list(CURVE_DEG + 1e-6 * i)),
     # multiple shooting: a thick state, a thick layer's threshold, the thick-layer limit
     "solve(400, 22.0)": lambda i: jc.solve(400.0, 22.0 + 1e-6 * i).tH,
     "h_stop(20.1), H_stop 60": lambda i: jc.h_stop(20.1 + 1e-6 * i),
@@ -40,15 +42,16 @@ ROWS = {
         jc.phase_diagram(BELOW_H, 19.5 + 1e-6 * i, second_look=False).n_roots
     ),
 }
+CURVE_DEG = np.linspace(21.0, 26.0, 8)
 BELOW_H = jnp.array([100.0, 160.0, 250.0, 400.0, 1000.0, 20.0, 40.0, 60.0])
 
 
 def main():
     jc.enable_compilation_cache(tempfile.mkdtemp())
     out = {}
-    word = sys.argv[2] if len(sys.argv) > 2 else ""
+    words = (sys.argv[2] if len(sys.argv) > 2 else "").split(",")
     for name, f in ROWS.items():
-        if word not in name:
+        if not any(w in name for w in words):
             continue
         jax.block_until_ready(f(0))
         times = []

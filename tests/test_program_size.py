@@ -7,9 +7,10 @@ program. On 2026-12-24 the threshold programs held 11 to 13 inlined solves (the 
 test, the continuation's Newton and the root scan's batch of shots each had two call
 sites) and compiled in 18-27 s; with one call site each, 6 solves and 9-15 s; with the
 hump-top bisections' regula falsi and the root's Newton in one loop on shots
-(`_shooting.iterate`), 5 (docs/benchmarks.md, "One call site per kernel"). These tests lower the programs (no
-compilation) and count the copies (`_programs.inlined_copies`), so that a change which
-adds a second call site fails here, not a week later in a latency rerun. The bound is
+(`_shooting.iterate`), 5 (docs/benchmarks.md, "One call site per kernel"). These tests
+lower the programs (no compilation) and count the copies (`_programs.inlined_copies`), so
+that a change which adds a second call site fails here, not a week later in a latency
+rerun. The bound is
 the count of distinct integrations each program needs: one copy of each.
 """
 
