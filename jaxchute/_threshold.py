@@ -629,7 +629,10 @@ def h_stop(
     - `options`: `jaxchute.Options` (static). `Options.H_max` bounds the search.
     - `full_output`: return a `Threshold` (with `tH` and `result`) instead of the scalar.
     - `throw`: raise when Newton fails (`not_converged`) or the input is invalid. Use
-      `throw=False` under `jax.vmap`.
+      `throw=False` under `jax.vmap`. (Under `jax.vmap` every lane runs every step of the
+      search, its root scans included, until the slowest lane is done: a batch of angles
+      costs many times more per angle than `hstop_curve`, which follows the fold from one
+      angle to the next. Prefer `hstop_curve` for many angles.)
 
     **Returns:** H_stop in grain diameters (scalar); `inf` at and below `theta_inf` and where
     no stable state exists for H <= `Options.H_max`. Just above theta_c, where theta_stop(H)
