@@ -30,6 +30,10 @@ ROWS = {
     "h_stop(22.0), H_stop 10.6": lambda i: jc.h_stop(22.0 + 1e-6 * i),
     "h_stop(21.0), H_stop 19.1": lambda i: jc.h_stop(21.0 + 1e-6 * i),
     "hstop_curve, 8 angles 21-26 deg": lambda i: jc.hstop_curve(list(CURVE_DEG + 1e-6 * i)),
+    # the same angles by a user's vmap of h_stop: every lane runs every step of the search
+    "vmap(h_stop), 8 angles 21-26 deg": lambda i: VMAPPED_H_STOP(
+        jnp.asarray(CURVE_DEG) + 1e-6 * i
+    ),
     # multiple shooting: a thick state, a thick layer's threshold, the thick-layer limit
     "solve(400, 22.0)": lambda i: jc.solve(400.0, 22.0 + 1e-6 * i).tH,
     "h_stop(20.1), H_stop 60": lambda i: jc.h_stop(20.1 + 1e-6 * i),
@@ -43,6 +47,7 @@ ROWS = {
     ),
 }
 CURVE_DEG = np.linspace(21.0, 26.0, 8)
+VMAPPED_H_STOP = jax.jit(jax.vmap(lambda t: jc.h_stop(t, throw=False)))
 BELOW_H = jnp.array([100.0, 160.0, 250.0, 400.0, 1000.0, 20.0, 40.0, 60.0])
 
 
