@@ -323,9 +323,9 @@ def _step_of(
     its step, as a first-order one such as adam does not), the next step loses that fold
     and the descent re-solves it (a repair).
 
-    Every fold at a trial point (the optimiser's `value_fn`) and at the new z is tracked
-    from its linear prediction u + (du/dz)(z_new - z), du/dz coming with J from the same
-    forward pass. Tracked from u itself, a step that moved a fold by more than
+    Every fold at a trial point (the optimiser's `value_fn`), and at the new z in the next
+    step, is tracked from its linear prediction u + (du/dz)(z_new - z), du/dz coming with J
+    from the same forward pass. Tracked from u itself, a step that moved a fold by more than
     `_track_newton`'s trust scale failed, and the damping grew until the step was small
     enough: the shipped datasets took 19, 13 and 44 steps, though the linear model had
     predicted each accepted step's reduction of chi2 to within 3 %; from the prediction,
