@@ -539,11 +539,11 @@ def _solve_step(s: _Search, restart: _Search, ys, n_sweep, fixed, params, option
     y = jnp.where(halving, mid, y)
     lo, hi = (jnp.where(halving, a.x_run[i], probe.upper[i]) for i in (0, 1))
     use = (probe.use & ~sweeping) | halving
-    nan = jnp.asarray(jnp.nan)
+    nan, no = jnp.asarray(jnp.nan), jnp.asarray(False)
     test = jax.lax.cond(
         sweeping | probe.test | halving,
         lambda: _top_pair(*_at(y, fixed, mode), params, options, (lo, hi, use), halving),
-        lambda: _PairTest(jnp.asarray(False), a.top[0], a.x_run, HumpTop(nan, nan, use & ~use)),
+        lambda: _PairTest(no, a.top[0], a.x_run, HumpTop(nan, nan, no)),
     )
     stable, x_top, x_run = test.stable, test.x_top, test.x_run
     searched = dataclasses.replace(s, attempt=_after_probe(a, t, stable, x_top, x_run, s.grid_lo))
