@@ -40,6 +40,7 @@ from ._threshold import (
     THETA_C_H,
     anchor_thicknesses,
     h_stop,
+    prefetch_theta_stop_from_anchor,
     theta_c,
     theta_inf,
     theta_stop,
@@ -376,14 +377,9 @@ def _step_of(
 _step_jit = eqx.filter_jit(_step_of)
 
 
-def _step(
-    z, opt_state, us, fixed, target, scale, weight, base, prior, free_mask, frozen, optimizer,
-    options, mode,
-):  # fmt: skip
+def _step(arrays, static):
     """`_step_of`, through a stored program where the optimiser has a stable name (as
     `levenberg_marquardt`'s; an optax transformation is traced in every process)."""
-    arrays = (z, opt_state, us, fixed, target, scale, weight, base, prior, free_mask, frozen)
-    static = (optimizer, options, mode)
     return programs.run("fit_step", _step_of, _step_jit, arrays, static)
 
 
@@ -603,14 +599,18 @@ def _anchor(fixed, params, options, mode):
     continue from it at once), so that a fit compiles no theta_stop program for it (about
     11 s of a cold fit); where it fails, at layers 4 and 16 times thinner, as theta_c's own
     start does. Returns (u, H) or None (residual "H": another program; or every try fails)."""
-    switch = options.fold_H_switch
-    if mode != "theta" or switch == float("inf"):
+    if not _has_anchor(mode, options):
         return None
-    for H_a in anchor_thicknesses(switch):
+    for H_a in anchor_thicknesses(options.fold_H_switch):
         u, ok = _full(np.full(np.shape(fixed), H_a), params, options, mode)
         if bool(np.asarray(ok)[0]):
             return np.asarray(u)[0], H_a
     return None
+
+
+def _has_anchor(mode, options):
+    """Whether a fit of this residual starts theta_c's chain from its own fold program."""
+    return mode == "theta" and options.fold_H_switch != float("inf")
 
 
 def _theta_c(anchor, params, options):
@@ -703,11 +703,32 @@ class _Problem:
 
     def step(self, z, opt_state, us, frozen=None):
         """One step; `frozen` (default: the parameters that are not free) stay put."""
+        return _step(*self._step_call(z, opt_state, us, frozen))
+
+    def _step_call(self, z, opt_state, us, frozen=None):
+        """The arrays and the static configuration of `_step_of`."""
         frozen = 1.0 - self.free_mask if frozen is None else frozen
-        return _step(
+        arrays = (
             z, opt_state, us, self.fixed, self.target, self.scale, self.weight, self.base,
-            self.prior, self.free_mask, frozen, self.optimizer, self.options, self.mode,
+            self.prior, self.free_mask, frozen,
         )  # fmt: skip
+        return arrays, (self.optimizer, self.options, self.mode)
+
+    def prefetch(self, z, opt_state):
+        """Start compiling the programs that a fit from z runs (`programs.prefetch`), so
+        that they compile side by side while the first runs: the folds, the step and
+        (residual "theta") theta_c's chain from the anchor; in a fresh process with an
+        empty cache a fit of the 18 points of fits/forterre_pouliquen_2003_glass.csv
+        compiled them one after the other in 10.4, 6.9 and 11.7 s."""
+        params = self.params(z)
+        args = (self.fixed, params, jnp.asarray(False))
+        folds = programs.prefetch("fit_folds", _full_of, args, (self.options, self.mode))
+        if folds is None:  # no stored programs: nothing to compile ahead
+            return
+        us = np.zeros(folds[0].shape, folds[0].dtype)
+        programs.prefetch("fit_step", _step_of, *self._step_call(z, opt_state, us))
+        if _has_anchor(self.mode, self.options):
+            prefetch_theta_stop_from_anchor(us[0], np.asarray(THETA_C_H), params, self.options)
 
     def params(self, z) -> Params:
         return _unpack(z, self.base, self.free_mask)
@@ -1067,9 +1088,11 @@ def _fit_from(problem, z, t_start, data, absolute_sigma, prior, intervals, tol, 
     """The descent from z (folds solved there first), the final check of the branch and
     the result; and the optimiser variables of a profile refit whose chi2 is below the
     minimum found (the descent's minimum was a local one), or None."""
+    opt_state = _strong(problem.optimizer.init(z))
+    problem.prefetch(z, opt_state)
     us, weight = _start(dataclasses.replace(problem, base=problem.params(z)), data)
     problem = dataclasses.replace(problem, weight=weight)
-    d = _Descent(z, _strong(problem.optimizer.init(z)), us, [])
+    d = _Descent(z, opt_state, us, [])
     compile_time = None
     while True:
         d = _descend(problem, d, None, max_steps, tol, report)

@@ -17,9 +17,11 @@ read back, the entry point is traced as usual.
 """
 
 import collections
+import concurrent.futures
 import contextlib
 import hashlib
 import importlib.metadata
+import os
 import pathlib
 import pickle
 import re
@@ -30,7 +32,7 @@ import numpy as np
 
 _PACKAGE = pathlib.Path(__file__).parent
 _state = {"dir": None, "source": None}
-_loaded: dict = {}  # key -> (callable of the flat arguments, output tree structure)
+_loaded: dict = {}  # key -> (future of the compiled program, output tree, output avals)
 _failed: set = set()
 
 
@@ -132,6 +134,58 @@ def run(name: str, fn, jitted, args: tuple, static: tuple):
 
 def _stored(name: str, fn, args: tuple, static: tuple):
     leaves, treedef = jax.tree_util.tree_flatten(args)
+    entry = _prepared(name, fn, treedef, leaves, static)
+    if entry is None:
+        return None
+    key, compiling, out_tree, _ = entry
+    try:
+        program = compiling.result()
+        with _outside_transformations():
+            return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
+    except Exception:  # noqa: BLE001 - a stored program that cannot run here: trace instead
+        _failed.add(key)
+        _loaded.pop(key, None)
+        return None
+
+
+def prefetch(name: str, fn, args: tuple, static: tuple):
+    """Start compiling the stored program that `run(name, fn, ..., args, static)` will
+    call, and return at once with the shapes of its output (`jax.ShapeDtypeStruct`s in
+    its tree), or None where no stored program will serve it. Only the shapes and dtypes
+    of `args` count: zeros of the right shapes will do. An entry point that knows which
+    programs it needs next (a fit: its folds, its step and theta_c's chain) prefetches
+    them all first, so that they compile side by side on the machine's cores while it
+    runs the first (on this 2-core CPU two programs of h_stop's size compile in 8.1-8.8 s
+    side by side against 12.6-13.4 s one after the other)."""
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    entry = _prepared(name, fn, treedef, leaves, static)
+    if entry is None:
+        return None
+    _, _, out_tree, out_avals = entry
+    shapes = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in out_avals]
+    return jax.tree_util.tree_unflatten(out_tree, shapes)
+
+
+_COMPILERS: list = []  # the pool of threads that compile stored programs (made on first use)
+
+
+def _compile_later(lowered):
+    """A future of `lowered.compile()`, run by a thread of a pool as wide as the machine
+    (at most 4): XLA's compilation releases the GIL, so that programs compile side by
+    side while Python goes on (tracing the next program, or running one). Lowering stays
+    in the caller's thread: JAX's tracing is not documented as thread-safe."""
+    if not _COMPILERS:
+        workers = max(1, min(4, os.cpu_count() or 1))
+        _COMPILERS.append(
+            concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="jaxchute-xla")
+        )
+    return _COMPILERS[0].submit(lowered.compile)
+
+
+def _prepared(name: str, fn, treedef, leaves, static):
+    """(key, future of the compiled program, output structure, output avals) of the stored
+    program for these arguments: read from the store or exported into it, lowered, and its
+    compilation started (`_compile_later`); None where no stored program serves it."""
     directory = _state["dir"]
     if directory is None or not _concrete(leaves) or len(jax.devices()) > 1:
         return None
@@ -143,40 +197,41 @@ def _stored(name: str, fn, args: tuple, static: tuple):
     if key not in _loaded:
         path = directory / f"{name}-{key}.jaxexport"
         try:
-            if path.exists():
-                exported, out_tree = _load(path)
-            else:
-                exported, out_tree = _export(fn, static, treedef, leaves)
-                # the output structure travels as a pickled template (its treedef does not
-                # round-trip through pickle for equinox modules)
-                template = jax.tree_util.tree_unflatten(out_tree, [0] * out_tree.num_leaves)
-                blob = pickle.dumps(
-                    {"program": exported.serialize(), "template": pickle.dumps(template)}
-                )
-                directory.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(f".tmp{np.random.randint(1 << 30)}")
-                tmp.write_bytes(blob)
-                tmp.replace(path)  # atomic: concurrent processes never read a partial file
-                # call what later processes will load (an exported program and its
-                # deserialised copy lower to different modules: two compilations)
-                exported, out_tree = _load(path)
+            exported, out_tree = _read_or_export(path, fn, static, treedef, leaves)
+            # Every argument placed on the one device: a jitted call lowers (and compiles)
+            # once per placement of its arguments (and per weak type): the compiled
+            # executable is called directly, for every placement and weak type alike.
+            device = jax.sharding.make_single_device_sharding(jax.devices()[0])
+            program = jax.jit(
+                exported.call, in_shardings=device, compiler_options=compiler_options()
+            )
+            specs = [
+                jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=device) for a in exported.in_avals
+            ]
+            compiling = _compile_later(program.lower(*specs))
         except Exception:  # noqa: BLE001 - not exportable or unreadable: trace as usual
             _failed.add(key)
             return None
-        # Every argument placed on the one device: a jitted call lowers (and compiles) once
-        # per placement of its arguments, and fresh arrays (unplaced) and a previous call's
-        # outputs (placed) would otherwise give two compilations of one program.
-        device = jax.sharding.make_single_device_sharding(jax.devices()[0])
-        program = jax.jit(exported.call, in_shardings=device, compiler_options=compiler_options())
-        _loaded[key] = (program, out_tree)
-    program, out_tree = _loaded[key]
-    try:
-        with _outside_transformations():
-            return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
-    except Exception:  # noqa: BLE001 - a stored program that cannot run here: trace instead
-        _failed.add(key)
-        _loaded.pop(key, None)
-        return None
+        _loaded[key] = (compiling, out_tree, exported.out_avals)
+    return (key, *_loaded[key])
+
+
+def _read_or_export(path, fn, static, treedef, leaves):
+    """The exported program kept at `path` and its output structure; exported and written
+    there first where there is none."""
+    if not path.exists():
+        exported, out_tree = _export(fn, static, treedef, leaves)
+        # the output structure travels as a pickled template (its treedef does not
+        # round-trip through pickle for equinox modules)
+        template = jax.tree_util.tree_unflatten(out_tree, [0] * out_tree.num_leaves)
+        blob = pickle.dumps({"program": exported.serialize(), "template": pickle.dumps(template)})
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{np.random.randint(1 << 30)}")
+        tmp.write_bytes(blob)
+        tmp.replace(path)  # atomic: concurrent processes never read a partial file
+    # call what later processes will load (an exported program and its deserialised copy
+    # lower to different modules: two compilations)
+    return _load(path)
 
 
 @contextlib.contextmanager
@@ -322,17 +377,26 @@ def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept, t
         xs = jax.tree_util.tree_unflatten(treedef, xs)
         return run_first(name, fn, jitted, xs, statics_of(xs), accept)
 
+    def tangent_program(static):
+        key = (name, static)
+        if key not in _TANGENTS:
+            at = _with_jacobian_at(tangent_at[static])
+            _TANGENTS[key] = (at, jax.jit(at, static_argnums=tuple(range(2, 2 + len(static)))))
+        return _TANGENTS[key]
+
     @f.defjvp
     def f_jvp(primals, tangents):
         xs = jax.tree_util.tree_unflatten(treedef, primals)
         statics = statics_of(xs)
+        if statics[0] in tangent_at:  # the first configuration's tangent, compiled meanwhile
+            like = prefetch(name, fn, xs, statics[0])
+            if like is not None:
+                zeros = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), like)
+                at = tangent_program(statics[0])[0]
+                prefetch(name + "-tangent", at, (xs, zeros), statics[0])
         value, static = _run_accepted(name, fn, jitted, xs, statics, accept)
         if static in tangent_at:
-            key = (name, static)
-            if key not in _TANGENTS:
-                at = _with_jacobian_at(tangent_at[static])
-                _TANGENTS[key] = (at, jax.jit(at, static_argnums=tuple(range(2, 2 + len(static)))))
-            at, at_jit = _TANGENTS[key]
+            at, at_jit = tangent_program(static)
             J = run(name + "-tangent", at, at_jit, (xs, value), static)
         else:
             value, J = run_first(

@@ -436,9 +436,10 @@ def _run_theta_stop(args, static):
     options, thick_path = static
     if thick_path is not True:
         return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
-    anchor, first = _anchor_of(
-        min(float(np.asarray(H)[0]), options.fold_H_switch), params, options
-    )
+    H0 = min(float(np.asarray(H)[0]), options.fold_H_switch)
+    _prefetch_anchor(H0, params, options)
+    prefetch_theta_stop_from_anchor(np.zeros(2), H, params, options)
+    anchor, first = _anchor_of(H0, params, options)
     if anchor is not None:
         out = theta_stop_from_anchor(*anchor, H, params, options)
         H_ = np.asarray(H)
@@ -456,6 +457,13 @@ def theta_stop_from_anchor(u_a, H_a, H, params, options) -> Threshold:
     args = (u_a, np.float64(H_a), H, params)
     name = "theta_stop_from_anchor"
     return programs.run(name, _theta_stop_from_anchor, _from_anchor_jit, args, (options,))
+
+
+def prefetch_theta_stop_from_anchor(u_a, H, params, options):
+    """Start compiling `theta_stop_from_anchor`'s stored program for arguments of these
+    shapes (`programs.prefetch`)."""
+    args = (u_a, np.float64(0.0), H, params)
+    programs.prefetch("theta_stop_from_anchor", _theta_stop_from_anchor, args, (options,))
 
 
 _WALK_FROM = 8.0  # theta_stop's last resort walks the fold curve from a layer this much thinner
@@ -556,19 +564,26 @@ def _h_stop_from_anchor(theta_deg, u_a, H_a, params, options):
 _h_stop_from_anchor_jit = eqx.filter_jit(_h_stop_from_anchor)
 
 
+def _anchor_program(H_a, params, options):
+    """The thin layers' theta_stop program at H_a: (name, function, arguments, static)."""
+    return "theta_stop", _theta_stop, (np.full(_CHAIN, H_a), params), (options, False)
+
+
+def _prefetch_anchor(H0, params, options):
+    """Start compiling `_anchor_of`'s program (`programs.prefetch`), to compile beside the
+    program that continues from the anchor."""
+    name, fn, args, static = _anchor_program(H0, params, options)
+    programs.prefetch(name, fn, args, static)
+
+
 def _anchor_of(H0, params, options, theta_below_deg=-np.inf):
     """`_anchor_fold` on concrete values, each try by the thin layers' theta_stop program
     (H traced: one program for every try): ((u_a, H_a), the first try's output), or (None,
     the first try's output) where every try fails."""
     first = None
     for H_a in anchor_thicknesses(H0):
-        out = programs.run(
-            "theta_stop",
-            _theta_stop,
-            _theta_stop_jit,
-            (np.full(_CHAIN, H_a), params),
-            (options, False),
-        )
+        name, fn, args, static = _anchor_program(H_a, params, options)
+        out = programs.run(name, fn, _theta_stop_jit, args, static)
         first = out if first is None else first
         ok = int(np.asarray(out.result._value)[0]) == int(RESULTS.successful._value)
         tH, theta_deg = np.asarray(out.tH)[0], np.asarray(out.theta_stop_deg)[0]
@@ -588,11 +603,14 @@ def _run_h_stop(args, static):
     theta_deg, params = args
     options, stage = static
     if stage == "curve" and options.fold_H_switch < float("inf"):
+        fn, jitted = _h_stop_from_anchor, _h_stop_from_anchor_jit
+        _prefetch_anchor(options.fold_H_switch, params, options)
+        like = (theta_deg, np.zeros(2), np.float64(0.0), params)
+        programs.prefetch("h_stop_from_anchor", fn, like, (options,))
         anchor, _ = _anchor_of(options.fold_H_switch, params, options, float(theta_deg))
         if anchor is not None:
             u_a, H_a = anchor
             args_ = (theta_deg, u_a, H_a, params)
-            fn, jitted = _h_stop_from_anchor, _h_stop_from_anchor_jit
             return programs.run("h_stop_from_anchor", fn, jitted, args_, (options,))
     return programs.run("h_stop", _h_stop, _h_stop_jit, args, static)
 

@@ -178,3 +178,32 @@ def test_a_stored_program_is_not_compiled_again_under_grad():
     # neither the stored program compiled again (without `_outside_transformations`, it
     # is: checked) nor the traced fallback run instead
     assert not {"jit(call)", "jit(_probe_program)"} & set(names), names
+
+
+def test_a_prefetched_program_compiles_once_and_serves_every_weak_type():
+    """`programs.prefetch` starts a stored program's compilation from arguments of the
+    right shapes alone and returns its output's shapes; the later call with other values
+    (a Python float, weakly typed, where the prefetch had a float64 array) runs that same
+    executable, compiled once, and gives the traced answer."""
+    import jax
+    import numpy as np
+
+    from jaxchute import _programs
+
+    names = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            names.append(kwargs.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    jitted = jax.jit(_probe_program, static_argnums=1)
+    static = (2.0 + random.random(),)  # a program of its own
+    like = _programs.prefetch("probe", _probe_program, (np.zeros(()),), static)
+    assert (like.shape, like.dtype) == ((), np.float64)
+    out = _programs.run("probe", _probe_program, jitted, (jnp.asarray(0.5),), static)
+    out_weak = _programs.run("probe", _probe_program, jitted, (0.5,), static)
+    out_other = _programs.run("probe", _probe_program, jitted, (np.float64(2.0),), static)
+    assert names.count("jit(call)") == 1, names  # one executable for the three calls
+    assert float(out) == float(out_weak) == float(jitted(0.5, *static))
+    np.testing.assert_allclose(float(out_other), np.sin(2.0) * static[0] + 0.123, rtol=1e-15)

@@ -218,10 +218,10 @@ def test_loss_gradient_matches_finite_differences(synthetic_exact):
     z = jnp.stack([_fit._TRANSFORMS[n][0](getattr(base, n)) for n in _fit.FITTABLE])
     state = _fit._strong(opt.init(z))
     no_prior = jnp.zeros((2, 5))
-    args = (fixed, target, ones, ones, base, no_prior, free, 1.0 - free, opt, Options(), "theta")
+    arrays = (fixed, target, ones, ones, base, no_prior, free, 1.0 - free)
 
     def at(z):
-        return _fit._step(z, state, us, *args)
+        return _fit._step((z, state, us, *arrays), (opt, Options(), "theta"))
 
     out = at(z)
     grad = np.asarray(2.0 * out[7].T @ out[6] / len(d))
