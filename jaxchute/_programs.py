@@ -182,6 +182,13 @@ def _compile_later(lowered):
     return _COMPILERS[0].submit(lowered.compile)
 
 
+def wait_for_compilations():
+    """Block until every compilation started by `prefetch` has finished (one whose program
+    was never called included: a process waits for them at exit anyway)."""
+    while _COMPILERS:
+        _COMPILERS.pop().shutdown(wait=True)
+
+
 def _prepared(name: str, fn, treedef, leaves, static):
     """(key, future of the compiled program, output structure, output avals) of the stored
     program for these arguments: read from the store or exported into it, lowered, and its

@@ -344,6 +344,13 @@ def births(u, H, probe, params, options) -> tuple[np.ndarray, np.ndarray]:
     return out[:, 0], out[:, 1]
 
 
+def prefetch_births(params, options):
+    """Start compiling `births`' stored program (`programs.prefetch`)."""
+    n = BIRTH_LANES
+    args = (np.zeros((n, 2)), np.zeros(n), np.zeros(n, bool), params)
+    programs.prefetch("fold_births", _births, args, (options,))
+
+
 def _refused(out: Threshold, refused) -> Threshold:
     """`out` with the lanes `refused` `not_converged` (NaN angle and tH)."""
     return Threshold(

@@ -49,7 +49,13 @@ from ._inputs import check_H, prepare_params
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS, raise_if_failed
-from ._threshold import births, theta_stop, theta_stop_chain
+from ._threshold import (
+    births,
+    prefetch_births,
+    prefetch_theta_stop_from_anchor,
+    theta_stop,
+    theta_stop_chain,
+)
 
 _CHUNK = 3  # thicknesses per call of theta_stop's program (its chain: theta_c's length)
 
@@ -167,6 +173,19 @@ def _thick_part(H_from, H_end, n_thick, params, options):
     return np.array(out_H), np.array(out_th), np.array(out_tH), True
 
 
+def _prefetch(H_first, single_end, H_last, n_thick, params, options):
+    """Start compiling the programs that follow a successful start (`programs.prefetch`):
+    the walk, the births' probes and, beyond fold_H_switch, the chain of multiple shooting,
+    so that they compile side by side."""
+    scalar = np.float64(0.0)
+    args = (scalar, np.float64(H_first), scalar, np.float64(single_end), params)
+    programs.prefetch("threshold_curve", walk, args, (options,))
+    prefetch_births(params, options)
+    if H_last > single_end:
+        H = np.zeros(min(_CHUNK, n_thick))
+        prefetch_theta_stop_from_anchor(np.zeros(2), H, params, options)
+
+
 def _failed_start(result, throw) -> ThresholdCurve:
     """The curve of a start that failed: no point, the start's status."""
     if throw:
@@ -238,6 +257,7 @@ def threshold_curve(
     start = theta_stop(H_first, params, options=options, full_output=True, throw=False)
     if start.result != RESULTS.successful:
         return _failed_start(start.result, throw)
+    _prefetch(H_first, single_end, H_last, n_thick, params, options)
     theta0 = jnp.deg2rad(start.theta_stop_deg)
     args = (jnp.log(start.tH), jnp.asarray(H_first), theta0, jnp.asarray(single_end), params)
     w = programs.run("threshold_curve", walk, _walk_jit, args, (options,))

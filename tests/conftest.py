@@ -152,6 +152,9 @@ def pytest_runtest_setup(item):
 
 
 def pytest_sessionfinish(session):
+    from jaxchute import _programs
+
+    _programs.wait_for_compilations()  # (a prefetched program's, into the cache removed below)
     if hasattr(session.config, "workerinput"):
         open(os.path.join(FINISHED, _WORKER), "w").close()
     else:  # the controller, after every worker
