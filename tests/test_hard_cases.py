@@ -144,7 +144,9 @@ def test_a_pair_narrower_than_the_scan_is_found_at_its_hump_top(fold_22):
     # 4 thin points: the compiled program of test_scan's phase diagram
     pd = jc.phase_diagram(jnp.asarray([H, 40.0, 5.0, 11.0]), jnp.asarray([22.0, 22.5, 21.0, 22.0]))
     assert bool(pd.flowing[0]) and int(pd.n_roots[0]) == int(s.n_roots)
-    np.testing.assert_allclose(float(pd.tH[0]), tH[stable][0], rtol=1e-12)
+    # the same root by two programs (the census's Newton and the chunk's): equal to rounding
+    # (2.1e-12 apart on jax 0.12.1, whose XLA fuses the iterations otherwise; < 1e-12 on 0.10.2)
+    np.testing.assert_allclose(float(pd.tH[0]), tH[stable][0], rtol=1e-11)
     assert np.all(np.asarray(pd.every_root_sought))
 
 
