@@ -34,6 +34,8 @@ import textwrap
 
 ENTRY_POINTS = {
     "solve": "jc.solve(40.0, 22.5).tH",
+    # a jammed point above theta_inf: the census, then the jammed verdict's own check
+    "solve jammed": "bool(jc.solve(5.0, 21.0, throw=False).flowing)",
     "flowing_states": "jc.flowing_states(40.0, 22.5).tH",
     "h_stop": "jc.h_stop(22.0)",
     # a thick layer (H_stop 60 > fold_H_switch): single shooting's program, then the fold
