@@ -717,9 +717,8 @@ class _Problem:
     def prefetch(self, z, opt_state):
         """Start compiling the programs that a fit from z runs (`programs.prefetch`), so
         that they compile side by side while the first runs: the folds, the step and
-        (residual "theta") theta_c's chain from the anchor; in a fresh process with an
-        empty cache a fit of the 18 points of fits/forterre_pouliquen_2003_glass.csv
-        compiled them one after the other in 10.4, 6.9 and 11.7 s."""
+        (residual "theta") theta_c's chain from the anchor, which a fresh process with
+        an empty cache compiled one after the other before (`benchmarks/fit_time.py`)."""
         params = self.params(z)
         args = (self.fixed, params, jnp.asarray(False))
         folds = programs.prefetch("fit_folds", _full_of, args, (self.options, self.mode))

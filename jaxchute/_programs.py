@@ -155,8 +155,9 @@ def prefetch(name: str, fn, args: tuple, static: tuple):
     of `args` count: zeros of the right shapes will do. An entry point that knows which
     programs it needs next (a fit: its folds, its step and theta_c's chain) prefetches
     them all first, so that they compile side by side on the machine's cores while it
-    runs the first (on this 2-core CPU two programs of h_stop's size compile in 8.1-8.8 s
-    side by side against 12.6-13.4 s one after the other)."""
+    runs the first (on a 2-core CPU h_stop's and theta_stop's programs compiled in
+    9.2-10.3 s side by side against 15.6-16.2 s one after the other:
+    `benchmarks/compile_side_by_side.py`)."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     entry = _prepared(name, fn, treedef, leaves, static)
     if entry is None:

@@ -133,6 +133,20 @@ def _probe_program(x, scale):
     return jnp.sin(x) * scale + 0.123
 
 
+def _compiled_names():
+    """A list that from now on receives the name of every program XLA compiles."""
+    import jax
+
+    names = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            names.append(kwargs.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    return names
+
+
 def test_a_stored_program_is_not_compiled_again_under_grad():
     """`run_differentiable`'s derivative rule runs stored programs with concrete values
     while JAX linearises the user's `jax.grad`. There, a jitted call would be split and its
@@ -145,13 +159,7 @@ def test_a_stored_program_is_not_compiled_again_under_grad():
 
     from jaxchute import _programs
 
-    names = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            names.append(kwargs.get("fun_name"))
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
+    names = _compiled_names()
     jitted = jax.jit(_probe_program, static_argnums=1)
     # a static value no other run used: a program of its own
     static = (1.0 + random.random(),)
@@ -190,13 +198,7 @@ def test_a_prefetched_program_compiles_once_and_serves_every_weak_type():
 
     from jaxchute import _programs
 
-    names = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            names.append(kwargs.get("fun_name"))
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
+    names = _compiled_names()
     jitted = jax.jit(_probe_program, static_argnums=1)
     static = (2.0 + random.random(),)  # a program of its own
     like = _programs.prefetch("probe", _probe_program, (np.zeros(()),), static)
