@@ -294,10 +294,11 @@ _SWEEP, _NEWTON, _ABOVE, _BISECT, _DONE, _CONTINUE, _HALVE = 0, 1, 2, 3, 4, 5, 6
 
 class _Attempt(eqx.Module):
     """Loop state of `solve_fold`'s search: the `stage`, the folds tried (`n`), Newton's
-    start `top` (the top of the stable pair's hump at the bracket's upper end y = top[1])
-    and that hump's extent `x_run`; the last fold `u` found, G's Jacobian `J` there and
-    whether it is accepted so far (`ok`); the fallback bisection's lower end `lo`, its
-    halvings done `k` and whether it ran (`bisected`)."""
+    start `top` (the top of the stable pair's hump at the bracket's upper end y = top[1];
+    in stage `_CONTINUE` the neighbours' prediction of the fold) and that hump's extent
+    `x_run`; the last fold `u` found (in stage `_CONTINUE` the neighbouring point's), G's
+    Jacobian `J` there and whether it is accepted so far (`ok`); the fallback bisection's
+    lower end `lo`, its halvings done `k` and whether it ran (`bisected`)."""
 
     stage: jax.Array
     n: jax.Array
@@ -361,10 +362,10 @@ class _Probe(eqx.Module):
 
 
 def _continued(u, converged, J, u_prev, mode):
-    """Whether Newton's fold u, started from a neighbouring point's fold u_prev
-    (`fold_curve`), is the same branch's: converged, near (tH and H within a factor e,
-    theta within 5 degrees), a birth (F has a maximum in x and rises with y), and
-    monotone: the stable branch's H_stop grows as theta falls, its theta_stop falls as H
+    """Whether Newton's fold u, started from (a prediction from) a neighbouring point's fold
+    u_prev (`fold_curve`), is the same branch's as u_prev: converged, near (tH and H within
+    a factor e, theta within 5 degrees), a birth (F has a maximum in x and rises with y),
+    and monotone: the stable branch's H_stop grows as theta falls, its theta_stop falls as H
     grows, so a continued fold that turns back is another fold."""
     jump = jnp.array([1.0, 1.0 if mode == "H" else jnp.deg2rad(5.0)])
     near = jnp.all(jnp.abs(u - u_prev) < jump)
@@ -377,7 +378,8 @@ def _newton_part(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     """The first half of a step of the search once bracketed (`_after_probe` is the
     second): Newton from `a.top`, and where to probe next, below its fold (stage
     `_NEWTON`) or above it (stage `_ABOVE`); in stage `_CONTINUE`, Newton from a
-    neighbour's fold `a.u` and its tests (`_continued`), no probe. A fold is accepted as
+    neighbours' prediction `a.top` and its tests against the neighbour's fold `a.u`
+    (`_continued`), no probe. A fold is accepted as
     the stable state's birth only where Newton's tests pass (`_newton_tests`), no stable
     state lies 1e-5 (relative) below it, and the pair's upper root is stable 1e-5 above.
 
@@ -402,8 +404,8 @@ def _newton_part(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mo
     The probes and the fallback's halvings are the sweep's own test (`_top_pair`), at the
     sweep's own call site (`_solve_step`): compiled once, not four times."""
     newton, bisect, cont = a.stage == _NEWTON, a.stage == _BISECT, a.stage == _CONTINUE
-    start = jnp.where(found & newton, a.top, jnp.nan)  # (a NaN start stops Newton at once)
-    start = jnp.where(cont, a.u, start)
+    # (a NaN start stops Newton at once; a continuation starts from its prediction `top`)
+    start = jnp.where((found & newton) | cont, a.top, jnp.nan)
     u, converged, J = _fold_newton(start, fixed, params, options, mode)
     y_lo = jnp.where(a.n == 0, b.y_lo, grid_lo)  # (a misled bisection's y_lo is too high)
     passed = found & _newton_tests(u, converged, J, a, y_lo, b.y_hi - b.y_lo)
@@ -584,9 +586,10 @@ def solve_fold(fixed, params, options, mode, active=True, H_last=None, start=Non
     Where not `active` (an angle at or below theta_inf, invalid input) nothing is swept and
     no bracket is `found` (`beyond_range`). With `H_last` (mode "H", a static float) the
     sweep ends at the first grid value >= H_last: where no stable state is found up to
-    there, no bracket is `found`. With `start` = (u0, use): where `use`, Newton from the
-    fold u0 of a neighbouring point first, its answer taken where it passes `_continued`,
-    and the search as above only where it does not."""
+    there, no bracket is `found`. With `start` = (u0, guess, use): where `use`, Newton from
+    `guess` (the fold u0 of a neighbouring point, or a prediction from it) first, its
+    answer taken where it passes `_continued` (against u0), and the search as above only
+    where it does not."""
     # The search and Newton carry no derivatives (under `jax.jvp` they would carry tangents
     # through every loop); only `implicit_fold` at the answer is differentiated.
     fixed_, params_ = jax.lax.stop_gradient((fixed, params))
@@ -600,10 +603,9 @@ def solve_fold(fixed, params, options, mode, active=True, H_last=None, start=Non
     )
     first = jax.tree_util.tree_map(lambda p, q: jnp.where(active, p, q), sweep, idle)
     if start is not None:
-        u0, use = jax.lax.stop_gradient(start)
-        cont = dataclasses.replace(
-            first, attempt=dataclasses.replace(first.attempt, stage=jnp.asarray(_CONTINUE), u=u0)
-        )
+        u0, guess, use = jax.lax.stop_gradient(start)
+        attempt = dataclasses.replace(first.attempt, stage=jnp.asarray(_CONTINUE), u=u0, top=guess)
+        cont = dataclasses.replace(first, attempt=attempt)
         init = jax.tree_util.tree_map(lambda p, q: jnp.where(use, p, q), cont, first)
     else:
         init = first
@@ -629,6 +631,34 @@ def _status_of(determined):
     return RESULTS.where(determined, RESULTS.successful, RESULTS.ill_conditioned)
 
 
+class _Neighbours(eqx.Module):
+    """`fold_curve`'s carry: the folds of the last two points (`u`, then `u_before`), whether
+    each was found (`ok`, `ok_before`) and their fixed variables."""
+
+    u: jax.Array
+    ok: jax.Array
+    fixed: jax.Array
+    u_before: jax.Array
+    ok_before: jax.Array
+    fixed_before: jax.Array
+
+
+# Largest ratio of the next step of the fixed variable to the last one over which the secant
+# is extrapolated (beyond it the prediction is taken at this ratio)
+_MAX_EXTRAPOLATION = 2.0
+
+
+def _predicted(last: _Neighbours, f):
+    """The fold at f predicted by the secant through the last two folds: on the paper's
+    curve (16 angles, 20.6 to 30 deg; 64 angles) it cuts Newton's iterations per point from
+    87 to 61 and from 286 to 209. The previous fold itself where only it is known, or where
+    the two fixed values coincide (repeated angles of a dataset)."""
+    step = last.fixed - last.fixed_before
+    both = last.ok & last.ok_before & (step != 0.0)
+    ratio = jnp.clip((f - last.fixed) / jnp.where(both, step, 1.0), 0.0, _MAX_EXTRAPOLATION)
+    return jnp.where(both, last.u + ratio * (last.u - last.u_before), last.u)
+
+
 def fold_curve(fixed, params, options, mode, bracket_every_point=False):
     """The stable branch's fold at many values of the fixed variable (angles in radians
     with mode "H", thicknesses with mode "theta"), by continuation (`lax.scan`) from the
@@ -637,8 +667,9 @@ def fold_curve(fixed, params, options, mode, bracket_every_point=False):
     continues from its neighbour: each is the bracketing search's from scratch, the
     definition of the stable branch's fold, against which a continuation is checked.
 
-    Each point's Newton starts from the previous point's fold; a step whose Newton fails or
-    jumps branch (tH or H by more than a factor e, theta by more than 5 degrees, or H_stop
+    Each point's Newton starts from the secant through the two previous points' folds
+    (`_predicted`; from the previous fold alone where there is one); a step whose Newton
+    fails or jumps branch (tH or H by more than a factor e, theta by more than 5 degrees, or H_stop
     falling as theta falls, theta_stop rising as H grows) falls back
     to the full bracketing search, which also starts the chain. Angles at or below
     theta_inf (mode "H") have no fold and are skipped (`found` False). Returns
@@ -650,10 +681,10 @@ def fold_curve(fixed, params, options, mode, bracket_every_point=False):
     sorted_fixed = fixed[order]
     lim = theta_inf_rad(params)
 
-    def step(carry, f):
-        u_prev, ok_prev = carry
+    def step(last: _Neighbours, f):
         jammed = (f <= lim) if mode == "H" else jnp.asarray(False)
-        start = (u_prev, ok_prev & ~jnp.asarray(bracket_every_point))
+        use = last.ok & ~jnp.asarray(bracket_every_point)
+        start = (last.u, _predicted(last, f), use)
         # (one program: the continuation's Newton is the search's own, `solve_fold`)
         u, ok, found, result = solve_fold(f, params, options, mode, ~jammed, start=start)
         skip = jammed & ~ok  # no fold, no search below theta_inf (a continued fold counts)
@@ -663,9 +694,10 @@ def fold_curve(fixed, params, options, mode, bracket_every_point=False):
             found & ~skip,
             RESULTS.where(skip, RESULTS.jammed, result),
         )
-        return (out[0], out[1]), out
+        return _Neighbours(out[0], out[1], f, last.u, last.ok, last.fixed), out
 
-    init = (jnp.zeros(2), jnp.asarray(False))
+    zero, no = jnp.zeros(2), jnp.asarray(False)
+    init = _Neighbours(zero, no, jnp.asarray(0.0), zero, no, jnp.asarray(0.0))
     _, (us, oks, founds, results) = jax.lax.scan(step, init, sorted_fixed)
     inverse = jnp.argsort(order)
     return jax.tree_util.tree_map(lambda a: a[inverse], (us, oks, founds, results))
