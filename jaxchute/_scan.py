@@ -69,32 +69,60 @@ def _below_bound() -> PhaseDiagram:
     return _no_state(RESULTS.jammed)
 
 
+def _skipped(below) -> PhaseDiagram:
+    """A skipped lane's answer: `_below_bound` where `below`, else `_padding`."""
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(below, x, y), _below_bound(), _padding())
+
+
 def _chunk_of(H, theta_deg, real, params, options, max_roots, thick_path, lanes):
-    """One chunk: `lax.map` over groups of `lanes` points, each group vmapped (static).
-    A padding lane (`real` False) is skipped where lanes are sequential (`lax.cond`); in a
-    vmapped group (`vmap` turns the `cond` into a select) it is computed with the others,
-    as a padding lane always was: on an accelerator in parallel, on a CPU at its cost.
+    """One chunk: a `lax.map` over groups of `lanes` points (static), each group vmapped
+    (evaluated in lock-step); `lanes` 1 is a `lax.map` over points.
 
-    A point below the bulk bound theta_inf is skipped the same way: there heating is below
-    dissipation at every depth of every layer, so no steady state exists at all
-    (docs/model.md) and the point is jammed with no roots, every root sought. Why decide it
-    before the scan: a thick layer there flows at its single-shooting start (theta + 2
-    deg), and its multiple-shooting continuation fails only at the fold, after 12 halved
-    steps (0.2-0.4 s a point at the paper's parameters, from theta_stop(80) - 2 = 18.0 deg
-    to theta_inf = 19.79 deg). The bound is computed once per chunk; 1e-9 deg below it is
-    kept as a margin for its rounding."""
+    Two kinds of lane are skipped: a padding lane (`real` False), and a point below the
+    bulk bound theta_inf, where heating is below dissipation at every depth of every layer,
+    so no steady state exists at all (docs/model.md) and the point is jammed with no roots,
+    every root sought. Why decide it before the scan: a thick layer there flows at its
+    single-shooting start (theta + 2 deg), and its multiple-shooting continuation fails only
+    at the fold, after 12 halved steps (0.2-0.4 s a point at the paper's parameters, from
+    theta_stop(80) - 2 = 18.0 deg to theta_inf = 19.79 deg). The bound is computed once per
+    chunk; 1e-9 deg below it is kept as a margin for its rounding.
+
+    A group whose lanes are all skipped is not computed (`lax.cond` outside the `vmap`).
+    In a group with a live lane, `vmap` would turn a per-lane `cond` into a select and
+    compute the skipped lanes' own points: below theta_inf every loop of the thick path then
+    ran to its limit in lock-step (6 points, 3 lanes, paper's parameters: 124-137 s against
+    nothing sequentially). A skipped lane therefore computes a copy of a live lane of its
+    group, whose cost the group pays anyway, and its answer is replaced."""
     bound_deg = jnp.rad2deg(theta_inf_rad(jax.lax.stop_gradient(params)))
+    n = H.shape[0]
+    width = max(1, min(lanes, n))
+    n_groups = -(-n // width)
+    pad = n_groups * width - n
 
-    def f(a):
+    def grouped(a):
+        return jnp.concatenate([a, jnp.zeros(pad, a.dtype)]).reshape(n_groups, width)
+
+    def group(a):
         h, th, real_ = a
-        point = lambda: classify(h, th, params, options, max_roots, thick_path)  # noqa: E731
-        below = (th < bound_deg - 1e-9) & inputs_valid(h, th, params)
-        which = jnp.where(real_, jnp.where(below, 1, 2), 0)
-        return jax.lax.switch(which, [_padding, _below_bound, point])
+        below = (th < bound_deg - 1e-9) & jax.vmap(inputs_valid, (0, 0, None))(h, th, params)
+        live = real_ & ~below
+        k = jnp.argmax(live)  # a live lane whose point the skipped ones compute
+        h, th = jnp.where(live, h, h[k]), jnp.where(live, th, th[k])
+        point = lambda h_, th_: classify(h_, th_, params, options, max_roots, thick_path)  # noqa: E731
+        skipped = jax.vmap(_skipped)(real_ & below)
+        if width == 1:  # a point alone, not a vmap of one (its inner conds would be selects)
+            computed = lambda: jax.tree_util.tree_map(lambda x: x[None], point(h[0], th[0]))  # noqa: E731
+        else:
+            computed = lambda: jax.vmap(point)(h, th)  # noqa: E731
+        out = jax.lax.cond(jnp.any(live), computed, lambda: skipped)
+        return jax.tree_util.tree_map(
+            lambda x, y: jnp.where(jnp.reshape(live, (-1,) + (1,) * (x.ndim - 1)), x, y),
+            out,
+            skipped,
+        )
 
-    if lanes >= H.shape[0] > 1:  # (a chunk of one point is a `lax.map`: its `switch` skips)
-        return jax.vmap(f)((H, theta_deg, real))
-    return jax.lax.map(f, (H, theta_deg, real), batch_size=lanes if lanes > 1 else None)
+    out = jax.lax.map(group, (grouped(H), grouped(theta_deg), grouped(real)))
+    return jax.tree_util.tree_map(lambda x: x.reshape((n_groups * width,) + x.shape[2:])[:n], out)
 
 
 def _chunk_points(n, chunk_size):
@@ -140,7 +168,8 @@ def phase_diagram(
     The flattened batch runs in chunks of `chunk_size` points through one compiled program
     (the last chunk is padded, so no chunk recompiles; a batch smaller than `chunk_size`
     is padded to the next power of two, so that small batches of different sizes share
-    programs; padding lanes are skipped on the CPU's sequential lanes). With several
+    programs; a padding lane is skipped, or in lock-step computes a copy of a real point
+    of its group: `_chunk_of`). With several
     devices the chunks are sharded across them round-robin: each chunk is placed on its device
     (`jax.sharding.make_single_device_sharding`) and all chunks are dispatched before any is
     awaited, so the devices work concurrently. (Each device runs its own copy of the
@@ -179,7 +208,7 @@ def phase_diagram(
     chunk = _chunk_points(n, max(1, chunk_size))
     n_chunks = -(-n // chunk)
     pad = n_chunks * chunk - n
-    # padding lanes repeat a valid point (skipped where lanes are sequential); dropped below
+    # padding lanes (skipped: `_chunk_of`) repeat a valid point; dropped below
     flat_H = jnp.concatenate([flat_H, jnp.full(pad, flat_H[0])])
     flat_th = jnp.concatenate([flat_th, jnp.full(pad, flat_th[0])])
     real = np.arange(n + pad) < n
