@@ -352,7 +352,9 @@ def _contract(J, value, primals, tangents):
     return jax.tree_util.tree_unflatten(out_tree, t_out)
 
 
-def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept, tangent_at=None):
+def run_differentiable(
+    name: str, fn, jitted, args: tuple, statics_of, accept, tangent_at=None, runner=None
+):
     """`run_first`, with derivatives that come from stored programs too.
     `statics_of(args)` gives the static configurations to try in turn; it is called with
     the concrete values where there are some (inside the derivative rule of an eager
@@ -371,7 +373,11 @@ def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept, t
       `name + "-tangent"`;
     - otherwise the output and Jacobian of `fn` itself, stored as `name + "-jacobian"`
       (the search traced again: a larger program).
-    Under `jit` or `vmap` the same functions are traced as usual."""
+    `runner(args, static)`, where given, computes the value on concrete arguments in place
+    of `fn`'s program: the composition of smaller stored programs that the entry point's
+    plain call runs (a thick threshold's anchor and chain), so that a derivative compiles
+    no copy of them (the one program that embeds both: 28 s of compilation for a thick
+    theta_stop, on 2 cores). Under `jit` or `vmap` the same functions are traced as usual."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     tangent_at = tangent_at or {}
     if name not in _JACOBIANS:
@@ -402,14 +408,17 @@ def run_differentiable(name: str, fn, jitted, args: tuple, statics_of, accept, t
                 zeros = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), like)
                 at = tangent_program(statics[0])[0]
                 prefetch(name + "-tangent", at, (xs, zeros), statics[0])
-        value, static = _run_accepted(name, fn, jitted, xs, statics, accept)
+        if len(statics) == 1 and statics[0] not in tangent_at:
+            static = statics[0]  # (the Jacobian's program gives the value too)
+        elif runner is not None and _concrete(primals):
+            value, static = first_accepted(runner, xs, statics, accept)
+        else:
+            value, static = _run_accepted(name, fn, jitted, xs, statics, accept)
         if static in tangent_at:
             at, at_jit = tangent_program(static)
             J = run(name + "-tangent", at, at_jit, (xs, value), static)
-        else:
-            value, J = run_first(
-                name + "-jacobian", jac, jac_jit, (xs,), statics, lambda out: accept(out[0])
-            )
+        else:  # the configuration whose value was accepted (or the last)
+            value, J = run(name + "-jacobian", jac, jac_jit, (xs,), static)
         return value, _contract(J, value, primals, tangents)
 
     return f(*leaves)

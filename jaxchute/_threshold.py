@@ -696,6 +696,7 @@ def h_stop(
             statics_of,
             accept,
             {(options, "single"): _h_stop_at},
+            _run_h_stop,
         )
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
     return out if full_output else out.H_stop
@@ -758,6 +759,7 @@ def theta_stop(
             statics_of,
             accept,
             {(options, False): _theta_stop_at, (options, "walk"): _theta_stop_at},
+            _run_theta_stop,
         )
     out = jax.tree_util.tree_map(lambda a: a[0], out)
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "theta_stop"))
@@ -871,11 +873,23 @@ def theta_stop_chain(H, params, options) -> Threshold:
     """theta_stop at the ascending thicknesses H (each > fold_H_switch), one chain of
     multiple shooting from the fold at fold_H_switch (`_theta_stop`): `theta_c`'s, and
     `threshold_curve`'s beyond fold_H_switch. On concrete values by two stored programs
-    (`_run_theta_stop`), under a trace as one."""
+    (`_run_theta_stop`); under a user's eager `jax.grad` the value and its Jacobian by
+    `theta_stop`'s stored "-jacobian" program of a thick chain (`theta_stop(H)` is the chain
+    (H, H, H): for theta_c's default three thicknesses one program serves both); under
+    `jit` or `vmap` traced as one program."""
     args, static = (H, params), (options, True)
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
         return _run_theta_stop(args, static)
-    return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
+    return programs.run_differentiable(
+        "theta_stop",
+        _theta_stop,
+        _theta_stop_jit,
+        args,
+        lambda _: (static,),
+        lambda _: True,
+        {},
+        _run_theta_stop,
+    )
 
 
 class ThickLayerLimit(eqx.Module):
