@@ -53,6 +53,10 @@ ENTRY_POINTS = {
         "jc.theta_stop(80.0, jc.Params(a=4.704, b=0.5872, beta=2.488, alpha0=0.05, z0=0.1068))"
     ),
     "theta_c": "jc.theta_c().theta_c_deg",
+    # derivatives of thick thresholds: the Jacobian's own program (no tangent at the fold)
+    "grad h_stop thick": "jax.grad(jc.h_stop)(20.1)",
+    "grad theta_stop thick": "jax.grad(jc.theta_stop, argnums=1)(300.0, jc.Params()).a",
+    "grad theta_c": "jax.grad(lambda p: jc.theta_c(p).theta_c_deg)(jc.Params()).a",
     "hstop_curve": "jc.hstop_curve([22.0, 23.0, 25.0])",
     "phase_diagram": "jc.phase_diagram([20.0, 30.0, 60.0], [22.0, 23.0, 21.0]).flowing",
     # the walk to H = 40 (theta_stop's program starts it), then to 1000 (theta_c's program)

@@ -3,10 +3,11 @@ fresh process per checkout with an empty compilation cache (`latency.py`'s worke
 entry points), the checkouts' order reversed every other round (this machine drifts by
 1.5x within minutes: only side-by-side times compare).
 
-    python benchmarks/latency_ab.py OLD_CHECKOUT NEW_CHECKOUT "NAME,..." ROUNDS OUT.json
+    python benchmarks/latency_ab.py OLD_CHECKOUT NEW_CHECKOUT "NAME,..." ROUNDS OUT.json [--warm]
 
-Writes {entry point: {checkout: [seconds per round]}}. Run from outside any checkout (the
-worker imports jaxchute from the current directory first). Not a test.
+Writes {entry point: {checkout: [seconds per round]}}; with `--warm` each round is a pair
+[cold, warm]: a second fresh process on the cache the first one filled. Run from outside
+any checkout (the worker imports jaxchute from the current directory first). Not a test.
 """
 
 import json
@@ -23,6 +24,7 @@ DATA = pathlib.Path(__file__).resolve().parents[1] / "fits" / "forterre_poulique
 
 def main():
     old, new, names, rounds, out = sys.argv[1:6]
+    warm = "--warm" in sys.argv[6:]
     checkouts = [old, new]
     times: dict = {}
     for r in range(int(rounds)):
@@ -30,11 +32,13 @@ def main():
             for checkout in checkouts if r % 2 == 0 else checkouts[::-1]:
                 with tempfile.TemporaryDirectory() as cache:
                     env = {"PYTHONPATH": checkout}
-                    row = latency._run(latency.ENTRY_POINTS[name], cache, str(DATA), env)
+                    code = latency.ENTRY_POINTS[name]
+                    rows = [latency._run(code, cache, str(DATA), env) for _ in range(1 + warm)]
+                answers = [round(row["answer_s"], 2) for row in rows]
                 times.setdefault(name, {}).setdefault(checkout, []).append(
-                    round(row["answer_s"], 2)
+                    answers if warm else answers[0]
                 )
-                print(name, checkout, f"{row['answer_s']:.2f} s", flush=True)
+                print(name, checkout, " / ".join(f"{a:.2f} s" for a in answers), flush=True)
     pathlib.Path(out).write_text(json.dumps(times, indent=1))
 
 
