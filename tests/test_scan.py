@@ -82,7 +82,7 @@ def test_phase_diagram_in_lock_step_lanes_broadcasts(paper):
 def test_phase_diagram_of_thick_layers_matches_pointwise_solves(paper):
     """Thin and thick layers in one batch, the thick ones on both sides of their threshold
     (theta_stop(200) = 20.0019 deg), in lanes of 3 evaluated in lock-step; then a batch
-    below theta_inf, thick layers among them."""
+    mostly below theta_inf, thick layers among them."""
     H = jnp.array([200.0, 200.0, 1000.0, 40.0, 300.0, 5.0])
     theta = jnp.array([20.01, 20.0, 22.0, 22.5, 25.0, 22.0])
     pd = jc.phase_diagram(H, theta, paper, chunk_size=6, lanes=3)
@@ -94,12 +94,18 @@ def test_phase_diagram_of_thick_layers_matches_pointwise_solves(paper):
         if bool(sol.flowing):
             np.testing.assert_allclose(float(pd.tH[i]), float(sol.tH), rtol=1e-9)
     # below theta_inf (19.7906 deg): no state, decided without a scan; the continuation
-    # from the flowing start at theta + 2 deg (solve) fails there too
+    # from the flowing start at theta + 2 deg (solve) fails there too. The first group of
+    # lanes is all below (not computed), the second holds a flowing thick layer beside two
+    # points below, which compute a copy of it in lock-step and answer for themselves
     H = jnp.array([100.0, 400.0, 1000.0, 300.0, 5.0, 160.0])
-    theta = jnp.array([19.5, 19.0, 18.5, 19.79, 19.0, 18.1])
+    theta = jnp.array([19.5, 19.0, 18.5, 19.79, 19.0, 25.0])
     below = jc.phase_diagram(H, theta, paper, chunk_size=6, lanes=3)
-    assert not np.any(np.asarray(below.flowing))
-    np.testing.assert_array_equal(np.asarray(below.n_roots), 0)
-    assert np.all(np.asarray(below.every_root_sought))
+    np.testing.assert_array_equal(np.asarray(below.flowing), [0, 0, 0, 0, 0, 1])
+    np.testing.assert_array_equal(np.asarray(below.n_roots)[:5], 0)
+    assert np.all(np.isnan(np.asarray(below.tH)[:5]))
+    assert jc.result_names(below.result)[:5] == ["jammed"] * 5
+    np.testing.assert_array_equal(np.asarray(below.every_root_sought), [1, 1, 1, 1, 1, 0])
     for i in (0, 1, 3):
         assert not bool(jc.solve(float(H[i]), float(theta[i]), paper, throw=False).flowing)
+    sol = jc.solve(160.0, 25.0, paper, throw=False)
+    np.testing.assert_allclose(float(below.tH[5]), float(sol.tH), rtol=1e-9)
