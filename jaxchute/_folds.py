@@ -377,11 +377,11 @@ def _continued(u, converged, J, u_prev, mode):
 def _newton_part(a: _Attempt, grid_lo, b: _Bisection, fixed, params, options, mode, found):
     """The first half of a step of the search once bracketed (`_after_probe` is the
     second): Newton from `a.top`, and where to probe next, below its fold (stage
-    `_NEWTON`) or above it (stage `_ABOVE`); in stage `_CONTINUE`, Newton from a
+    `_NEWTON`) or above it (stage `_ABOVE`); in stage `_CONTINUE`, Newton from the
     neighbours' prediction `a.top` and its tests against the neighbour's fold `a.u`
-    (`_continued`), no probe. A fold is accepted as
-    the stable state's birth only where Newton's tests pass (`_newton_tests`), no stable
-    state lies 1e-5 (relative) below it, and the pair's upper root is stable 1e-5 above.
+    (`_continued`), no probe. A fold is accepted as the stable state's birth only where
+    Newton's tests pass (`_newton_tests`), no stable state lies 1e-5 (relative) below it,
+    and the pair's upper root is stable 1e-5 above.
 
     Below: where the stable pair shares its positive run of F with a smaller pair, the
     bisections' hump top can be the smaller pair's, and Newton lands on that pair's fold
@@ -669,9 +669,9 @@ def fold_curve(fixed, params, options, mode, bracket_every_point=False):
 
     Each point's Newton starts from the secant through the two previous points' folds
     (`_predicted`; from the previous fold alone where there is one); a step whose Newton
-    fails or jumps branch (tH or H by more than a factor e, theta by more than 5 degrees, or H_stop
-    falling as theta falls, theta_stop rising as H grows) falls back
-    to the full bracketing search, which also starts the chain. Angles at or below
+    fails or jumps branch (tH or H by more than a factor e, theta by more than 5 degrees,
+    or H_stop falling as theta falls, theta_stop rising as H grows) falls back to the full
+    bracketing search, which also starts the chain. Angles at or below
     theta_inf (mode "H") have no fold and are skipped (`found` False). Returns
     (u, ok, found, result) per point, in the input order, without derivatives (apply
     `implicit_fold`).
