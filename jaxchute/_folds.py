@@ -650,9 +650,10 @@ _MAX_EXTRAPOLATION = 2.0
 
 def _predicted(last: _Neighbours, f):
     """The fold at f predicted by the secant through the last two folds: on the paper's
-    curve (16 angles, 20.6 to 30 deg; 64 angles) it cuts Newton's iterations per point from
-    87 to 61 and from 286 to 209. The previous fold itself where only it is known, or where
-    the two fixed values coincide (repeated angles of a dataset)."""
+    curve (16 and 64 angles, 20.6 to 30 deg) it cuts Newton's iterations from 82 to 57 over
+    13 points and from 282 to 206 over 61 (`benchmarks/fold_curve_iterations.py`). The
+    previous fold itself where only it is known, or where the two fixed values coincide
+    (repeated angles of a dataset)."""
     step = last.fixed - last.fixed_before
     both = last.ok & last.ok_before & (step != 0.0)
     ratio = jnp.clip((f - last.fixed) / jnp.where(both, step, 1.0), 0.0, _MAX_EXTRAPOLATION)
