@@ -90,9 +90,10 @@ def _chunk_of(H, theta_deg, real, params, options, max_roots, thick_path, lanes)
     A group whose lanes are all skipped is not computed (`lax.cond` outside the `vmap`).
     In a group with a live lane, `vmap` would turn a per-lane `cond` into a select and
     compute the skipped lanes' own points: below theta_inf every loop of the thick path then
-    ran to its limit in lock-step (6 points, 3 lanes, paper's parameters: 124-137 s against
-    nothing sequentially). A skipped lane therefore computes a copy of a live lane of its
-    group, whose cost the group pays anyway, and its answer is replaced."""
+    ran to its limit in lock-step (6 points, 3 lanes, paper's parameters: 139 s against 4-7 ms
+    sequentially, `benchmarks/lockstep_skips.py`). A skipped lane therefore computes a copy
+    of a live lane of its group, whose cost the group pays anyway, and its answer is
+    replaced."""
     bound_deg = jnp.rad2deg(theta_inf_rad(jax.lax.stop_gradient(params)))
     n = H.shape[0]
     width = max(1, min(lanes, n))
