@@ -367,17 +367,20 @@ def run_differentiable(
     output is a `jax.custom_jvp` whose rule, called with the concrete primal values, runs
     the value's own stored program and then a small one for the Jacobian of its inexact
     leaves, by forward mode, contracted with the tangents:
-    - `tangent_at[static]`, where the value came from a configuration listed there: a
-      function `(*args, out, *static)` with the derivatives of `fn` at its known output
-      `out` (the implicit function theorem at the solution found, no search), stored as
-      `name + "-tangent"`;
-    - otherwise the output and Jacobian of `fn` itself, stored as `name + "-jacobian"`
-      (the search traced again: a larger program).
-    `runner(args, static)`, where given, computes the value on concrete arguments in place
-    of `fn`'s program: the composition of smaller stored programs that the entry point's
-    plain call runs (a thick threshold's anchor and chain), so that a derivative compiles
-    no copy of them (the one program that embeds both: 28 s of compilation for a thick
-    theta_stop, on 2 cores). Under `jit` or `vmap` the same functions are traced as usual."""
+    - `tangent_at[static] = (rule, from_runner)`, where the value came from a configuration
+      listed there: `rule(*args, point, *static)` gives the derivatives of `fn` at its
+      known solution `point` (the implicit function theorem there, no search), stored as
+      `name + "-tangent"`. The point is the output itself, or where `from_runner` what
+      `runner` returned beside it (a thick layer's multiple-shooting unknowns, which the
+      output does not hold);
+    - otherwise, or where the runner gave no point, the output and Jacobian of `fn`
+      itself, stored as `name + "-jacobian"` (the search traced again: a larger program).
+    `runner(args, static)`, where given, returns (output, point or None) on concrete
+    arguments in place of `fn`'s program: the composition of smaller stored programs that
+    the entry point's plain call runs (a thick threshold's anchor and chain), so that a
+    derivative compiles no copy of them (the one program that embeds both: 28 s of
+    compilation for a thick theta_stop, on 2 cores). Under `jit` or `vmap` the same
+    functions are traced as usual."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     tangent_at = tangent_at or {}
     if name not in _JACOBIANS:
@@ -394,29 +397,42 @@ def run_differentiable(
     def tangent_program(static):
         key = (name, static)
         if key not in _TANGENTS:
-            at = _with_jacobian_at(tangent_at[static])
+            at = _with_jacobian_at(tangent_at[static][0])
             _TANGENTS[key] = (at, jax.jit(at, static_argnums=tuple(range(2, 2 + len(static)))))
         return _TANGENTS[key]
+
+    def value_and_point(xs, statics):
+        """The accepted output, the point its configuration's tangent rule takes (None
+        where it has none) and that configuration."""
+        if runner is not None and _concrete(jax.tree_util.tree_leaves(xs)):
+            (value, point), static = first_accepted(
+                runner, xs, statics, lambda out: accept(out[0])
+            )
+        else:
+            (value, static), point = _run_accepted(name, fn, jitted, xs, statics, accept), None
+        rule = tangent_at.get(static)
+        if rule is None:
+            return value, None, static
+        return value, (point if rule[1] else value), static
 
     @f.defjvp
     def f_jvp(primals, tangents):
         xs = jax.tree_util.tree_unflatten(treedef, primals)
         statics = statics_of(xs)
-        if statics[0] in tangent_at:  # the first configuration's tangent, compiled meanwhile
+        first = tangent_at.get(statics[0])
+        if first is not None and not first[1]:  # its tangent, compiled meanwhile
             like = prefetch(name, fn, xs, statics[0])
             if like is not None:
                 zeros = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), like)
                 at = tangent_program(statics[0])[0]
                 prefetch(name + "-tangent", at, (xs, zeros), statics[0])
         if len(statics) == 1 and statics[0] not in tangent_at:
-            static = statics[0]  # (the Jacobian's program gives the value too)
-        elif runner is not None and _concrete(primals):
-            value, static = first_accepted(runner, xs, statics, accept)
+            point, static = None, statics[0]  # (the Jacobian's program gives the value too)
         else:
-            value, static = _run_accepted(name, fn, jitted, xs, statics, accept)
-        if static in tangent_at:
+            value, point, static = value_and_point(xs, statics)
+        if point is not None:
             at, at_jit = tangent_program(static)
-            J = run(name + "-tangent", at, at_jit, (xs, value), static)
+            J = run(name + "-tangent", at, at_jit, (xs, point), static)
         else:  # the configuration whose value was accepted (or the last)
             value, J = run(name + "-jacobian", jac, jac_jit, (xs,), static)
         return value, _contract(J, value, primals, tangents)

@@ -150,7 +150,7 @@ def _thick_h_stop(theta, params, options, active):
     """H_stop beyond Options.fold_H_switch: the stable branch's fold curve followed by
     multiple shooting from the single-shooting fold at fold_H_switch to the thickness where
     theta_stop falls to theta (`thickness_at`). Returns (x, H, converged, beyond,
-    determined): `determined` where theta_stop's own error moves H by less than
+    determined, w): `determined` where theta_stop's own error moves H by less than
     `THRESHOLD_RTOL` (near theta_c it is flat, and H_stop is not determined that well).
 
     Single shooting's sweep sought no stable state beyond fold_H_switch; where it missed
@@ -165,7 +165,8 @@ def _thick_h_stop(theta, params, options, active):
 
 def _thick_h_stop_from(theta, u_a, H_a, ok_a, params, options, active):
     """`_thick_h_stop` from its anchor, the single-shooting fold u_a = (x, theta) at H_a
-    (converged where `ok_a`)."""
+    (converged where `ok_a`); `w`, the fold's multiple-shooting unknowns at H, is what
+    the tangent rule of a concrete call takes (`_h_stop_curve_at`)."""
     theta_, params_ = jax.lax.stop_gradient((theta, params))
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
     # (`active`: under vmap both branches of the caller's `cond` run; an inactive lane's
@@ -174,7 +175,7 @@ def _thick_h_stop_from(theta, u_a, H_a, ok_a, params, options, active):
     ok = ok_a & converged
     s = implicit_solution(jnp.log(H), ok, _FoldCurveAngle(options), (theta, params, w))
     x = implicit_extended(w, jnp.exp(s), params, options)[0]
-    return x, jnp.exp(s), ok, beyond & ok_a, spread <= THRESHOLD_RTOL
+    return x, jnp.exp(s), ok, beyond & ok_a, spread <= THRESHOLD_RTOL, w
 
 
 def _h_stop(theta_deg, params, options, stage="both"):
@@ -190,7 +191,7 @@ def _h_stop(theta_deg, params, options, stage="both"):
     below_inf = theta <= theta_inf_rad(params)
     has_curve = options.fold_H_switch < options.H_max  # static
     if stage == "curve":  # static
-        return _on_fold_curve(theta, params, options, valid & ~below_inf, below_inf, valid)
+        return _on_fold_curve(theta, params, options, valid & ~below_inf, below_inf, valid)[0]
     # single shooting up to fold_H_switch (no search where no layer flows). Where the fold
     # curve exists, any fold beyond fold_H_switch is its (in this program or in the
     # "curve" program that a concrete call runs next), so the sweep ends at the first
@@ -209,7 +210,7 @@ def _h_stop(theta_deg, params, options, stage="both"):
         thick = (~ok | (u[1] > jnp.log(options.fold_H_switch))) & ~below_inf & valid
         out = jax.lax.cond(
             thick,
-            lambda: _on_fold_curve(theta, params, options, thick, below_inf, valid),
+            lambda: _on_fold_curve(theta, params, options, thick, below_inf, valid)[0],
             lambda: out,
         )
     return out
@@ -217,13 +218,13 @@ def _h_stop(theta_deg, params, options, stage="both"):
 
 def _on_fold_curve(theta, params, options, active, below_inf, valid, anchor=None):
     """The Threshold of a thick layer (`_thick_h_stop`, or `_thick_h_stop_from` a known
-    `anchor` (u_a, H_a)), with its status."""
+    `anchor` (u_a, H_a)), with its status, and the fold's multiple-shooting unknowns."""
     if anchor is None:
-        x, H, ok, beyond, determined = _thick_h_stop(theta, params, options, active)
+        x, H, ok, beyond, determined, w = _thick_h_stop(theta, params, options, active)
     else:
         u_a, H_a = anchor
         yes = jnp.asarray(True)
-        x, H, ok, beyond, determined = _thick_h_stop_from(
+        x, H, ok, beyond, determined, w = _thick_h_stop_from(
             theta, u_a, H_a, yes, params, options, active
         )
     result = RESULTS.where(
@@ -231,15 +232,16 @@ def _on_fold_curve(theta, params, options, active, below_inf, valid, anchor=None
         RESULTS.where(determined, RESULTS.successful, RESULTS.ill_conditioned),
         RESULTS.where(beyond, RESULTS.beyond_range, RESULTS.not_converged),
     )
-    return _finish(jnp.stack([x, jnp.log(H)]), ok, ~beyond, result, H, theta, below_inf, valid)
+    u = jnp.stack([x, jnp.log(H)])
+    return _finish(u, ok, ~beyond, result, H, theta, below_inf, valid), w
 
 
 def _fold_chain(u_a, H_a, H, params, options):
     """The single-shooting fold u_a = (x, theta) at H_a continued by multiple shooting
     through each of the ascending thicknesses H >= H_a in turn, each link starting from the
     previous one's fold (`continue_fold`; a link of zero length costs nothing). Returns
-    ((x, theta) per thickness, converged per thickness), with the implicit function
-    theorem's derivatives at each fold."""
+    ((x, theta) per thickness, converged per thickness, the folds' multiple-shooting
+    unknowns w), with the implicit function theorem's derivatives at each fold."""
     u_a, H_a, H_, params_ = jax.lax.stop_gradient((u_a, H_a, H, params))
     w_a = fold_start(u_a[0], u_a[1], H_a, params_, options)
 
@@ -253,9 +255,15 @@ def _fold_chain(u_a, H_a, H, params, options):
 
     init = (w_a, H_a, jnp.asarray(True))
     _, (ws, oks) = jax.lax.scan(link, init, H_)
+    return _folds_of(ws, H, params, options), oks, ws
+
+
+def _folds_of(ws, H, params, options):
+    """(x, theta) of the multiple-shooting folds w at the thicknesses H, with the implicit
+    function theorem's derivatives at each."""
     ws = jax.vmap(lambda w, h: implicit_extended(w, h, params, options))(ws, H)
     m = n_unknowns(options)
-    return jnp.stack([ws[:, 0], ws[:, 2 * m]], axis=1), oks
+    return jnp.stack([ws[:, 0], ws[:, 2 * m]], axis=1)
 
 
 # thicknesses at which theta_stop is solved for theta_c by default
@@ -285,21 +293,26 @@ def _theta_stop(H, params, options, thick_path=True):
     # H0 itself where the first try held (the loop carries no derivative w.r.t. H)
     H_a = jnp.where(a.k == 1, H0, a.H)
     u = implicit_fold(a.u, H_a, params, options, "theta", a.ok)  # the derivatives
-    out = _chained(u, a.ok, a.found, a.result, H_a, H, params, options, valid)
+    out, _ = _chained(u, a.ok, a.found, a.result, H_a, H, params, options, valid)
     return _born_in_thin_layers(out, H_a, H, params, options)
 
 
 def _chained(u, ok, found, result, H_a, H, params, options, valid):
     """`_theta_stop` from its anchor, the fold u = (x, theta) at H_a (converged where
-    `ok`): the fold followed by multiple shooting through each H > H_a in turn."""
+    `ok`): the fold followed by multiple shooting through each H > H_a in turn. Returns
+    the Threshold and the chain's folds w (zeros where it did not run)."""
     n = H.shape[0]
     thick = H > H_a
-    u_ms, ok_ms = jax.lax.cond(
+    u_ms, ok_ms, ws = jax.lax.cond(
         jnp.any(thick) & ok,
         lambda: _fold_chain(u, H_a, H, params, options),
-        lambda: (jnp.broadcast_to(u, (n, 2)), jnp.full(n, True)),
+        lambda: (
+            jnp.broadcast_to(u, (n, 2)),
+            jnp.full(n, True),
+            jnp.zeros((n, 2 * n_unknowns(options) + 1)),
+        ),
     )
-    return _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid)
+    return _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid), ws
 
 
 def _births(u, H, probe, params, options):
@@ -415,8 +428,8 @@ def _stacked(u, ok, found, result, u_ms, ok_ms, thick, H, valid):
 def _theta_stop_from_anchor(u_a, H_a, H, params, options):
     """theta_stop at the ascending thicknesses H > H_a from a known single-shooting fold
     u_a = (x, theta) at H_a (converged: a successful theta_stop(H_a)): `_theta_stop`'s
-    multiple-shooting part alone, its own stored program. Computed, not differentiated
-    (the caller's values are concrete)."""
+    multiple-shooting part alone, its own stored program: the Threshold at each H and the
+    chain's folds w. Computed, not differentiated (the caller's values are concrete)."""
     valid = jnp.all(inputs_valid(H, jnp.asarray(45.0), params))
     H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
     yes = jnp.asarray(True)
@@ -438,32 +451,48 @@ def _run_theta_stop(args, static):
     at fold_H_switch, layers 4 and 16 times thinner are tried, as the one program does
     (`_anchor_of`; the fitted parameter sets of fits/README need it), and where every try
     fails the answer is the one program's: the first try's status. Answers identical to
-    the one program's (to the last bit at both fitted sets, measured 2026-12-18)."""
+    the one program's (to the last bit at both fitted sets, measured 2026-12-18).
+
+    Returns the Threshold and, for a thick chain whose every thickness lies beyond its
+    anchor, the point at which `_theta_stop_chain_at` differentiates it (the Threshold
+    and the chain's folds w); None otherwise."""
     H, params = args
     options, thick_path = static
     if thick_path is not True:
-        return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static)
+        return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static), None
     H0 = min(float(np.asarray(H)[0]), options.fold_H_switch)
     _prefetch_anchor(H0, params, options)
     prefetch_theta_stop_from_anchor(np.zeros(2), H, params, options)
     anchor, first = _anchor_of(H0, params, options)
     if anchor is not None:
-        out = theta_stop_from_anchor(*anchor, H, params, options)
+        out, ws = _chain_from_anchor(*anchor, H, params, options)
         H_ = np.asarray(H)
         if np.any((H_ > anchor[1]) & (H_ <= options.fold_H_switch)):  # a thin layer's rescue
             out = born_in_thin_layers(out, anchor[1], H, params, options)
-        return out
+        return out, ((out, ws) if np.all(H_ > anchor[1]) else None)
     # every try failed: the one program's answer, the first try's status at every H
     valid = int(np.asarray(first.result._value)[0]) != int(RESULTS.invalid_input._value)
     H_stop = jnp.asarray(np.where(valid, np.asarray(H), np.nan))  # (a transfer, no compilation)
-    return eqx.tree_at(lambda t: t.H_stop, first, H_stop)
+    return eqx.tree_at(lambda t: t.H_stop, first, H_stop), None
 
 
-def theta_stop_from_anchor(u_a, H_a, H, params, options) -> Threshold:
-    """`_theta_stop_from_anchor` through its stored program (concrete values)."""
+def _theta_stop_value(args, static) -> Threshold:
+    """`_run_theta_stop`'s Threshold alone (a concrete call, not differentiated)."""
+    return _run_theta_stop(args, static)[0]
+
+
+def _chain_from_anchor(u_a, H_a, H, params, options):
+    """`_theta_stop_from_anchor` through its stored program (concrete values): the
+    Threshold at each H and the chain's folds w."""
     args = (u_a, np.float64(H_a), H, params)
     name = "theta_stop_from_anchor"
     return programs.run(name, _theta_stop_from_anchor, _from_anchor_jit, args, (options,))
+
+
+def theta_stop_from_anchor(u_a, H_a, H, params, options) -> Threshold:
+    """`_theta_stop_from_anchor`'s Threshold, through its stored program (concrete
+    values)."""
+    return _chain_from_anchor(u_a, H_a, H, params, options)[0]
 
 
 def prefetch_theta_stop_from_anchor(u_a, H, params, options):
@@ -534,6 +563,30 @@ def _h_stop_at(theta_deg, params, out: Threshold, options, stage):
     return _finish(u, ok, found, out.result, jnp.exp(u[1]), theta, below_inf, valid)
 
 
+def _theta_stop_chain_at(H, params, point, options, thick_path):
+    """`_theta_stop` of a thick chain (`thick_path` True, every H beyond the anchor) at
+    its known solution `point` = (the Threshold, the chain's folds w): the same values
+    where each fold converged, and their derivatives by the implicit function theorem on
+    the extended fold system at each w, without the anchor's search or the continuation (a
+    small program beside the "-jacobian" one, which traces both: see
+    `programs.run_differentiable`). The flags are read back from the Threshold: a finite
+    theta_stop_deg exactly where the fold converged (and, in a thin layer's rescue, was
+    the birth of a stable state)."""
+    out, ws = point
+    valid = jnp.all(inputs_valid(H, jnp.asarray(45.0), params))
+    H, _, params = safe_inputs(valid, H, jnp.asarray(45.0), params)
+    ok = valid & jnp.isfinite(out.theta_stop_deg)
+    # (a lane that failed: any converged lane's fold, its derivatives discarded below)
+    ws = jnp.where(ok[:, None], ws, ws[jnp.argmax(ok)])
+    u = _folds_of(ws, H, params, options)
+
+    def finish(u_, ok_, result_, H_):
+        return _finish(u_, ok_, ok_, result_, H_, u_[1], jnp.asarray(False), valid)
+
+    out_ = jax.vmap(finish)(u, ok, out.result, H)
+    return eqx.tree_at(lambda t: t.H_stop, out_, jnp.where(valid, H, jnp.nan))
+
+
 def _theta_stop_at(H, params, out: Threshold, options, thick_path):
     """`_theta_stop` (single shooting's program, `thick_path` False: the fold at H[0] in
     every lane) at its known output `out`, as `_h_stop_at`."""
@@ -550,6 +603,25 @@ def _theta_stop_at(H, params, out: Threshold, options, thick_path):
 
     out = jax.vmap(finish)(H)
     return eqx.tree_at(lambda t: t.H_stop, out, jnp.where(valid, H, jnp.nan))
+
+
+def _h_stop_curve_at(theta_deg, params, point, options, stage):
+    """`_h_stop` of a thick layer (`stage` "curve") at its known solution `point` = (the
+    Threshold, the fold's multiple-shooting unknowns w at H_stop), as `_theta_stop_chain_at`:
+    the implicit function theorem on theta_stop(H) = theta along the fold curve
+    (`_FoldCurveAngle`) and on the extended fold system at w."""
+    out, w = point
+    valid = inputs_valid(jnp.asarray(1.0), theta_deg, params)
+    _, theta_deg, params = safe_inputs(valid, jnp.asarray(1.0), theta_deg, params)
+    theta = jnp.deg2rad(theta_deg)
+    below_inf = theta <= theta_inf_rad(params)
+    ok = valid & ~below_inf & jnp.isfinite(out.theta_stop_deg)
+    s = jnp.where(ok, jnp.log(out.H_stop), 0.0)
+    s = implicit_solution(s, ok, _FoldCurveAngle(options), (theta, params, w))
+    x = implicit_extended(w, jnp.exp(s), params, options)[0]
+    found = out.result != RESULTS.beyond_range
+    u = jnp.stack([x, s])
+    return _finish(u, ok, found, out.result, jnp.exp(s), theta, below_inf, valid)
 
 
 _h_stop_jit = eqx.filter_jit(_h_stop)
@@ -606,7 +678,10 @@ def _run_h_stop(args, static):
     (measured in a fresh `jaxchute reproduce`: the "curve" program 28 s, the composed
     one's own 11 s after the thin program). The anchor is tried at layers 4 and 16 times
     thinner where the fold at fold_H_switch fails or lies at or below theta (a missed
-    narrow pair: `_thick_h_stop`); where every try fails, the one program decides."""
+    narrow pair: `_thick_h_stop`); where every try fails, the one program decides.
+    Returns the Threshold and, from the fold curve's program, the point at which
+    `_h_stop_curve_at` differentiates it (the Threshold and the fold's unknowns w); None
+    otherwise."""
     theta_deg, params = args
     options, stage = static
     if stage == "curve" and options.fold_H_switch < float("inf"):
@@ -618,8 +693,14 @@ def _run_h_stop(args, static):
         if anchor is not None:
             u_a, H_a = anchor
             args_ = (theta_deg, u_a, H_a, params)
-            return programs.run("h_stop_from_anchor", fn, jitted, args_, (options,))
-    return programs.run("h_stop", _h_stop, _h_stop_jit, args, static)
+            out, w = programs.run("h_stop_from_anchor", fn, jitted, args_, (options,))
+            return out, (out, w)
+    return programs.run("h_stop", _h_stop, _h_stop_jit, args, static), None
+
+
+def _h_stop_value(args, static) -> Threshold:
+    """`_run_h_stop`'s Threshold alone (a concrete call, not differentiated)."""
+    return _run_h_stop(args, static)[0]
 
 
 def _check(result, throw, where):
@@ -686,7 +767,7 @@ def h_stop(
         return not _needs_thick(out, options)
 
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        out = programs.first_accepted(_run_h_stop, args, statics_of(args), accept)[0]
+        out = programs.first_accepted(_h_stop_value, args, statics_of(args), accept)[0]
     else:
         out = programs.run_differentiable(
             "h_stop",
@@ -695,7 +776,10 @@ def h_stop(
             args,
             statics_of,
             accept,
-            {(options, "single"): _h_stop_at},
+            {
+                (options, "single"): (_h_stop_at, False),
+                (options, "curve"): (_h_stop_curve_at, True),
+            },
             _run_h_stop,
         )
     out = eqx.tree_at(lambda t: t.result, out, _check(out.result, throw, "h_stop"))
@@ -749,7 +833,7 @@ def theta_stop(
 
     args = (jnp.full(_CHAIN, H), params)  # the chain (H, H, H): theta_c's program
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        out = programs.first_accepted(_run_theta_stop, args, statics_of(args), accept)[0]
+        out = programs.first_accepted(_theta_stop_value, args, statics_of(args), accept)[0]
     else:
         out = programs.run_differentiable(
             "theta_stop",
@@ -758,7 +842,11 @@ def theta_stop(
             args,
             statics_of,
             accept,
-            {(options, False): _theta_stop_at, (options, "walk"): _theta_stop_at},
+            {
+                (options, False): (_theta_stop_at, False),
+                (options, "walk"): (_theta_stop_at, False),
+                (options, True): (_theta_stop_chain_at, True),
+            },
             _run_theta_stop,
         )
     out = jax.tree_util.tree_map(lambda a: a[0], out)
@@ -873,13 +961,14 @@ def theta_stop_chain(H, params, options) -> Threshold:
     """theta_stop at the ascending thicknesses H (each > fold_H_switch), one chain of
     multiple shooting from the fold at fold_H_switch (`_theta_stop`): `theta_c`'s, and
     `threshold_curve`'s beyond fold_H_switch. On concrete values by two stored programs
-    (`_run_theta_stop`); under a user's eager `jax.grad` the value and its Jacobian by
-    `theta_stop`'s stored "-jacobian" program of a thick chain (`theta_stop(H)` is the chain
-    (H, H, H): for theta_c's default three thicknesses one program serves both); under
-    `jit` or `vmap` traced as one program."""
+    (`_run_theta_stop`); under a user's eager `jax.grad` the value by those and its
+    Jacobian by `theta_stop`'s stored "-tangent" program of a thick chain
+    (`_theta_stop_chain_at`; `theta_stop(H)` is the chain (H, H, H): for theta_c's default
+    three thicknesses one program serves both); under `jit` or `vmap` traced as one
+    program."""
     args, static = (H, params), (options, True)
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
-        return _run_theta_stop(args, static)
+        return _theta_stop_value(args, static)
     return programs.run_differentiable(
         "theta_stop",
         _theta_stop,
@@ -887,7 +976,7 @@ def theta_stop_chain(H, params, options) -> Threshold:
         args,
         lambda _: (static,),
         lambda _: True,
-        {},
+        {static: (_theta_stop_chain_at, True)},
         _run_theta_stop,
     )
 

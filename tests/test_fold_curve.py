@@ -104,7 +104,7 @@ def test_thick_h_stop_answers_a_fold_thinner_than_the_switch():
     params, options = prepare_params(jc.Params()), jc.Options()
     thick = jax.jit(lambda th: _thick_h_stop(th, params, options, True))
     for theta_deg in (20.5, 21.0):
-        x, H, ok, beyond, determined = thick(np.deg2rad(theta_deg))
+        x, H, ok, beyond, determined, _ = thick(np.deg2rad(theta_deg))
         assert bool(ok) and not bool(beyond) and bool(determined)
         single = float(jc.h_stop(theta_deg))
         assert single < jc.Options().fold_H_switch

@@ -250,20 +250,21 @@ def test_a_thick_chain_starts_from_the_thin_program_and_its_thinner_tries(monkey
 
     def from_anchor(u_a, H_a, H, params, options):
         chained.append((np.asarray(u_a).tolist(), float(H_a)))
-        return "the chain"
+        return "the chain", "its folds"
 
     monkeypatch.setattr(_threshold.programs, "run", run)
-    monkeypatch.setattr(_threshold, "theta_stop_from_anchor", from_anchor)
+    monkeypatch.setattr(_threshold, "_chain_from_anchor", from_anchor)
     H = jnp.array([100.0, 200.0, 300.0])
     params, options = prepare_params(jc.Params()), jc.Options()
     succeed = True
-    assert _threshold._run_theta_stop((H, params), (options, True)) == "the chain"
+    out, point = _threshold._run_theta_stop((H, params), (options, True))
+    assert (out, point) == ("the chain", ("the chain", "its folds"))
     assert asked == [40.0, 10.0, 2.5]
     np.testing.assert_allclose(chained[0][0], [np.log(0.9), np.deg2rad(21.0)], rtol=1e-15)
     assert chained[0][1] == 2.5
     succeed, asked[:] = False, []
-    out = _threshold._run_theta_stop((H, params), (options, True))
-    assert asked == [40.0, 10.0, 2.5] and len(chained) == 1
+    out, point = _threshold._run_theta_stop((H, params), (options, True))
+    assert asked == [40.0, 10.0, 2.5] and len(chained) == 1 and point is None
     assert jc.result_names(out.result) == ["not_converged"] * 3
     np.testing.assert_array_equal(np.asarray(out.H_stop), np.asarray(H))
     assert np.all(np.isnan(np.asarray(out.theta_stop_deg)))
