@@ -367,12 +367,13 @@ def run_differentiable(
     output is a `jax.custom_jvp` whose rule, called with the concrete primal values, runs
     the value's own stored program and then a small one for the Jacobian of its inexact
     leaves, by forward mode, contracted with the tangents:
-    - `tangent_at[static] = (rule, from_runner)`, where the value came from a configuration
+    - `tangent_at[static] = (rule, point_like)`, where the value came from a configuration
       listed there: `rule(*args, point, *static)` gives the derivatives of `fn` at its
       known solution `point` (the implicit function theorem there, no search), stored as
-      `name + "-tangent"`. The point is the output itself, or where `from_runner` what
-      `runner` returned beside it (a thick layer's multiple-shooting unknowns, which the
-      output does not hold);
+      `name + "-tangent"`. The point is the output itself where `point_like` is None;
+      otherwise what `runner` returned beside it (a thick layer's multiple-shooting
+      unknowns, which the output does not hold), of the shapes `point_like(args, static)`
+      gives (`prefetch`'s, or None), so that its program compiles while the value's run;
     - otherwise, or where the runner gave no point, the output and Jacobian of `fn`
       itself, stored as `name + "-jacobian"` (the search traced again: a larger program).
     `runner(args, static)`, where given, returns (output, point or None) on concrete
@@ -401,31 +402,40 @@ def run_differentiable(
             _TANGENTS[key] = (at, jax.jit(at, static_argnums=tuple(range(2, 2 + len(static)))))
         return _TANGENTS[key]
 
+    def prefetch_tangent(xs, static):
+        """Start compiling the tangent program of `static`'s rule (`prefetch`), where it
+        has one and the shapes of its point are known."""
+        rule = tangent_at.get(static)
+        if rule is None:
+            return
+        like = prefetch(name, fn, xs, static) if rule[1] is None else rule[1](xs, static)
+        if like is not None:
+            zeros = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), like)
+            prefetch(name + "-tangent", tangent_program(static)[0], (xs, zeros), static)
+
+    def runner_with_tangent(xs, static):
+        prefetch_tangent(xs, static)  # (compiled while the value's programs run)
+        return runner(xs, static)
+
     def value_and_point(xs, statics):
         """The accepted output, the point its configuration's tangent rule takes (None
         where it has none) and that configuration."""
         if runner is not None and _concrete(jax.tree_util.tree_leaves(xs)):
             (value, point), static = first_accepted(
-                runner, xs, statics, lambda out: accept(out[0])
+                runner_with_tangent, xs, statics, lambda out: accept(out[0])
             )
         else:
+            prefetch_tangent(xs, statics[0])
             (value, static), point = _run_accepted(name, fn, jitted, xs, statics, accept), None
         rule = tangent_at.get(static)
         if rule is None:
             return value, None, static
-        return value, (point if rule[1] else value), static
+        return value, (value if rule[1] is None else point), static
 
     @f.defjvp
     def f_jvp(primals, tangents):
         xs = jax.tree_util.tree_unflatten(treedef, primals)
         statics = statics_of(xs)
-        first = tangent_at.get(statics[0])
-        if first is not None and not first[1]:  # its tangent, compiled meanwhile
-            like = prefetch(name, fn, xs, statics[0])
-            if like is not None:
-                zeros = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), like)
-                at = tangent_program(statics[0])[0]
-                prefetch(name + "-tangent", at, (xs, zeros), statics[0])
         if len(statics) == 1 and statics[0] not in tangent_at:
             point, static = None, statics[0]  # (the Jacobian's program gives the value too)
         else:

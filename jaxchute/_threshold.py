@@ -461,8 +461,7 @@ def _run_theta_stop(args, static):
     if thick_path is not True:
         return programs.run("theta_stop", _theta_stop, _theta_stop_jit, args, static), None
     H0 = min(float(np.asarray(H)[0]), options.fold_H_switch)
-    _prefetch_anchor(H0, params, options)
-    prefetch_theta_stop_from_anchor(np.zeros(2), H, params, options)
+    _chain_point_like(args, static)
     anchor, first = _anchor_of(H0, params, options)
     if anchor is not None:
         out, ws = _chain_from_anchor(*anchor, H, params, options)
@@ -497,9 +496,20 @@ def theta_stop_from_anchor(u_a, H_a, H, params, options) -> Threshold:
 
 def prefetch_theta_stop_from_anchor(u_a, H, params, options):
     """Start compiling `theta_stop_from_anchor`'s stored program for arguments of these
-    shapes (`programs.prefetch`)."""
+    shapes (`programs.prefetch`); the shapes of its output, or None."""
     args = (u_a, np.float64(0.0), H, params)
-    programs.prefetch("theta_stop_from_anchor", _theta_stop_from_anchor, args, (options,))
+    name = "theta_stop_from_anchor"
+    return programs.prefetch(name, _theta_stop_from_anchor, args, (options,))
+
+
+def _chain_point_like(args, static):
+    """Start compiling the programs of a thick chain's value, as `_run_theta_stop` does
+    (its anchor's first, which runs first); the shapes of `_theta_stop_chain_at`'s point
+    (those of the chain's program output), or None."""
+    H, params = args
+    options = static[0]
+    _prefetch_anchor(min(float(np.asarray(H)[0]), options.fold_H_switch), params, options)
+    return prefetch_theta_stop_from_anchor(np.zeros(2), H, params, options)
 
 
 _WALK_FROM = 8.0  # theta_stop's last resort walks the fold curve from a layer this much thinner
@@ -686,9 +696,7 @@ def _run_h_stop(args, static):
     options, stage = static
     if stage == "curve" and options.fold_H_switch < float("inf"):
         fn, jitted = _h_stop_from_anchor, _h_stop_from_anchor_jit
-        _prefetch_anchor(options.fold_H_switch, params, options)
-        like = (theta_deg, np.zeros(2), np.float64(0.0), params)
-        programs.prefetch("h_stop_from_anchor", fn, like, (options,))
+        _curve_point_like(args, static)
         anchor, _ = _anchor_of(options.fold_H_switch, params, options, float(theta_deg))
         if anchor is not None:
             u_a, H_a = anchor
@@ -696,6 +704,16 @@ def _run_h_stop(args, static):
             out, w = programs.run("h_stop_from_anchor", fn, jitted, args_, (options,))
             return out, (out, w)
     return programs.run("h_stop", _h_stop, _h_stop_jit, args, static), None
+
+
+def _curve_point_like(args, static):
+    """Start compiling the programs of the fold curve's value, as `_run_h_stop` does (its
+    anchor's first, which runs first); the shapes of the fold curve's program output,
+    `_h_stop_curve_at`'s point, or None."""
+    theta_deg, params = args
+    _prefetch_anchor(static[0].fold_H_switch, params, static[0])  # (it runs first)
+    like = (theta_deg, np.zeros(2), np.float64(0.0), params)
+    return programs.prefetch("h_stop_from_anchor", _h_stop_from_anchor, like, (static[0],))
 
 
 def _h_stop_value(args, static) -> Threshold:
@@ -777,8 +795,8 @@ def h_stop(
             statics_of,
             accept,
             {
-                (options, "single"): (_h_stop_at, False),
-                (options, "curve"): (_h_stop_curve_at, True),
+                (options, "single"): (_h_stop_at, None),
+                (options, "curve"): (_h_stop_curve_at, _curve_point_like),
             },
             _run_h_stop,
         )
@@ -843,9 +861,9 @@ def theta_stop(
             statics_of,
             accept,
             {
-                (options, False): (_theta_stop_at, False),
-                (options, "walk"): (_theta_stop_at, False),
-                (options, True): (_theta_stop_chain_at, True),
+                (options, False): (_theta_stop_at, None),
+                (options, "walk"): (_theta_stop_at, None),
+                (options, True): (_theta_stop_chain_at, _chain_point_like),
             },
             _run_theta_stop,
         )
@@ -976,7 +994,7 @@ def theta_stop_chain(H, params, options) -> Threshold:
         args,
         lambda _: (static,),
         lambda _: True,
-        {static: (_theta_stop_chain_at, True)},
+        {static: (_theta_stop_chain_at, _chain_point_like)},
         _run_theta_stop,
     )
 
