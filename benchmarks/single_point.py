@@ -38,6 +38,16 @@ ROWS = {
     "solve(400, 22.0)": lambda i: jc.solve(400.0, 22.0 + 1e-6 * i).tH,
     "h_stop(20.1), H_stop 60": lambda i: jc.h_stop(20.1 + 1e-6 * i),
     "theta_c()": lambda i: jc.theta_c(jc.Params(b=0.111 + 1e-9 * i)).theta_c_deg,
+    # their derivatives w.r.t. the input and every parameter (jax.grad, as a user calls it)
+    "grad h_stop(20.1), H_stop 60": lambda i: jax.grad(jc.h_stop, argnums=(0, 1))(
+        20.1 + 1e-6 * i, jc.Params()
+    ),
+    "grad theta_stop(300)": lambda i: jax.grad(jc.theta_stop, argnums=(0, 1))(
+        300.0 + 1e-6 * i, jc.Params()
+    ),
+    "grad theta_c()": lambda i: jax.grad(lambda p: jc.theta_c(p).theta_c_deg)(
+        jc.Params(b=0.111 + 1e-9 * i)
+    ),
     # phase points (second look off): one thick layer, and a batch below theta_inf
     "phase_diagram(400, 22.0)": lambda i: (
         jc.phase_diagram(400.0, 22.0 + 1e-6 * i, second_look=False).tH

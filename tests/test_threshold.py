@@ -115,23 +115,25 @@ def _by_newton(mode, out):
     return f
 
 
-def _check_gradients(fn, x0, paper, value):
+def _check_gradients(fn, x0, paper, value, rel=1e-4, rtol=1e-5):
     """jax.grad of fn(x, params) w.r.t. x and each parameter against central differences
-    of value(x, params)."""
+    of value(x, params), steps `rel` relative, to `rtol`; the gradient (w.r.t. x, params)."""
     g_x, g_p = jax.grad(fn, argnums=(0, 1))(x0, paper)
-    np.testing.assert_allclose(float(g_x), _fd(lambda x: value(x, paper), x0), rtol=1e-5)
+    fd_x = _fd(lambda x: value(x, paper), x0, rel)
+    np.testing.assert_allclose(float(g_x), fd_x, rtol=rtol)
     for name in ("a", "b", "beta", "alpha0", "z0"):
         fd = _fd(
             lambda x: value(x0, eqx.tree_at(lambda p: getattr(p, name), paper, x)),
             float(getattr(paper, name)),
+            rel,
         )
-        np.testing.assert_allclose(float(getattr(g_p, name)), fd, rtol=1e-5, err_msg=name)
-    return g_x
+        np.testing.assert_allclose(float(getattr(g_p, name)), fd, rtol=rtol, err_msg=name)
+    return g_x, g_p
 
 
 def test_h_stop_gradients_match_finite_differences(thresholds, paper):
     value = _by_newton("H", thresholds[22.0])
-    assert float(_check_gradients(lambda th, p: jc.h_stop(th, p), 22.0, paper, value)) < 0
+    assert float(_check_gradients(lambda th, p: jc.h_stop(th, p), 22.0, paper, value)[0]) < 0
 
 
 def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
@@ -142,7 +144,7 @@ def test_theta_stop_inverts_h_stop_and_its_gradients(thresholds, paper):
     # fold (the program `theta_stop-tangent`), against plain Newton at perturbed arguments
     out = jc.theta_stop(15.0, paper, full_output=True)
     value = _by_newton("theta", out)
-    g_H = _check_gradients(lambda H, p: jc.theta_stop(H, p), 15.0, paper, value)
+    g_H, _ = _check_gradients(lambda H, p: jc.theta_stop(H, p), 15.0, paper, value)
     assert float(g_H) < 0
 
 
@@ -189,6 +191,31 @@ def test_curve_beyond_the_switch_is_the_fold_curves(paper):
     np.testing.assert_allclose(H, float(jc.h_stop(20.1, paper)), rtol=1e-12)
     np.testing.assert_allclose(H, 60.359, rtol=1e-4)
     np.testing.assert_allclose(float(jc.theta_stop(H, paper)), 20.1, rtol=0, atol=1e-10)
+
+
+@pytest.mark.slow  # the thick h_stop and theta_stop programs, and their tangents' (~40 s)
+def test_thick_threshold_gradients_match_central_differences(paper):
+    """Beyond fold_H_switch the derivatives are the implicit function theorem at the
+    multiple-shooting fold (the fold curve's for h_stop, the chain's for theta_stop):
+    against central differences of concrete calls, and against each other, as theta_stop
+    inverts h_stop. Steps 1e-6 relative (H_stop(theta) is steep 0.1 deg above theta_c:
+    steps of 1e-5 leave 4e-7 of truncation in d/dtheta). Measured at 8a61b76: every
+    derivative within 8e-9 of its central difference (4e-9 to 8e-9 at steps of 1e-7, where
+    rounding takes over), hence 1e-7."""
+
+    def h_stop(th, p):
+        return float(jc.h_stop(th, p))
+
+    def theta_stop(H, p):
+        return float(jc.theta_stop(H, p))
+
+    dH_dth, dH_dp = _check_gradients(jc.h_stop, 20.1, paper, h_stop, rel=1e-6, rtol=1e-7)
+    H = h_stop(20.1, paper)  # 60.36: a thick layer
+    dth_dH, dth_dp = _check_gradients(jc.theta_stop, H, paper, theta_stop, rel=1e-6, rtol=1e-7)
+    np.testing.assert_allclose(float(dH_dth) * float(dth_dH), 1.0, rtol=1e-9)
+    for name in ("a", "b", "beta", "alpha0", "z0"):
+        implied = -float(getattr(dth_dp, name)) * float(dH_dth)
+        np.testing.assert_allclose(float(getattr(dH_dp, name)), implied, rtol=1e-9)
 
 
 # slow (30 s in CI: a program of its own for the caller's vmap); in CI the batched
