@@ -53,7 +53,7 @@ ENTRY_POINTS = {
         "jc.theta_stop(80.0, jc.Params(a=4.704, b=0.5872, beta=2.488, alpha0=0.05, z0=0.1068))"
     ),
     "theta_c": "jc.theta_c().theta_c_deg",
-    # derivatives of thick thresholds: the Jacobian's own program (no tangent at the fold)
+    # derivatives of thick thresholds: the tangent rule at the multiple-shooting fold
     "grad h_stop thick": "jax.grad(jc.h_stop)(20.1)",
     "grad theta_stop thick": "jax.grad(jc.theta_stop, argnums=1)(300.0, jc.Params()).a",
     "grad theta_c": "jax.grad(lambda p: jc.theta_c(p).theta_c_deg)(jc.Params()).a",
