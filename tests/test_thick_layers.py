@@ -229,7 +229,8 @@ def test_a_chain_through_160_keeps_the_stable_branchs_fold_at_250():
     np.testing.assert_allclose(float(lim.theta_stop_deg[1]), direct, rtol=1e-9)
 
 
-@pytest.mark.slow
+# (in CI: theta_stop(H)'s chain programs are the thick_thresholds'; its tangent program,
+# the implicit function theorem at the multiple-shooting fold, is small)
 def test_thick_theta_stop_gradient_matches_finite_differences(paper):
     g = jax.grad(lambda p: jc.theta_stop(300.0, p))(paper)
     for name in ("a", "b", "z0"):
@@ -280,7 +281,7 @@ def test_theta_c(thick_thresholds, paper):
     np.testing.assert_allclose(float(curve.theta_stop_deg[-1]), th_c, atol=1e-9)
 
 
-@pytest.mark.slow  # a new program (the gradient of theta_c), about a minute
+# (in CI: theta_c's value programs are test_theta_c's, its tangent program is small)
 def test_theta_c_gradient_matches_central_differences(paper):
     value, g = jax.value_and_grad(lambda p: jc.theta_c(p).theta_c_deg)(paper)
     # traced, theta_c is one program (its single-shooting start and the chain); on concrete
