@@ -5,8 +5,8 @@ process: what a change to the search costs (or saves) in compilation.
 
 NAME is one of the programs below (default: theta_stop, the thin layer's bracketing
 search: sweep, bisections, Newton and the probes of its fold; also h_stop's, a phase-diagram
-chunk's, hstop_curve's, the thick chain's, h_stop's derivatives at its fold, one fit step
-and the fit's folds). Each is traced and lowered
+chunk's, hstop_curve's, the thick chain's, h_stop's and the thick chain's derivatives at
+their folds, one fit step and the fit's folds). Each is traced and lowered
 once, then compiled with the options of jaxchute's stored programs. Besides the times it
 prints the StableHLO's size, its while loops and how many inlined copies of each diffrax
 solve the program holds once XLA inlines its calls (a function called from two places is
@@ -65,6 +65,9 @@ def _programs_to_time():
         # the derivatives of h_stop at its known fold (what `jax.grad(jc.h_stop)` compiles
         # after the value's program): the implicit function theorem, no search
         "h_stop_tangent": _h_stop_tangent,
+        # the same at a thick chain's known folds (`jax.grad` of theta_c or of a thick
+        # theta_stop): the implicit function theorem on the extended multiple-shooting system
+        "theta_stop_chain_tangent": _theta_stop_chain_tangent,
         # one fit step (Levenberg-Marquardt, residual "theta", b and z0 free) on the
         # shipped Pouliquen & Forterre 2002 set; the folds at its start are only shapes here
         "fit_step": _fit_step,
@@ -81,6 +84,15 @@ def _h_stop_tangent():
     out = jax.eval_shape(lambda t, p: _threshold._h_stop(t, p, o, "single"), jnp.array(22.0), P)
     at = _programs._with_jacobian_at(_threshold._h_stop_at)
     return lambda xs, out: at(xs, out, o, "single"), ((jnp.array(22.0), P), out)
+
+
+def _theta_stop_chain_tangent():
+    o = OPTIONS
+    args = (jnp.array([0.0, 0.36]), jnp.asarray(40.0), jnp.array([250.0, 500.0, 1000.0]), P)
+    chain = lambda u, Ha, H, p: _threshold._theta_stop_from_anchor(u, Ha, H, p, o)  # noqa: E731
+    point = jax.eval_shape(chain, *args)  # (the Threshold, the folds' unknowns w)
+    at = _programs._with_jacobian_at(_threshold._theta_stop_chain_at)
+    return lambda xs, pt: at(xs, pt, o, True), ((args[2], P), point)
 
 
 def _fit_step():

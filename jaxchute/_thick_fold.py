@@ -33,15 +33,27 @@ from ._options import Options
 from ._stability import leading_eigenvalue_is_below
 
 
+def _coordinates(N, H, theta, params, every_input):
+    """Each segment's point in the coordinates of its expansion: (node, theta), or with
+    `every_input` (static) all its inputs (node, H, theta, parameters)."""
+    M = N.shape[0]
+    if not every_input:
+        return jnp.concatenate([N, jnp.broadcast_to(theta, (M, 1))], axis=1)
+    return jax.vmap(lambda n: ms.segment_inputs(n, H, theta, params))(N)
+
+
 def _extended(w, H, params, options, quad):
-    """The extended residual at w = (u, v, theta) given each segment's expansion `quad`."""
+    """The extended residual at w = (u, v, theta) given each segment's expansion `quad`
+    (in H and the parameters too where `quad` was expanded in every input: its first
+    derivatives in them are then exact at the expansion point as well)."""
     m = ms.n_unknowns(options)
     u, v, theta = w[:m], w[m : 2 * m], w[2 * m]
     M = options.n_segments
+    every_input = quad["at"].shape[1] == ms.N_SEGMENT_INPUTS  # (static: a shape)
 
     def r_of(uu, th):
         N = ms.nodes(uu, th, params, M)
-        d = jnp.concatenate([N, jnp.broadcast_to(th, (M, 1))], axis=1) - quad["at"]
+        d = _coordinates(N, H, th, params, every_input) - quad["at"]
         E = (
             quad["E"]
             + jnp.einsum("kij,kj->ki", quad["J"], d)
@@ -73,9 +85,11 @@ def extended_jacobian(w, H, params, options, quad):
     return ms.compressed_jacfwd(f, w, *_extended_structure(options))
 
 
-def _expansion(w, H, params, options):
+def _expansion(w, H, params, options, every_input=False):
     r"""Each segment's end state, its first derivatives in (node, theta), and a symmetric
-    stand-in for its second derivatives that is exact along the null vector.
+    stand-in for its second derivatives that is exact along the null vector; with
+    `every_input` (static) in every segment input (node, H, theta, parameters), for the
+    implicit function theorem (`_implicit_extended_jvp`).
 
     The extended system's Jacobian at w needs the segments' second derivatives only
     contracted with the null vector's direction $d_k$ in segment k's inputs,
@@ -87,33 +101,41 @@ def _expansion(w, H, params, options):
     H = 250, side by side). `_extended` evaluates its
     quadratic model at the expansion point with the symmetric tensor
     $S[a, b] = g(a)\,(c\cdot b) + (c\cdot a)\,g(b) - (c\cdot a)(c\cdot b)\,g(d)$, $c\cdot d = 1$,
-    for which $S[d, \cdot] = g$: its residual and Jacobian there are exact."""
+    for which $S[d, \cdot] = g$: its residual and Jacobian there are exact. In every input
+    (11 directions instead of 4), S[d, b] = g(b) holds for b along H and the parameters
+    too, so that the first derivatives of the residual and of J v in them are exact there:
+    the implicit function theorem's right-hand side without a second integration (the
+    exact system's Jacobian in H and the parameters, by forward mode through the kernel's
+    variational equations, traced the segments again at one order more)."""
     m = ms.n_unknowns(options)
     u, v, theta = w[:m], w[m : 2 * m], w[2 * m]
     M = options.n_segments
     N, dN = jax.jvp(lambda uu: ms.nodes(uu, theta, params, M), (u,), (v,))
-    at = jnp.concatenate([N, jnp.broadcast_to(theta, (M, 1))], axis=1)
-    d = jnp.concatenate([dN, jnp.zeros((M, 1))], axis=1)  # the null vector's direction
+    at = _coordinates(N, H, theta, params, every_input)
+    n = at.shape[1]
+    # the null vector's direction (the node's components come first in both coordinates)
+    d = jnp.concatenate([dN, jnp.zeros((M, n - 3))], axis=1)
     z = jnp.asarray(ms.node_zetas(M))
 
-    # d(segment inputs)/d(node p, log sqrt t, q/sqrt t, theta)
-    D = jnp.eye(ms.N_SEGMENT_INPUTS)[jnp.array([0, 1, 2, 4])]
+    # d(segment inputs)/d(the expansion's coordinates)
+    I = jnp.eye(ms.N_SEGMENT_INPUTS)  # noqa: E741
+    D = I if every_input else I[jnp.array([0, 1, 2, 4])]
     problem = ms.SegmentProblem(params.momentum)
 
     def seg(z0, z1, a, dk):
         i = jnp.argmax(jnp.abs(dk))
         none = dk[i] == 0.0  # v does not move this segment's inputs: S = 0
-        dk = jnp.where(none, jnp.eye(4)[0], dk)
+        dk = jnp.where(none, jnp.eye(n)[0], dk)
         # basis B = P A: A the identity with row i replaced by d, P moving row i first
-        k = jnp.arange(4)
-        P = jnp.eye(4)[jnp.where(k == 0, i, jnp.where(k <= i, k - 1, k))]
-        e_i = jnp.eye(4)[i]
-        B = P @ (jnp.eye(4) + jnp.outer(e_i, dk - e_i))
-        B_inv = (jnp.eye(4) - jnp.outer(e_i, dk - e_i) / dk[i]) @ P.T  # Sherman-Morrison
-        pi = ms.segment_inputs(a[:3], H, a[3], params)
+        k = jnp.arange(n)
+        P = jnp.eye(n)[jnp.where(k == 0, i, jnp.where(k <= i, k - 1, k))]
+        e_i = jnp.eye(n)[i]
+        B = P @ (jnp.eye(n) + jnp.outer(e_i, dk - e_i))
+        B_inv = (jnp.eye(n) - jnp.outer(e_i, dk - e_i) / dk[i]) @ P.T  # Sherman-Morrison
+        pi = a if every_input else ms.segment_inputs(a[:3], H, a[3], params)
         jet = integrate(problem, pi, B @ D, z0, z1, options, order=2)
-        J = jet.first.T @ B_inv.T  # (3, 4): d(end)/d(coordinate l)
-        g = jet.second.T @ B_inv.T  # (3, 4): D^2 E[d, coordinate l]
+        J = jet.first.T @ B_inv.T  # (3, n): d(end)/d(coordinate l)
+        g = jet.second.T @ B_inv.T  # (3, n): D^2 E[d, coordinate l]
         c = e_i / dk[i]
         g_d = g @ dk
         S = (
@@ -336,9 +358,11 @@ def _implicit_extended_jvp(options, primals, tangents):
     w_star, H, params = primals
     _, dH, dparams = tangents
     w_star = jax.lax.stop_gradient(w_star)
-    quad, ok = _expansion(w_star, H, params, options)
+    # one expansion in every segment input gives both the Jacobian in w and the one in
+    # (H, params), each exact at w_star (`_expansion`)
+    quad, ok = _expansion(w_star, H, params, options, every_input=True)
     JG = extended_jacobian(w_star, H, params, options, quad)
-    grads = jax.jacfwd(lambda H_, pa_: _exact_extended(w_star, H_, pa_, options), argnums=(0, 1))(
+    grads = jax.jacfwd(lambda H_, pa_: _extended(w_star, H_, pa_, options, quad), argnums=(0, 1))(
         H, params
     )
     ok = ok & jnp.all(jnp.isfinite(JG))
