@@ -57,6 +57,10 @@ ENTRY_POINTS = {
     "grad h_stop thick": "jax.grad(jc.h_stop)(20.1)",
     "grad theta_stop thick": "jax.grad(jc.theta_stop, argnums=1)(300.0, jc.Params()).a",
     "grad theta_c": "jax.grad(lambda p: jc.theta_c(p).theta_c_deg)(jc.Params()).a",
+    # a thick value, then a gradient: the gradient adds the chain's tangent program alone
+    "theta_stop thick then grad": (
+        "(jc.theta_stop(100.0), jax.grad(jc.theta_stop, argnums=1)(300.0, jc.Params()).a)[1]"
+    ),
     "hstop_curve": "jc.hstop_curve([22.0, 23.0, 25.0])",
     "phase_diagram": "jc.phase_diagram([20.0, 30.0, 60.0], [22.0, 23.0, 21.0]).flowing",
     # the walk to H = 40 (theta_stop's program starts it), then to 1000 (theta_c's program)
