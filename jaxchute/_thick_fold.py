@@ -150,7 +150,8 @@ def _expansion(w, H, params, options, every_input=False):
 
 
 def _exact_extended(w, H, params, options):
-    """The extended residual without expansion (for the implicit function theorem)."""
+    """The extended residual without expansion: the exact system that the expansion's
+    residual and Jacobians stand for (the tests difference it; the solver never calls it)."""
     m = ms.n_unknowns(options)
     u, v, theta = w[:m], w[m : 2 * m], w[2 * m]
     r, Jv = jax.jvp(lambda uu: ms.ms_residual(uu, H, theta, params, options), (u,), (v,))

@@ -68,16 +68,17 @@ def test_a_narrow_stable_pair_that_coarse_scans_step_over(paper):
     assert abs(float(sol.tH) / root - 1) < 1e-10
 
 
-# slow (10-15 s, a program of its own): an internal check of the fold Newton's Jacobian; in
+# slow (about 20 s, programs of its own): an internal check of the fold Newton's Jacobian; in
 # CI a wrong one shows in the thick thresholds against the oracle (below, test_fold_curve.py)
 @pytest.mark.slow
 def test_thick_fold_jacobian_matches_differences_of_the_exact_system(paper):
     """The Jacobian Newton uses on the thick fold's extended system (assembled from each
     segment's second derivatives along the null vector only, `_thick_fold._expansion`, and
     compressed by the colouring of its sparsity) against central differences of the exact
-    extended residual, which integrates every segment again at each perturbed point. Any w
-    will do (the identity holds off the fold): the nodes of a trajectory at H = 60 and a
-    random v."""
+    extended residual, which integrates every segment again at each perturbed point; and
+    the same expansion in every segment input, whose derivatives in H and the parameters
+    are the implicit function theorem's at a thick fold. Any w will do (the identities hold
+    off the fold): the nodes of a trajectory at H = 60 and a random v."""
     from jaxchute import _multiple_shooting as ms
     from jaxchute import _thick_fold as tf
 
@@ -107,6 +108,32 @@ def test_thick_fold_jacobian_matches_differences_of_the_exact_system(paper):
         # central differences at h = 1e-6: truncation and rounding errors near 1e-10
         scale = float(jnp.max(jnp.abs(fd)))
         assert float(jnp.max(jnp.abs(J[:, c] - fd))) < 1e-8 * scale, c
+
+    # the expansion in every segment input (the implicit function theorem's): the same
+    # Jacobian in w, and its derivatives in H and each parameter against the exact system's
+    @jax.jit
+    def in_every_input(w):
+        quad, ok = tf._expansion(w, H, paper, options, every_input=True)
+        G = lambda H_, p_: tf._extended(w, H_, p_, options, quad)  # noqa: E731
+        return tf.extended_jacobian(w, H, paper, options, quad), jax.jacfwd(G, (0, 1))(H, paper)
+
+    J_all, (dG_dH, dG_dp) = in_every_input(w)
+    np.testing.assert_allclose(np.asarray(J_all), np.asarray(J), rtol=1e-12, atol=1e-12)
+    for name in ("H", "a", "b", "beta", "alpha0", "z0"):
+        x0 = H if name == "H" else float(getattr(paper, name))
+        h = 1e-6 * abs(x0)
+
+        def exact_at(x, name=name):
+            if name == "H":
+                return tf._exact_extended(w, x, paper, options)
+            return tf._exact_extended(
+                w, H, eqx.tree_at(lambda q: getattr(q, name), paper, x), options
+            )
+
+        fd = (exact_at(x0 + h) - exact_at(x0 - h)) / (2 * h)
+        got = dG_dH if name == "H" else getattr(dG_dp, name)
+        scale = float(jnp.max(jnp.abs(fd)))
+        assert float(jnp.max(jnp.abs(got - fd))) < 1e-8 * scale, name
 
 
 @pytest.mark.parametrize("M", [4, 15, 16, 17, 64, 128])
