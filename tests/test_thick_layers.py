@@ -259,8 +259,13 @@ def test_a_chain_through_160_keeps_the_stable_branchs_fold_at_250():
 # (in CI: theta_stop(H)'s chain programs are the thick_thresholds'; its tangent program,
 # the implicit function theorem at the multiple-shooting fold, is small)
 def test_thick_theta_stop_gradient_matches_finite_differences(paper):
+    """Every parameter's derivative of theta_stop(300) against central differences of
+    steps 1e-6 relative: within 1.8e-9 measured at f976ea8 (1e-10 to 1e-9 at steps of 1e-5),
+    hence 1e-7. (Its derivative in H, -6e-12 deg per grain diameter, is below what central
+    differences of folds converged to 1e-12 deg resolve: test_threshold.py checks it at
+    H = 60.)"""
     g = jax.grad(lambda p: jc.theta_stop(300.0, p))(paper)
-    for name in ("a", "b", "z0"):
+    for name in ("a", "b", "beta", "alpha0", "z0"):
         v0 = float(getattr(paper, name))
         e = 1e-6 * v0
 
@@ -268,7 +273,7 @@ def test_thick_theta_stop_gradient_matches_finite_differences(paper):
             return float(jc.theta_stop(300.0, eqx.tree_at(lambda q: getattr(q, name), paper, v)))
 
         fd = (at(jnp.asarray(v0 + e)) - at(jnp.asarray(v0 - e))) / (2 * e)
-        assert abs(float(getattr(g, name)) - fd) < 1e-5 * abs(fd), name
+        assert abs(float(getattr(g, name)) - fd) < 1e-7 * abs(fd), name
 
 
 def test_theta_c(thick_thresholds, paper):
@@ -324,8 +329,9 @@ def test_theta_c_gradient_matches_central_differences(paper):
 
         fd = (at(v0 + e) - at(v0 - e)) / (2 * e)
         # central differences of step 1e-5 relative: truncation ~1e-10, rounding of the
-        # folds (1e-12 deg) / 1e-5: ~1e-7 relative at worst
-        assert abs(float(getattr(g, name)) - fd) < 1e-5 * abs(fd) + 1e-9, (name, g, fd)
+        # folds (1e-12 deg) / 1e-5: up to ~1e-7 relative by that bound; measured at f976ea8
+        # within 1.0e-9 (beta; the others 1e-11 to 1e-10), so 1e-7 catches any real error
+        assert abs(float(getattr(g, name)) - fd) < 1e-7 * abs(fd), (name, g, fd)
 
 
 def _singular_block_bidiagonal(M, growth, rng):
