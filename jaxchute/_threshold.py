@@ -173,9 +173,16 @@ def _thick_h_stop_from(theta, u_a, H_a, ok_a, params, options, active):
     # search stops at once)
     w, H, converged, beyond, spread = thickness_at(theta_, w_a, H_a, params_, options, active)
     ok = ok_a & converged
-    s = implicit_solution(jnp.log(H), ok, _FoldCurveAngle(options), (theta, params, w))
-    x = implicit_extended(w, jnp.exp(s), params, options)[0]
-    return x, jnp.exp(s), ok, beyond & ok_a, spread <= THRESHOLD_RTOL, w
+    x, H = _on_the_curve_at(w, jnp.log(H), ok, theta, params, options)
+    return x, H, ok, beyond & ok_a, spread <= THRESHOLD_RTOL, w
+
+
+def _on_the_curve_at(w, s, ok, theta, params, options):
+    """(x, H) of the fold curve's point w at log H = s where theta_stop = theta, with the
+    implicit function theorem's derivatives: in log H on theta_stop(H) = theta
+    (`_FoldCurveAngle`), in x on the extended fold system at w."""
+    s = implicit_solution(s, ok, _FoldCurveAngle(options), (theta, params, w))
+    return implicit_extended(w, jnp.exp(s), params, options)[0], jnp.exp(s)
 
 
 def _h_stop(theta_deg, params, options, stage="both"):
@@ -626,12 +633,10 @@ def _h_stop_curve_at(theta_deg, params, point, options, stage):
     theta = jnp.deg2rad(theta_deg)
     below_inf = theta <= theta_inf_rad(params)
     ok = valid & ~below_inf & jnp.isfinite(out.theta_stop_deg)
-    s = jnp.where(ok, jnp.log(out.H_stop), 0.0)
-    s = implicit_solution(s, ok, _FoldCurveAngle(options), (theta, params, w))
-    x = implicit_extended(w, jnp.exp(s), params, options)[0]
+    x, H = _on_the_curve_at(w, jnp.where(ok, jnp.log(out.H_stop), 0.0), ok, theta, params, options)
     found = out.result != RESULTS.beyond_range
-    u = jnp.stack([x, s])
-    return _finish(u, ok, found, out.result, jnp.exp(s), theta, below_inf, valid)
+    u = jnp.stack([x, jnp.log(H)])
+    return _finish(u, ok, found, out.result, H, theta, below_inf, valid)
 
 
 _h_stop_jit = eqx.filter_jit(_h_stop)
