@@ -442,10 +442,11 @@ def implicit_nodes(u_star, H, theta, params, options, ok=True):
     return implicit_solution(u_star, ok, MultipleShootingResidual(options), (H, theta, params))
 
 
-def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False):
+def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False, forward=False):
     """(p, t[, v]) of the multiple-shooting solution at the concrete `zeta_points`
     (ascending in zeta, i.e. from the top down); v is -v + v(H), accumulated over the
-    segments.
+    segments. Differentiable in reverse mode (diffrax's checkpointed adjoint), or with
+    `forward` (static) in forward mode (`jax.jvp`, `jax.jacfwd`).
 
     A point on a node takes that node's state; any other point is integrated from the node
     above it (one short integration per point, vmapped, with diffrax saving only the end:
@@ -460,7 +461,7 @@ def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False
     on_node = np.isclose(z, zn[k_node], rtol=0.0, atol=1e-12)
     k = np.clip(np.searchsorted(zn, z + 1e-12, side="right") - 1, 0, M - 1)
     problem = SegmentProblem(params.momentum, velocity)
-    adjoint = dfx.RecursiveCheckpointAdjoint()
+    adjoint = dfx.ForwardMode() if forward else dfx.RecursiveCheckpointAdjoint()
 
     def run(z0, z1, n):
         jet = integrate(

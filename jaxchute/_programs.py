@@ -25,6 +25,8 @@ import os
 import pathlib
 import pickle
 import re
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -290,6 +292,14 @@ _JACOBIANS: dict = {}
 _TANGENTS: dict = {}
 
 
+class Output(NamedTuple):
+    """A tangent rule's `point_like` (see `run_differentiable`) saying that the rule's
+    point is the entry point's own output, traced or not; `like(args, static)` gives its
+    shapes (`prefetch`'s, or None) without tracing the entry point."""
+
+    like: Callable
+
+
 def first_accepted(runner, args: tuple, statics: tuple, accept):
     """`runner(args, static)` with each static configuration of `statics` in turn until
     one's output passes `accept`: (output, the configuration that gave it; the last one
@@ -374,6 +384,7 @@ def run_differentiable(
       otherwise what `runner` returned beside it (a thick layer's multiple-shooting
       unknowns, which the output does not hold), of the shapes `point_like(args, static)`
       gives (`prefetch`'s, or None), so that its program compiles while the value's run;
+      an `Output` point_like: the output itself, of the shapes its `like` gives;
     - otherwise, or where the runner gave no point, the output and Jacobian of `fn`
       itself, stored as `name + "-jacobian"` (the search traced again: a larger program).
     `runner(args, static)`, where given, returns (output, point or None) on concrete
@@ -408,14 +419,18 @@ def run_differentiable(
         rule = tangent_at.get(static)
         if rule is None:
             return
-        like = prefetch(name, fn, xs, static) if rule[1] is None else rule[1](xs, static)
+        if rule[1] is None:
+            like = prefetch(name, fn, xs, static)
+        else:
+            like = (rule[1].like if isinstance(rule[1], Output) else rule[1])(xs, static)
         if like is not None:
             zeros = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), like)
             prefetch(name + "-tangent", tangent_program(static)[0], (xs, zeros), static)
 
     def runner_with_tangent(xs, static):
         prefetch_tangent(xs, static)  # (compiled while the value's programs run)
-        return runner(xs, static)
+        with _outside_transformations():  # a plain call: its own eager operations give
+            return runner(xs, static)  # arrays, not tracers of the user's transformation
 
     def value_and_point(xs, statics):
         """The accepted output, the point its configuration's tangent rule takes (None
@@ -430,7 +445,8 @@ def run_differentiable(
         rule = tangent_at.get(static)
         if rule is None:
             return value, None, static
-        return value, (value if rule[1] is None else point), static
+        is_output = rule[1] is None or isinstance(rule[1], Output)
+        return value, (value if is_output else point), static
 
     @f.defjvp
     def f_jvp(primals, tangents):

@@ -512,18 +512,13 @@ class Profiles(eqx.Module):
     v: Float[Array, " n_points"] | None
 
 
-def _profiles(x, H, theta, params, options, n_points, velocity):
+def _profiles(x, H, theta, params, options, n_points, velocity, forward=False):
+    """Profiles from log tH = x by single shooting; differentiable in reverse mode, or with
+    `forward` (static) in forward mode."""
     s = np.linspace(0.0, 1.0, n_points)  # z/H, ascending
-    y = trajectory(
-        x,
-        H,
-        theta,
-        params,
-        options,
-        1.0 - s[::-1],
-        velocity=velocity,
-        adjoint=dfx.RecursiveCheckpointAdjoint(),
-    )[::-1]
+    adjoint = dfx.ForwardMode() if forward else dfx.RecursiveCheckpointAdjoint()
+    ts = 1.0 - s[::-1]
+    y = trajectory(x, H, theta, params, options, ts, velocity=velocity, adjoint=adjoint)[::-1]
     w = y[:, 1] * jnp.exp(0.5 * x)
     p = y[:, 0]
     t = w * w
@@ -610,9 +605,10 @@ def profiles(
     return programs.run("profiles", _profiles_of, _profiles_jit, args, static)
 
 
-def _ms_profiles(u, H, theta, params, options, n_points, velocity):
+def _ms_profiles(u, H, theta, params, options, n_points, velocity, forward=False):
     s = np.linspace(0.0, 1.0, n_points)  # z/H, ascending
-    p, t, u_v = ms.sample(u, 1.0 - s[::-1], H, theta, params, options, velocity=velocity)
+    zetas = 1.0 - s[::-1]
+    p, t, u_v = ms.sample(u, zetas, H, theta, params, options, velocity=velocity, forward=forward)
     p, t = p[::-1], t[::-1]
     v = None
     if velocity:
@@ -629,7 +625,17 @@ def _solution(prof, **rest) -> Solution:
     return Solution(**{f: getattr(prof, f) for f in fields}, **rest)
 
 
+class _Nodes(eqx.Module):
+    """Beside a `Solution`: the multiple-shooting unknowns `u` of its stable state and
+    whether its profiles came from them (`multiple`; False: single shooting from its tH,
+    u zero). `solve`'s derivatives are taken there (`_solve_at`)."""
+
+    u: Float[Array, " m"]
+    multiple: Bool[Array, ""]
+
+
 def _solve(H, theta_deg, params, switch, options, max_roots, n_points, velocity, thick_path=True):
+    """The `Solution` at (H, theta_deg) and its `_Nodes`."""
     # the census sees the inputs as given: it substitutes safe ones itself and reports an
     # invalid lane as `invalid_input`, with no state (given the safe inputs, it would find
     # their states and call them successful)
@@ -647,17 +653,21 @@ def _solve(H, theta_deg, params, switch, options, max_roots, n_points, velocity,
     def single():
         x_sel = jnp.log(jnp.where(flowing, states.tH[i], 1.0))
         x = implicit_root(jax.lax.stop_gradient(x_sel), H, theta, params, options, flowing)
-        return x, _profiles(x, H, theta, params, options, n_points, velocity)
+        return (
+            x,
+            _profiles(x, H, theta, params, options, n_points, velocity),
+            jnp.zeros_like(us[i]),
+        )
 
     def multiple():
         u = implicit_nodes(jax.lax.stop_gradient(us[i]), H, theta, params, options, flowing)
-        return u[0], _ms_profiles(u, H, theta, params, options, n_points, velocity)
+        return u[0], _ms_profiles(u, H, theta, params, options, n_points, velocity), u
 
-    x, flow = jax.lax.cond(thick & flowing, multiple, single) if thick_path else single()
+    x, flow, u = jax.lax.cond(thick & flowing, multiple, single) if thick_path else single()
     jam = _jammed_profiles(H, theta, params, n_points, velocity)
     prof = jax.tree_util.tree_map(lambda a, b: jnp.where(flowing, a, b), flow, jam)
     prof = jax.tree_util.tree_map(lambda a: jnp.where(valid, a, jnp.nan), prof)
-    return _solution(
+    sol = _solution(
         prof,
         flowing=flowing,
         tH=jnp.where(flowing, jnp.exp(x), jnp.nan),
@@ -665,24 +675,84 @@ def _solve(H, theta_deg, params, switch, options, max_roots, n_points, velocity,
         states=states,
         result=states.result,
     )
+    return sol, _Nodes(u, (thick & flowing) if thick_path else jnp.asarray(False))
 
 
 _solve_jit = eqx.filter_jit(_solve)
 
 
-def _solve_program(H, theta_deg, params, switch, static):
-    """`_solve`. With concrete inputs, two programs (stored ones, see `_programs`, where the
+def _solve_at(
+    H, theta_deg, params, switch, point, options, max_roots, n_points, velocity, thick_path
+):
+    """`_solve` at its known output `point` = (Solution, _Nodes): the same values, with
+    derivatives by the implicit function theorem at each state and the profiles
+    differentiated in forward mode from there, without the census (its scan, brackets,
+    Newton and spectra): the tangent rule of `solve` (`programs.run_differentiable`).
+
+    Every reported tH is a root of single shooting's F at (H, theta), where the profiles
+    came from single shooting (a layer of H <= H_switch: also where the second look's
+    profiles came from multiple shooting from fold_H_switch, the same state); otherwise
+    the stable state's tH and profiles are those of its nodes, and another state (a thick
+    layer's unstable continued state beside the one the second look found) has no nodes
+    here: its derivative is NaN. The diagnostics carry no derivative, as in `_solve`."""
+    sol, nodes = jax.lax.stop_gradient(point)
+    valid = inputs_valid(H, theta_deg, params)
+    H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
+    theta = jnp.deg2rad(theta_deg)
+    found = jnp.isfinite(sol.states.tH)
+    at = found & (sol.states.tH == sol.tH)  # the stable state's row (none where jammed)
+
+    def single():
+        x = jnp.log(jnp.where(found, sol.states.tH, 1.0))
+        x = jax.vmap(lambda x_, ok: implicit_root(x_, H, theta, params, options, ok))(x, found)
+        x_sel = x[jnp.argmax(at)]
+        flow = _profiles(x_sel, H, theta, params, options, n_points, velocity, forward=True)
+        return jnp.exp(x), jnp.exp(x_sel), flow, jnp.zeros_like(nodes.u)
+
+    def multiple():
+        u = implicit_nodes(nodes.u, H, theta, params, options, sol.flowing)
+        flow = _ms_profiles(u, H, theta, params, options, n_points, velocity, forward=True)
+        others = _nan_derivative(sol.states.tH, (H, theta, params))
+        return jnp.where(at, jnp.exp(u[0]), others), jnp.exp(u[0]), flow, u
+
+    tH_all, tH, flow, u = (
+        jax.lax.cond(nodes.multiple, multiple, single) if thick_path else single()
+    )
+    jam = _jammed_profiles(H, theta, params, n_points, velocity)
+    prof = jax.tree_util.tree_map(lambda a, b: jnp.where(sol.flowing, a, b), flow, jam)
+    prof = jax.tree_util.tree_map(lambda a: jnp.where(valid, a, jnp.nan), prof)
+    states = eqx.tree_at(lambda s: s.tH, sol.states, jnp.where(found, tH_all, jnp.nan))
+    out = _solution(
+        prof,
+        flowing=sol.flowing,
+        tH=jnp.where(sol.flowing, tH, jnp.nan),
+        max_eigenvalue=sol.max_eigenvalue,
+        states=states,
+        result=sol.result,
+    )
+    return out, _Nodes(u, nodes.multiple)
+
+
+@jax.custom_jvp
+def _nan_derivative(x, inputs):
+    """x, whose derivative w.r.t. `inputs` is unknown here: NaN in every direction."""
+    return x
+
+
+@_nan_derivative.defjvp
+def _nan_derivative_jvp(primals, tangents):
+    x, _ = primals
+    return x, jnp.full_like(x, jnp.nan)
+
+
+def _solve_program(args, static):
+    """`_solve` on concrete inputs: two programs (stored ones, see `_programs`, where the
     store is on): the census of `flowing_states` and the profiles of the stable state (by
     single shooting as `profiles` does, or by multiple shooting from its nodes). Each is
     shared with the other entry points; one fused program cost 18-33 s more of compilation
-    in a process that also called `flowing_states` (it inlines the census again). Under a
-    trace (the user's jit, vmap or grad) `_solve` itself is traced: one program, with the
-    implicit-function-theorem derivatives of the profiles."""
+    in a process that also called `flowing_states` (it inlines the census again)."""
+    H, theta_deg, params, _ = args
     options, max_roots, n_points, velocity, thick_path = static
-    args = (H, theta_deg, params, as_float64(switch))
-    leaves = jax.tree_util.tree_leaves(args)
-    if not all(is_concrete(x) for x in leaves):
-        return _solve_jit(*args, *static)
     states, u, thick = programs.run(
         "flowing_states", _census, _census_jit, args, (options, max_roots, thick_path)
     )
@@ -691,16 +761,17 @@ def _solve_program(H, theta_deg, params, switch, static):
     flowing = bool(stable.any())
     valid = int(states.result._value) != int(RESULTS.invalid_input._value)
     i = int(np.argmax(np.where(stable, tH, -np.inf)))
+    multiple = flowing and valid and bool(thick)
     if not (flowing and valid):
         prof = _jammed_profiles_jit(H, theta_deg, params, n_points, velocity, valid)
-    elif bool(thick):
+    elif multiple:
         args, static = (u, H, theta_deg, params), (options, n_points, velocity)
         prof = programs.run("ms_profiles", _ms_profiles_of, _ms_profiles_jit, args, static)
     else:
         args, static = (jnp.asarray(tH[i]), H, theta_deg, params), (options, n_points, velocity)
         prof = programs.run("profiles", _profiles_of, _profiles_jit, args, static)
     lam = float(np.asarray(states.max_eigenvalue)[i]) if flowing else np.nan
-    return _solution(
+    sol = _solution(
         prof,
         flowing=jnp.asarray(flowing),
         tH=jnp.asarray(tH[i] if flowing else np.nan),
@@ -708,6 +779,42 @@ def _solve_program(H, theta_deg, params, switch, static):
         states=states,
         result=states.result,
     )
+    return sol, _Nodes(u if multiple else jnp.zeros_like(u), jnp.asarray(multiple))
+
+
+def _run_solve(args, static):
+    """`solve`'s answer on concrete inputs ((Solution, _Nodes), and no separate point: the
+    tangent rule `_solve_at` takes the output itself): `_solve_program`, then the second
+    look at a jammed verdict."""
+    H, theta_deg, params, _ = args
+    options, max_roots, n_points, velocity, _ = static
+    sol, nodes = _solve_program(args, static)
+    states, look = _second_look(sol.states, H, theta_deg, params, options)
+    if look is not None and look.found[0]:  # the stable state missed by the scan
+        tH = float(look.tH[0])
+        sol, nodes = _solution_of(states, tH, args, options, n_points, velocity, max_roots)
+    elif look is not None:
+        sol = eqx.tree_at(lambda s: (s.states, s.result), sol, (states, states.result))
+    return (sol, nodes), None
+
+
+def _solve_like(args, static):
+    """The shapes of `solve`'s output (Solution, _Nodes), from the shapes of the programs
+    it runs (`programs.prefetch`: their compilation starts), or None."""
+    H, theta_deg, params, _ = args
+    options, max_roots, n_points, velocity, thick_path = static
+    census = programs.prefetch("flowing_states", _census, args, (options, max_roots, thick_path))
+    prof_args = (np.float64(1.0), H, theta_deg, params)
+    prof = programs.prefetch("profiles", _profiles_of, prof_args, (options, n_points, velocity))
+    if census is None or prof is None:
+        return None
+    states, u, _ = census
+    scalar = jax.ShapeDtypeStruct((), np.float64)
+    flag = jax.ShapeDtypeStruct((), np.bool_)
+    sol = _solution(
+        prof, flowing=flag, tH=scalar, max_eigenvalue=scalar, states=states, result=states.result
+    )
+    return sol, _Nodes(u, flag)
 
 
 def solve(
@@ -736,40 +843,58 @@ def solve(
     **Returns:** a `Solution` with `flowing`, `tH`, `z`, `t`, `phi`, `p`, `sigma`, `v`
     (velocity in units of `k sqrt(g d)`), `max_eigenvalue`, all `states`, and `result`.
 
-    Gradients of `tH` and of the profiles with respect to H, theta_deg and every `Params`
-    leaf come from the implicit function theorem at the root (Newton is not differentiated);
-    `tH` supports forward and reverse mode, the profiles reverse mode (`jax.grad`, `jax.vjp`).
+    Derivatives (`jax.grad`, `jax.jvp`, `jax.jacrev`, ...) of `tH`, of every state's tH
+    and of the profiles with respect to H, theta_deg and every `Params` leaf come from the
+    implicit function theorem at each state (Newton is not differentiated), the profiles
+    differentiated in forward mode from there. Under an eager `jax.grad` the value is the
+    plain call's (its stored programs, the second look included) and the derivatives a
+    small program of their own; under the user's `jit` the same rule is traced.
     """
     H, theta_deg, params = prepare(H, theta_deg, params, "solve")
-    static = (options, max_roots, n_points, velocity, may_be_thick(H, options))
-    sol = _solve_program(H, theta_deg, params, options.H_switch, static)
-    states, look = _second_look(sol.states, H, theta_deg, params, options)
-    if look is not None and look.found[0]:  # the stable state missed by the scan
-        sol = _solution_of(
-            states, float(look.tH[0]), H, theta_deg, params, options, n_points, velocity, max_roots
-        )
-    elif look is not None:
-        sol = eqx.tree_at(lambda s: (s.states, s.result), sol, (states, states.result))
+    args = (H, theta_deg, params, as_float64(options.H_switch))
+
+    def statics_of(args_):
+        return ((options, max_roots, n_points, velocity, may_be_thick(args_[0], options)),)
+
+    if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        sol = _run_solve(args, statics_of(args)[0])[0][0]
+    else:
+        rule = (_solve_at, programs.Output(_solve_like))
+        thin, thick = ((options, max_roots, n_points, velocity, t) for t in (False, True))
+        sol = programs.run_differentiable(
+            "solve",
+            _solve,
+            _solve_jit,
+            args,
+            statics_of,
+            lambda _: True,
+            {thin: rule, thick: rule},
+            _run_solve,
+        )[0]
     return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw, "solve"))
 
 
-def _solution_of(states, tH, H, theta_deg, params, options, n_points, velocity, max_roots):
-    """The `Solution` of a stable state found by the second look: above
+def _solution_of(states, tH, args, options, n_points, velocity, max_roots):
+    """The (Solution, _Nodes) of a stable state found by the second look: above
     Options.fold_H_switch, `solve` by multiple shooting from fold_H_switch (the path that
     found it there) if it lands on this state; else profiles by single shooting from its
     tH (the path that found it otherwise: the branch followed from its fold)."""
+    H, theta_deg, params, _ = args
     i = int(np.argmax(np.asarray(states.stable)))
     prof = None
     if float(H) > options.fold_H_switch and options.H_switch != float("inf"):
         static = (options, max_roots, n_points, velocity, True)
-        sol = _solve_program(H, theta_deg, params, options.fold_H_switch, static)
+        sol, nodes = _solve_program(
+            (H, theta_deg, params, as_float64(options.fold_H_switch)), static
+        )
         if bool(sol.flowing) and abs(float(sol.tH) / tH - 1) < 1e-8:
             prof = sol
     if prof is None:
         prof = profiles(
             tH, H, theta_deg, params, n_points=n_points, velocity=velocity, options=options
         )
-    return _solution(
+        nodes = _Nodes(jnp.zeros(ms.n_unknowns(options)), jnp.asarray(False))
+    sol = _solution(
         prof,
         flowing=jnp.asarray(True),
         tH=jnp.asarray(tH),
@@ -777,3 +902,4 @@ def _solution_of(states, tH, H, theta_deg, params, options, n_points, velocity, 
         states=states,
         result=RESULTS.successful,
     )
+    return sol, nodes
