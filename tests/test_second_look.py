@@ -6,6 +6,8 @@ sign change of its F within 1e-9 of the state, and its own stability computation
 
 import math
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import oracle
@@ -84,6 +86,29 @@ def test_flowing_states_and_solve_report_the_state_found():
     # than nothing (a flowing layer)
     np.testing.assert_allclose(float(sol.t[-1]), tH[-1], rtol=1e-12)
     assert float(sol.t[0]) > 0 and np.all(np.asarray(sol.phi) < 1)
+
+
+@pytest.mark.parametrize("point", MISSED[:2], ids=["thin", "continued from H=40"])
+def test_derivatives_of_a_state_found_by_the_second_look(point):
+    """Under `jax.grad` the answer is the plain call's, second look included (before the
+    tangent rule, the traced program kept the scan's jammed verdict: a derivative of
+    zero), and the derivatives of tH and of the top velocity w.r.t. theta and a match
+    central differences of the plain calls: the thin layer's state found along its branch,
+    and the one continued by multiple shooting from fold_H_switch (its derivatives by single
+    shooting's implicit function theorem at its tH, H <= H_switch)."""
+    H, theta = point
+
+    def obs(theta_, a):
+        sol = jc.solve(H, theta_, eqx.tree_at(lambda p: p.a, PARAMS, a))
+        return jnp.stack([sol.tH, sol.v[-1]])
+
+    a0 = float(PARAMS.a)
+    jac = jax.jacrev(obs, argnums=(0, 1))(theta, a0)
+    assert np.all(np.asarray(obs(theta, a0)) > 0)
+    for g, f, x0 in ((jac[0], lambda x: obs(x, a0), theta), (jac[1], lambda x: obs(theta, x), a0)):
+        h = 1e-5 * x0
+        fd = (np.asarray(f(x0 + h)) - np.asarray(f(x0 - h))) / (2 * h)
+        np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5)
 
 
 def test_a_pair_in_a_cliff_is_found_by_the_scan():

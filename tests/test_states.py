@@ -89,35 +89,30 @@ def test_profiles_match_the_oracle(theta, fig2_solutions, paper):
     assert float(sol.v[0]) == 0.0
 
 
-# slow (35-50 s in CI: the reverse-mode program of `solve` is a compilation of its own);
-# in CI the implicit-function-theorem derivatives are those of the folds (test_threshold.py,
-# test_fit.py), and this one runs with `pytest -m slow`
-@pytest.mark.slow
 def test_gradients_match_finite_differences(paper):
     """Reverse-mode derivatives of tH (implicit function theorem at the root), of profile
-    values (vmax, phi(0), t(0)) and of another root of F w.r.t. H, theta and every
-    parameter, against central differences; one compiled jacrev."""
+    values (vmax, phi(0), t(0), z) and of another root of F w.r.t. H, theta and every
+    parameter, against central differences: `solve`'s tangent rule at its known states,
+    at the default options (before the rule, `jax.jacrev` of a default `solve` was NaN:
+    the multiple-shooting branch of the traced program leaked into it)."""
     H, theta = 40.0, 21.5
     names = ("a", "b", "beta", "alpha0", "z0")
 
-    # H = 40 is single-shooting: H_switch = inf keeps multiple shooting (whose gradients
-    # test_thick_layers checks) out of this program
-    thin = jc.Options(H_switch=float("inf"))
-
-    # tH of the stable state, v at the top, phi and t at the bottom, and the smallest root
-    # (an unstable state: its derivative is its own implicit-function-theorem one)
+    # tH of the stable state, v at the top, phi and t at the bottom, the smallest root (an
+    # unstable state: its derivative is its own implicit-function-theorem one) and z
     def obs(H, theta, params, **kwargs):
         sol = jc.solve(H, theta, params, **kwargs)
-        return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0], sol.states.tH[0]])
+        i = sol.z.shape[0] // 2
+        return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0], sol.states.tH[0], sol.z[i]])
 
-    jac = jax.jacrev(lambda *a: obs(*a, n_points=21, options=thin), argnums=(0, 1, 2))(
-        H, theta, paper
-    )
+    jac = jax.jacrev(lambda *a: obs(*a, n_points=21), argnums=(0, 1, 2))(H, theta, paper)
     named = {"H": (jac[0], H), "theta": (jac[1], theta)}
     for name in names:
         named[name] = (getattr(jac[2], name), float(getattr(paper, name)))
     for name, (g, x0) in named.items():
-        h = 1e-4 * abs(x0)
+        # steps of 1e-5 (beta's derivatives are small, -9e-4 for tH: its differences need
+        # 1e-4 to rise above rounding); measured 2e-12 to 6e-7 relative
+        h = (1e-4 if name == "beta" else 1e-5) * abs(x0)
 
         # the differences by the default program (the one of `fig2_solutions`, compiled
         # already): for a concrete H = 40 it is single shooting too, and the observed
@@ -130,10 +125,31 @@ def test_gradients_match_finite_differences(paper):
             return np.asarray(obs(H, theta, eqx.tree_at(lambda p: getattr(p, name), paper, x)))
 
         fd = (f(x0 + h) - f(x0 - h)) / (2 * h)
-        np.testing.assert_allclose(np.asarray(g), fd, rtol=2e-5, err_msg=name)
+        np.testing.assert_allclose(np.asarray(g), fd, rtol=2e-6, err_msg=name)
     # k only scales velocities: tH does not depend on it, vmax is proportional to it
     assert float(jac[2].k[0]) == 0.0 and float(jac[2].k[4]) == 0.0
     np.testing.assert_allclose(float(jac[2].k[1]), float(obs(H, theta, paper)[1]), rtol=1e-12)
+
+
+@pytest.mark.slow  # the user's jit of a vmapped gradient: the whole `solve` traced, ~30 s
+def test_derivatives_under_jit_and_vmap_equal_the_eager_ones(paper):
+    """Under the user's `jit` and `vmap` the tangent rule is traced with the census (one
+    program, thin and thick lanes alike): its derivatives equal the eager `jax.grad`'s
+    (stored programs), a jammed lane's are those of its jammed profiles (zero velocity),
+    an invalid lane's are NaN-free zeros beside its NaN value."""
+
+    def top_velocity(a, H):
+        return jc.solve(H, 22.0, eqx.tree_at(lambda p: p.a, paper, a), throw=False).v[-1]
+
+    Hs = jnp.array([40.0, 300.0, 5.0, -1.0])
+    batch = jax.jit(jax.vmap(jax.value_and_grad(top_velocity), in_axes=(None, 0)))
+    values, grads = batch(1.3, Hs)
+    for j in range(2):
+        v, g = jax.value_and_grad(top_velocity)(1.3, Hs[j])
+        np.testing.assert_allclose(float(values[j]), float(v), rtol=1e-10)
+        np.testing.assert_allclose(float(grads[j]), float(g), rtol=1e-8)
+    assert float(values[2]) == 0.0 and float(grads[2]) == 0.0
+    assert np.isnan(float(values[3])) and float(grads[3]) == 0.0
 
 
 # slow (30-35 s in CI: the caller's jit of a vmapped `solve` is a compilation of its own);

@@ -168,19 +168,25 @@ def test_thick_state_converges_with_H_and_is_stable(thick_states):
     assert not any(bool(thick_states[H].states.every_root_sought) for H in THICK)
 
 
-@pytest.mark.slow
 def test_thick_gradients_match_finite_differences(paper):
-    def tH(a, z0):
-        return jc.solve(300.0, 22.0, jc.Params(a=a, z0=z0), velocity=False).tH
+    """Derivatives of a thick layer's tH and profiles (multiple shooting: the implicit
+    function theorem at its nodes, the profiles sampled from them in forward mode) w.r.t.
+    theta, a and z0, against central differences of the plain calls. (n_points = 401: the
+    value's programs are those of `thick_states`; only the derivatives' compile here.)"""
 
-    g = jax.grad(tH, argnums=(0, 1))(jnp.asarray(1.3), jnp.asarray(0.5))
-    for i, (x0, e) in enumerate(((1.3, 1e-5), (0.5, 1e-5))):
-        args = [1.3, 0.5]
-        args[i] = x0 + e
-        up = float(tH(*args))
-        args[i] = x0 - e
-        fd = (up - float(tH(*args))) / (2 * e)
-        assert abs(float(g[i]) - fd) < 1e-5 * abs(fd) + 1e-9
+    def obs(theta, a, z0):
+        sol = jc.solve(300.0, theta, jc.Params(a=a, z0=z0), n_points=401)
+        return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0], sol.p[200]])
+
+    x = (22.0, 1.3, 0.5)
+    jac = jax.jacrev(obs, argnums=(0, 1, 2))(*x)
+    for i, x0 in enumerate(x):
+        h = 1e-5 * x0
+        up, down = list(x), list(x)
+        up[i], down[i] = x0 + h, x0 - h
+        fd = (np.asarray(obs(*up)) - np.asarray(obs(*down))) / (2 * h)
+        # measured 1e-11 to 6e-9 relative (the differences' own error)
+        np.testing.assert_allclose(np.asarray(jac[i]), fd, rtol=1e-7, err_msg=str(i))
 
 
 @pytest.fixture(scope="module")
