@@ -201,3 +201,21 @@ def sample(
     t_end = sol.ts[-1]
     y = jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)).y)(ts)
     return y
+
+
+@ft.partial(jax.jit, static_argnames=("problem", "options", "velocity"))
+def sample_jet(
+    problem: Callable,
+    pi: Float[Array, " m"],
+    U: Float[Array, "k m"],
+    options: Options,
+    ts: Float[Array, " n_save"],
+    *,
+    velocity: bool = False,
+) -> JetState:
+    """`sample` with the first derivatives along the rows of U: the `JetState` at each of
+    `ts` (`first` of shape (n_save, k, n)), from the dense output of the augmented ODE."""
+    saveat = dfx.SaveAt(dense=True, t1=True)
+    sol = _solve(problem, pi, U, 0.0, 1.0, options, 1, saveat, velocity, None)
+    t_end = sol.ts[-1]
+    return jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)))(ts)

@@ -74,20 +74,23 @@ def _segment_ok(result):
     return (result == dfx.RESULTS.successful).astype(float)
 
 
-@ft.partial(jax.custom_jvp, nondiff_argnums=(3, 4))
-def _segment_map(zeta0, zeta1, pi, momentum, options):
-    """End state of a segment and 1.0 if it integrated to its end; derivatives w.r.t. every
-    input from the kernel's first variational equation."""
-    jet = integrate(SegmentProblem(momentum), pi, None, zeta0, zeta1, options, order=0)
+@ft.partial(jax.custom_jvp, nondiff_argnums=(3, 4, 5))
+def _segment_map(zeta0, zeta1, pi, momentum, options, velocity=False):
+    """End state of a segment (with `velocity`, static, -v accumulated over it too) and 1.0
+    if it integrated to its end; derivatives w.r.t. every input from the kernel's first
+    variational equation."""
+    problem = SegmentProblem(momentum, velocity)
+    jet = integrate(problem, pi, None, zeta0, zeta1, options, order=0, velocity=velocity)
     return jet.y, _segment_ok(jet.result)
 
 
 @_segment_map.defjvp
-def _segment_map_jvp(momentum, options, primals, tangents):
+def _segment_map_jvp(momentum, options, velocity, primals, tangents):
     zeta0, zeta1, pi = primals
     dpi = tangents[2]
     U = jnp.eye(N_SEGMENT_INPUTS)
-    jet = integrate(SegmentProblem(momentum), pi, U, zeta0, zeta1, options, order=1)
+    problem = SegmentProblem(momentum, velocity)
+    jet = integrate(problem, pi, U, zeta0, zeta1, options, order=1, velocity=velocity)
     dy = zero_if_nonfinite(jet.first).T @ dpi
     return (jet.y, _segment_ok(jet.result)), (dy, jnp.zeros(()))
 
@@ -445,8 +448,9 @@ def implicit_nodes(u_star, H, theta, params, options, ok=True):
 def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False, forward=False):
     """(p, t[, v]) of the multiple-shooting solution at the concrete `zeta_points`
     (ascending in zeta, i.e. from the top down); v is -v + v(H), accumulated over the
-    segments. Differentiable in reverse mode (diffrax's checkpointed adjoint), or with
-    `forward` (static) in forward mode (`jax.jvp`, `jax.jacfwd`).
+    segments. Differentiable in reverse mode through diffrax (its checkpointed adjoint),
+    or with `forward` (static) in any mode by the kernel's variational equations
+    (`_segment_map`).
 
     A point on a node takes that node's state; any other point is integrated from the node
     above it (one short integration per point, vmapped, with diffrax saving only the end:
@@ -461,9 +465,13 @@ def sample(u, zeta_points, H, theta, params, options: Options, *, velocity=False
     on_node = np.isclose(z, zn[k_node], rtol=0.0, atol=1e-12)
     k = np.clip(np.searchsorted(zn, z + 1e-12, side="right") - 1, 0, M - 1)
     problem = SegmentProblem(params.momentum, velocity)
-    adjoint = dfx.ForwardMode() if forward else dfx.RecursiveCheckpointAdjoint()
+    adjoint = dfx.RecursiveCheckpointAdjoint()
 
     def run(z0, z1, n):
+        if forward:
+            pi = segment_inputs(n, H, theta, params)
+            z0, z1 = jnp.asarray(z0, dtype=float), jnp.asarray(z1, dtype=float)
+            return _segment_map(z0, z1, pi, params.momentum, options, velocity)[0]
         jet = integrate(
             problem,
             segment_inputs(n, H, theta, params),

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
 from ._implicit import implicit_solution
-from ._kernel import integrate, sample
+from ._kernel import integrate, sample, sample_jet
 from ._model import top_pressure
 from ._options import Options
 from ._params import Params
@@ -97,12 +97,34 @@ def shoot(x, H, theta, params: Params, options: Options, slope: bool = True) -> 
     )
 
 
-def trajectory(x, H, theta, params, options: Options, ts, *, velocity=False, adjoint=None):
+def trajectory(
+    x, H, theta, params, options: Options, ts, *, velocity=False, adjoint=None, variational=False
+):
     """The scaled state (p, w/sqrt(tH), q/sqrt(tH)[, v(H) - v]) at the points `ts` of zeta
-    from the top with log t(H) = x; shape (len(ts), 3 or 4)."""
+    from the top with log t(H) = x; shape (len(ts), 3 or 4). Differentiable through
+    diffrax by `adjoint`, or with `variational` (static) by the kernel's first variational
+    equation in every input direction (`_sampled`)."""
     ts = jnp.asarray(ts, dtype=float)
     pi = pack(x, H, theta, params)
+    if variational:
+        return _sampled(_top(params, velocity), pi, options, ts, velocity)
     return sample(_top(params, velocity), pi, options, ts, velocity=velocity, adjoint=adjoint)
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(0, 2, 4))
+def _sampled(problem, pi, options: Options, ts, velocity: bool):
+    """The trajectory at `ts` from the packed inputs; its derivative (any mode, order one)
+    is the kernel's first variational equation, sampled from the same dense output: the
+    augmented vector field is traced, not a transformation of diffrax's whole loop (the
+    tangent program of `solve`: 0.1-0.5 s less tracing, the same compilation)."""
+    return sample(problem, pi, options, ts, velocity=velocity)
+
+
+@_sampled.defjvp
+def _sampled_jvp(problem, options, velocity, primals, tangents):
+    (pi, ts), (dpi, _) = primals, tangents
+    jet = sample_jet(problem, pi, jnp.eye(N_INPUTS), options, ts, velocity=velocity)
+    return jet.y, jnp.einsum("skn,k->sn", zero_if_nonfinite(jet.first), dpi)
 
 
 # --- F and (F, dF/dx) as functions of the inputs, with the kernel's derivatives ------------

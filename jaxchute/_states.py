@@ -513,12 +513,13 @@ class Profiles(eqx.Module):
 
 
 def _profiles(x, H, theta, params, options, n_points, velocity, forward=False):
-    """Profiles from log tH = x by single shooting; differentiable in reverse mode, or with
-    `forward` (static) in forward mode."""
+    """Profiles from log tH = x by single shooting; differentiable in reverse mode through
+    diffrax, or with `forward` (static) in any mode by the kernel's variational equations."""
     s = np.linspace(0.0, 1.0, n_points)  # z/H, ascending
-    adjoint = dfx.ForwardMode() if forward else dfx.RecursiveCheckpointAdjoint()
-    ts = 1.0 - s[::-1]
-    y = trajectory(x, H, theta, params, options, ts, velocity=velocity, adjoint=adjoint)[::-1]
+    ts, adjoint = 1.0 - s[::-1], dfx.RecursiveCheckpointAdjoint()
+    y = trajectory(
+        x, H, theta, params, options, ts, velocity=velocity, adjoint=adjoint, variational=forward
+    )[::-1]
     w = y[:, 1] * jnp.exp(0.5 * x)
     p = y[:, 0]
     t = w * w
@@ -636,6 +637,7 @@ class _Nodes(eqx.Module):
 
 def _solve(H, theta_deg, params, switch, options, max_roots, n_points, velocity, thick_path=True):
     """The `Solution` at (H, theta_deg) and its `_Nodes`."""
+    thick_path = bool(thick_path)  # ("multiple": a configuration of `_solve_at`'s)
     # the census sees the inputs as given: it substitutes safe ones itself and reports an
     # invalid lane as `invalid_input`, with no state (given the safe inputs, it would find
     # their states and call them successful)
@@ -694,7 +696,11 @@ def _solve_at(
     profiles came from multiple shooting from fold_H_switch, the same state); otherwise
     the stable state's tH and profiles are those of its nodes, and another state (a thick
     layer's unstable continued state beside the one the second look found) has no nodes
-    here: its derivative is NaN. The diagnostics carry no derivative, as in `_solve`."""
+    here: its derivative is NaN. `thick_path` (static) as in `solve`'s configurations:
+    False (every H <= H_switch), True (traced: either path, a `lax.cond`) or "multiple"
+    (a concrete H > H_switch: the nodes' path alone; where the second look's profiles of
+    such a layer came from single shooting, their derivatives and tH's are NaN). The
+    diagnostics carry no derivative, as in `_solve`."""
     sol, nodes = jax.lax.stop_gradient(point)
     valid = inputs_valid(H, theta_deg, params)
     H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
@@ -715,9 +721,17 @@ def _solve_at(
         others = _nan_derivative(sol.states.tH, (H, theta, params))
         return jnp.where(at, jnp.exp(u[0]), others), jnp.exp(u[0]), flow, u
 
-    tH_all, tH, flow, u = (
-        jax.lax.cond(nodes.multiple, multiple, single) if thick_path else single()
-    )
+    if thick_path == "multiple":  # a concrete thick layer: its nodes alone are compiled
+        tH_all, tH, flow, u = multiple()
+        # (where the second look's profiles came from single shooting: no nodes)
+        unknown = sol.flowing & ~nodes.multiple
+        tH, flow = jax.tree_util.tree_map(
+            lambda a: jnp.where(unknown, _nan_derivative(a, (H, theta, params)), a), (tH, flow)
+        )
+    elif thick_path:  # traced: H may be thin or thick
+        tH_all, tH, flow, u = jax.lax.cond(nodes.multiple, multiple, single)
+    else:
+        tH_all, tH, flow, u = single()
     jam = _jammed_profiles(H, theta, params, n_points, velocity)
     prof = jax.tree_util.tree_map(lambda a, b: jnp.where(sol.flowing, a, b), flow, jam)
     prof = jax.tree_util.tree_map(lambda a: jnp.where(valid, a, jnp.nan), prof)
@@ -753,9 +767,8 @@ def _solve_program(args, static):
     in a process that also called `flowing_states` (it inlines the census again)."""
     H, theta_deg, params, _ = args
     options, max_roots, n_points, velocity, thick_path = static
-    states, u, thick = programs.run(
-        "flowing_states", _census, _census_jit, args, (options, max_roots, thick_path)
-    )
+    census = (options, max_roots, bool(thick_path))  # (the program of `flowing_states`)
+    states, u, thick = programs.run("flowing_states", _census, _census_jit, args, census)
     # the choice in numpy: eager jnp operations would each compile a small program
     stable, tH = np.asarray(states.stable), np.asarray(states.tH)
     flowing = bool(stable.any())
@@ -803,7 +816,8 @@ def _solve_like(args, static):
     it runs (`programs.prefetch`: their compilation starts), or None."""
     H, theta_deg, params, _ = args
     options, max_roots, n_points, velocity, thick_path = static
-    census = programs.prefetch("flowing_states", _census, args, (options, max_roots, thick_path))
+    census_static = (options, max_roots, bool(thick_path))
+    census = programs.prefetch("flowing_states", _census, args, census_static)
     prof_args = (np.float64(1.0), H, theta_deg, params)
     prof = programs.prefetch("profiles", _profiles_of, prof_args, (options, n_points, velocity))
     if census is None or prof is None:
@@ -853,23 +867,19 @@ def solve(
     H, theta_deg, params = prepare(H, theta_deg, params, "solve")
     args = (H, theta_deg, params, as_float64(options.H_switch))
 
-    def statics_of(args_):
-        return ((options, max_roots, n_points, velocity, may_be_thick(args_[0], options)),)
+    def statics_of(args_):  # a concrete thick layer: "multiple" (its derivatives' path)
+        thick = may_be_thick(args_[0], options)
+        thick = "multiple" if thick and is_concrete(args_[0]) else thick
+        return ((options, max_roots, n_points, velocity, thick),)
 
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
         sol = _run_solve(args, statics_of(args)[0])[0][0]
     else:
         rule = (_solve_at, programs.Output(_solve_like))
-        thin, thick = ((options, max_roots, n_points, velocity, t) for t in (False, True))
+        paths = (False, True, "multiple")
+        rules = {(options, max_roots, n_points, velocity, t): rule for t in paths}
         sol = programs.run_differentiable(
-            "solve",
-            _solve,
-            _solve_jit,
-            args,
-            statics_of,
-            lambda _: True,
-            {thin: rule, thick: rule},
-            _run_solve,
+            "solve", _solve, _solve_jit, args, statics_of, lambda _: True, rules, _run_solve
         )[0]
     return eqx.tree_at(lambda s: s.result, sol, _throw_if_failed(sol.result, throw, "solve"))
 
