@@ -48,6 +48,13 @@ ROWS = {
     "grad theta_c()": lambda i: jax.grad(lambda p: jc.theta_c(p).theta_c_deg)(
         jc.Params(b=0.111 + 1e-9 * i)
     ),
+    # profile sensitivities: the top velocity's gradient (a thin layer, a thick one)
+    "grad solve(40, 22.5) v(H)": lambda i: jax.grad(
+        lambda a: jc.solve(40.0, 22.5 + 1e-6 * i, jc.Params(a=a)).v[-1]
+    )(1.3),
+    "grad solve(300, 22.0) v(H)": lambda i: jax.grad(
+        lambda a: jc.solve(300.0, 22.0 + 1e-6 * i, jc.Params(a=a)).v[-1]
+    )(1.3),
     # phase points (second look off): one thick layer, and a batch below theta_inf
     "phase_diagram(400, 22.0)": lambda i: (
         jc.phase_diagram(400.0, 22.0 + 1e-6 * i, second_look=False).tH
