@@ -27,7 +27,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import jaxchute as jc  # noqa: E402
-from jaxchute import _fit, _programs, _scan, _threshold  # noqa: E402
+from jaxchute import _fit, _programs, _scan, _states, _threshold  # noqa: E402
 
 FITS = Path(__file__).resolve().parent.parent / "fits"
 OPTIONS = jc.Options()
@@ -37,6 +37,16 @@ P = jc.Params()
 def _programs_to_time():
     o = OPTIONS
     return {
+        # the census of a thin layer: scan, brackets, Newton, spectra (flowing_states, and
+        # the first of solve's programs)
+        "census": (
+            lambda H, t, p: _states._census(H, t, p, jnp.asarray(o.H_switch), o, 8, False),
+            (jnp.asarray(40.0), jnp.asarray(22.5), P),
+        ),
+        # solve's derivatives at its known states (what `jax.grad` of solve compiles beside
+        # the value's programs): a thin layer's, a thick one's (its nodes)
+        "solve_tangent": lambda: _solve_tangent(40.0, 22.5, False),
+        "solve_tangent_thick": lambda: _solve_tangent(300.0, 22.0, "multiple"),
         # h_stop's first program (single shooting's search in H)
         "h_stop": (
             lambda t, p: _threshold._h_stop(t, p, o, "single"),
@@ -77,6 +87,14 @@ def _programs_to_time():
             (jnp.array([5.0, 10.0, 20.0]), P, jnp.asarray(False)),
         ),
     }
+
+
+def _solve_tangent(H, theta, thick_path):
+    args = (jnp.asarray(H), jnp.asarray(theta), P, jnp.asarray(OPTIONS.H_switch))
+    static = (OPTIONS, 8, 201, True, thick_path)
+    point = jax.eval_shape(lambda *a: _states._solve(*a, *static), *args)
+    at = _programs._with_jacobian_at(_states._solve_at)
+    return lambda xs, pt: at(xs, pt, *static), (args, point)
 
 
 def _h_stop_tangent():
