@@ -818,11 +818,20 @@ def _solve_like(args, static):
     options, max_roots, n_points, velocity, thick_path = static
     census_static = (options, max_roots, bool(thick_path))
     census = programs.prefetch("flowing_states", _census, args, census_static)
-    prof_args = (np.float64(1.0), H, theta_deg, params)
-    prof = programs.prefetch("profiles", _profiles_of, prof_args, (options, n_points, velocity))
-    if census is None or prof is None:
+    if census is None:
         return None
     states, u, _ = census
+    # the profiles' program of the path the value takes (a thin layer's also for a jammed
+    # verdict's second look)
+    prof_static = (options, n_points, velocity)
+    if thick_path == "multiple":
+        u0 = np.zeros(u.shape, u.dtype)
+        prof = programs.prefetch("ms_profiles", _ms_profiles_of, (u0, *args[:3]), prof_static)
+    else:
+        prof_args = (np.float64(1.0), H, theta_deg, params)
+        prof = programs.prefetch("profiles", _profiles_of, prof_args, prof_static)
+    if prof is None:
+        return None
     scalar = jax.ShapeDtypeStruct((), np.float64)
     flag = jax.ShapeDtypeStruct((), np.bool_)
     sol = _solution(
