@@ -64,6 +64,11 @@ ENTRY_POINTS = {
     # profile sensitivities: reverse mode through `solve` (a thin layer, a thick one)
     "grad solve": "jax.grad(lambda a: jc.solve(40.0, 22.5, jc.Params(a=a)).v[-1])(1.3)",
     "grad solve thick": "jax.grad(lambda a: jc.solve(300.0, 22.0, jc.Params(a=a)).tH)(1.3)",
+    # every root's derivative (the largest: the stable state's)
+    "grad flowing_states": (
+        "jax.grad(lambda a: jax.numpy.nanmax("
+        "jc.flowing_states(40.0, 22.5, jc.Params(a=a)).tH))(1.3)"
+    ),
     "hstop_curve": "jc.hstop_curve([22.0, 23.0, 25.0])",
     "phase_diagram": "jc.phase_diagram([20.0, 30.0, 60.0], [22.0, 23.0, 21.0]).flowing",
     # the walk to H = 40 (theta_stop's program starts it), then to 1000 (theta_c's program)

@@ -415,13 +415,29 @@ def flowing_states(
     **Returns:** a `FlowingStates`: `tH` (ascending, NaN padded), `n_roots`, `stable`,
     `max_eigenvalue`, `residual`, `result`.
 
+    Derivatives of every `tH` (`jax.grad`, `jax.jacrev`, ...) come from the implicit
+    function theorem at each state (see `FlowingStates`); under an eager `jax.grad` the
+    value is the plain call's (second look included) and the derivatives a small program
+    at its states. A stable state that the second look adds beside a thick layer's
+    continued state has no multiple-shooting nodes there: its derivative is NaN.
+
     Works under `jax.jit` and `jax.vmap` (vmap over H and theta_deg).
     """
     H, theta_deg, params = prepare(H, theta_deg, params, "flowing_states")
-    static = (options, max_roots, may_be_thick(H, options))
     args = (H, theta_deg, params, as_float64(options.H_switch))
-    states = programs.run("flowing_states", _census, _census_jit, args, static)[0]
-    states = _second_look(states, H, theta_deg, params, options)[0]
+
+    def statics_of(args_):
+        return _statics_of(args_[0], options, max_roots)
+
+    if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        states = _run_census(args, statics_of(args)[0])[0][0]
+    else:
+        rule = (_census_at, programs.Output(_census_like))
+        rules = {(options, max_roots, t): rule for t in (False, True, "multiple")}
+        states = programs.run_differentiable(
+            "flowing_states", _census, _census_jit, args, statics_of, lambda _: True, rules,
+            _run_census,
+        )[0]  # fmt: skip
     return eqx.tree_at(
         lambda s: s.result, states, _throw_if_failed(states.result, throw, "flowing_states")
     )
@@ -707,19 +723,18 @@ def _solve_at(
     theta = jnp.deg2rad(theta_deg)
     found = jnp.isfinite(sol.states.tH)
     at = found & (sol.states.tH == sol.tH)  # the stable state's row (none where jammed)
+    inputs = (H, theta, params)
 
     def single():
-        x = jnp.log(jnp.where(found, sol.states.tH, 1.0))
-        x = jax.vmap(lambda x_, ok: implicit_root(x_, H, theta, params, options, ok))(x, found)
+        x = _roots_at(sol.states.tH, *inputs, options)
         x_sel = x[jnp.argmax(at)]
-        flow = _profiles(x_sel, H, theta, params, options, n_points, velocity, forward=True)
+        flow = _profiles(x_sel, *inputs, options, n_points, velocity, forward=True)
         return jnp.exp(x), jnp.exp(x_sel), flow, jnp.zeros_like(nodes.u)
 
     def multiple():
-        u = implicit_nodes(nodes.u, H, theta, params, options, sol.flowing)
-        flow = _ms_profiles(u, H, theta, params, options, n_points, velocity, forward=True)
-        others = _nan_derivative(sol.states.tH, (H, theta, params))
-        return jnp.where(at, jnp.exp(u[0]), others), jnp.exp(u[0]), flow, u
+        tH_all, u = _nodes_at(sol.states.tH, at, nodes.u, sol.flowing, *inputs, options)
+        flow = _ms_profiles(u, *inputs, options, n_points, velocity, forward=True)
+        return tH_all, jnp.exp(u[0]), flow, u
 
     if thick_path == "multiple":  # a concrete thick layer: its nodes alone are compiled
         tH_all, tH, flow, u = multiple()
@@ -745,6 +760,78 @@ def _solve_at(
         result=sol.result,
     )
     return out, _Nodes(u, nodes.multiple)
+
+
+def _roots_at(tH, H, theta, params, options):
+    """log tH of every reported state (NaN padded), each a root of single shooting's F at
+    (H, theta), with its derivatives by the implicit function theorem there."""
+    found = jnp.isfinite(tH)
+    x = jnp.log(jnp.where(found, tH, 1.0))
+    return jax.vmap(lambda x_, ok: implicit_root(x_, H, theta, params, options, ok))(x, found)
+
+
+def _nodes_at(tH, at, u, ok, H, theta, params, options):
+    """The multiple-shooting nodes u of the state in row `at` with their derivatives by the
+    implicit function theorem (where `ok`), and every row's tH: that row's from its nodes,
+    any other's with a NaN derivative (it has no nodes here)."""
+    u = implicit_nodes(u, H, theta, params, options, ok)
+    others = _nan_derivative(tH, (H, theta, params))
+    return jnp.where(at, jnp.exp(u[0]), others), u
+
+
+def _census_at(H, theta_deg, params, switch, point, options, max_roots, thick_path):
+    """`_census` at its known output `point` = (states, nodes, thick), the second look's
+    rows included: the same values, every reported tH with its derivative (`_roots_at`
+    where single shooting found the states; otherwise the continued state's from its nodes,
+    and a state the second look added beside it with a NaN derivative): the tangent rule
+    of `flowing_states`. `thick_path` as in `_solve_at`."""
+    states, u, thick = jax.lax.stop_gradient(point)
+    valid = inputs_valid(H, theta_deg, params)
+    H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
+    inputs = (H, jnp.deg2rad(theta_deg), params)
+    found = jnp.isfinite(states.tH)
+    # the continued state's row: the only one, or the unstable one beside the second look's
+    at = found & (~states.stable | (jnp.sum(found) == 1))
+
+    def single():
+        return jnp.exp(_roots_at(states.tH, *inputs, options)), jnp.zeros_like(u)
+
+    def multiple():
+        return _nodes_at(states.tH, at, u, jnp.any(at), *inputs, options)
+
+    if thick_path == "multiple":
+        tH, u = multiple()
+    elif thick_path:
+        tH, u = jax.lax.cond(thick, multiple, single)
+    else:
+        tH, u = single()
+    return eqx.tree_at(lambda s: s.tH, states, jnp.where(found, tH, jnp.nan)), u, thick
+
+
+def _run_census(args, static):
+    """`flowing_states`' answer on concrete inputs ((states, nodes, thick), and no separate
+    point: `_census_at` takes the output itself): the census's stored program, then the
+    second look at a jammed verdict."""
+    H, theta_deg, params, _ = args
+    options, max_roots, thick_path = static
+    census = (options, max_roots, bool(thick_path))
+    states, u, thick = programs.run("flowing_states", _census, _census_jit, args, census)
+    return (_second_look(states, H, theta_deg, params, options)[0], u, thick), None
+
+
+def _census_like(args, static):
+    """The shapes of `_run_census`'s output (the census program's: its compilation
+    starts), or None."""
+    options, max_roots, thick_path = static
+    census = (options, max_roots, bool(thick_path))
+    return programs.prefetch("flowing_states", _census, args, census)
+
+
+def _statics_of(H, options, *rest):
+    """The one configuration of `solve` or `flowing_states` (`rest`, then the path): a
+    concrete thick layer's path is "multiple" (its derivatives' nodes alone)."""
+    thick = may_be_thick(H, options)
+    return ((options, *rest, "multiple" if thick and is_concrete(H) else thick),)
 
 
 @jax.custom_jvp
@@ -876,10 +963,8 @@ def solve(
     H, theta_deg, params = prepare(H, theta_deg, params, "solve")
     args = (H, theta_deg, params, as_float64(options.H_switch))
 
-    def statics_of(args_):  # a concrete thick layer: "multiple" (its derivatives' path)
-        thick = may_be_thick(args_[0], options)
-        thick = "multiple" if thick and is_concrete(args_[0]) else thick
-        return ((options, max_roots, n_points, velocity, thick),)
+    def statics_of(args_):
+        return _statics_of(args_[0], options, max_roots, n_points, velocity)
 
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
         sol = _run_solve(args, statics_of(args)[0])[0][0]

@@ -131,6 +131,26 @@ def test_gradients_match_finite_differences(paper):
     np.testing.assert_allclose(float(jac[2].k[1]), float(obs(H, theta, paper)[1]), rtol=1e-12)
 
 
+def test_every_roots_derivative_matches_central_differences(paper):
+    """`jax.jacrev` of `flowing_states`' tH (every root: the implicit function theorem at
+    each, its census not differentiated) w.r.t. theta and a, against central differences of
+    the plain calls; padding rows have a zero derivative beside their NaN."""
+    H, theta, n = 40.0, 22.5, 4  # four roots (test_roots_match_dense_scipy_scan)
+
+    def tH(theta_, a):
+        return jc.flowing_states(H, theta_, eqx.tree_at(lambda p: p.a, paper, a)).tH
+
+    jac = jax.jacrev(tH, argnums=(0, 1))(theta, 1.3)
+    assert np.all(np.isfinite(np.asarray(tH(theta, 1.3))[:n]))
+    for g, x0, f in ((jac[0], theta, lambda x: tH(x, 1.3)), (jac[1], 1.3, lambda x: tH(theta, x))):
+        # steps of 1e-5: the differences' error falls as h^2 (1e-4 and 1e-5 gave 9.5e-6 and
+        # 9.5e-8 relative at worst; at 1e-6 rounding shows, 6e-10 to 4e-7 by the program)
+        h = 1e-5 * x0
+        fd = (np.asarray(f(x0 + h)) - np.asarray(f(x0 - h))) / (2 * h)
+        np.testing.assert_allclose(np.asarray(g)[:n], fd[:n], rtol=1e-6)
+        assert np.all(np.asarray(g)[n:] == 0.0)
+
+
 @pytest.mark.slow  # the user's jit of a vmapped gradient: the whole `solve` traced, ~30 s
 def test_derivatives_under_jit_and_vmap_equal_the_eager_ones(paper):
     """Under the user's `jit` and `vmap` the tangent rule is traced with the census (one

@@ -170,13 +170,16 @@ def test_thick_state_converges_with_H_and_is_stable(thick_states):
 
 def test_thick_gradients_match_finite_differences(paper):
     """Derivatives of a thick layer's tH and profiles (multiple shooting: the implicit
-    function theorem at its nodes, the profiles sampled from them in forward mode) w.r.t.
+    function theorem at its nodes, the profiles sampled from them in forward mode), and of
+    `flowing_states`' tH (the same state, its own tangent rule) w.r.t.
     theta, a and z0, against central differences of the plain calls. (n_points = 401: the
     value's programs are those of `thick_states`; only the derivatives' compile here.)"""
 
     def obs(theta, a, z0):
-        sol = jc.solve(300.0, theta, jc.Params(a=a, z0=z0), n_points=401)
-        return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0], sol.p[200]])
+        params = jc.Params(a=a, z0=z0)
+        sol = jc.solve(300.0, theta, params, n_points=401)
+        states = jc.flowing_states(300.0, theta, params)  # (its own tangent rule)
+        return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0], sol.p[200], states.tH[0]])
 
     x = (22.0, 1.3, 0.5)
     jac = jax.jacrev(obs, argnums=(0, 1, 2))(*x)
