@@ -562,17 +562,26 @@ def _jammed_profiles(H, theta, params, n_points, velocity):
     )
 
 
-def _profiles_of(tH, H, theta_deg, params, options, n_points, velocity):
+def _profiles_of(tH, H, theta_deg, params, options, n_points, velocity, forward=False):
     """Profiles from tH; NaN where an input is invalid (traced: `profiles` checks concrete
-    values before), integrated at harmless inputs there, as `_solve` does."""
+    values before), integrated at harmless inputs there, as `_solve` does. (`forward`:
+    as in `_profiles`.)"""
     valid = inputs_valid(H, theta_deg, params) & (tH > 0) & jnp.isfinite(tH)
     H, theta_deg, params = safe_inputs(valid, H, theta_deg, params)
     x = jnp.log(jnp.where(valid, tH, 1.0))
-    prof = _profiles(x, H, jnp.deg2rad(theta_deg), params, options, n_points, velocity)
+    theta = jnp.deg2rad(theta_deg)
+    prof = _profiles(x, H, theta, params, options, n_points, velocity, forward=forward)
     return jax.tree_util.tree_map(lambda a: jnp.where(valid, a, jnp.nan), prof)
 
 
 _profiles_jit = eqx.filter_jit(_profiles_of)
+
+
+def _profiles_at(tH, H, theta_deg, params, out, options, n_points, velocity):
+    """`_profiles_of` at its known output `out` (not used: the integration is the answer),
+    differentiated by the kernel's variational equations: the tangent rule of `profiles`,
+    a program of one augmented solve beside the value's stored one."""
+    return _profiles_of(tH, H, theta_deg, params, options, n_points, velocity, forward=True)
 
 
 def _ms_profiles_of(u, H, theta_deg, params, options, n_points, velocity):
@@ -613,13 +622,21 @@ def profiles(
     for layers thicker than `Options.H_switch` it is ill-conditioned (the trajectory blows
     off before the bottom); take thick-layer profiles from `solve`, which uses multiple
     shooting there.
+
+    Differentiable (any mode) w.r.t. `tH`, `H`, `theta_deg` and every `Params` leaf, by the
+    kernel's first variational equation along the trajectory.
     """
     H, theta_deg, params = prepare(H, theta_deg, params, "profiles")
     tH = as_float64(tH)
     check_scalar(tH, "Argument `tH`", "`jax.vmap` of `profiles`")
     check_range("Argument `tH`", tH, lambda v: v > 0, "tH > 0")
     args, static = (tH, H, theta_deg, params), (options, n_points, velocity)
-    return programs.run("profiles", _profiles_of, _profiles_jit, args, static)
+    if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
+        return programs.run("profiles", _profiles_of, _profiles_jit, args, static)
+    return programs.run_differentiable(
+        "profiles", _profiles_of, _profiles_jit, args, lambda _: (static,), lambda _: True,
+        {static: (_profiles_at, None)},
+    )  # fmt: skip
 
 
 def _ms_profiles(u, H, theta, params, options, n_points, velocity, forward=False):

@@ -248,6 +248,26 @@ def test_profiles_of_invalid_lanes_are_nan(paper):
         assert np.all(np.isnan(np.asarray(getattr(out, f)[1:]))), f
 
 
+def test_profiles_derivatives_match_central_differences(paper):
+    """`jax.jacrev` of `profiles` (the kernel's variational equations along the trajectory)
+    w.r.t. tH, theta and a, against central differences of the plain calls: t at the
+    bottom, v at the top, p half way (n_points = 11: the program above)."""
+
+    def obs(tH, theta, a):
+        prof = jc.profiles(tH, 40.0, theta, eqx.tree_at(lambda p: p.a, paper, a), n_points=11)
+        return jnp.stack([prof.t[0], prof.v[-1], prof.p[5]])
+
+    x = (1.7, 22.5, 1.3)
+    jac = jax.jacrev(obs, argnums=(0, 1, 2))(*x)
+    for i, x0 in enumerate(x):
+        # (v's derivative in theta: steps of 1e-5 still leave 2.6e-6 of truncation)
+        h = 1e-6 * x0
+        up, down = list(x), list(x)
+        up[i], down[i] = x0 + h, x0 - h
+        fd = (np.asarray(obs(*up)) - np.asarray(obs(*down))) / (2 * h)
+        np.testing.assert_allclose(np.asarray(jac[i]), fd, rtol=1e-6, err_msg=str(i))
+
+
 # Last in the file: its jammed verdict gets a second look, which runs theta_stop's program;
 # test_fit.py, on the other worker from the start, compiles that program in its first test
 # (conftest's `_ORDER`), so that here it is loaded from the shared cache, not compiled at
