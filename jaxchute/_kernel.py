@@ -127,6 +127,11 @@ def _controller(options: Options):
 
 
 def _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint):
+    # Inputs that are not finite (a lane masked with NaN, an invalid lane) integrate over
+    # no interval: under `vmap` such a lane's steps, all rejected, ran to `max_steps` in
+    # lock-step with the others (a thick state's continuation beside a thin lane masked
+    # with NaN: 20 s instead of 0.2 s after compilation). Its state stays the NaN start.
+    zeta1 = jnp.where(jnp.all(jnp.isfinite(pi)), zeta1, zeta0)
     return dfx.diffeqsolve(
         dfx.ODETerm(_augmented_rhs(problem, order, velocity)),
         options.solver,
@@ -173,12 +178,16 @@ def integrate(
     saveat = dfx.SaveAt(t1=True)
     sol = _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint)
     end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+    # (not finite inputs, integrated over no interval by `_solve`: reported as the steps
+    # exhausted, as they were when such a lane ran on to `max_steps`)
+    finite = jnp.all(jnp.isfinite(pi))
+    result = dfx.RESULTS.where(finite, sol.result, dfx.RESULTS.max_steps_reached)
     return Jet(
         y=end.y,
         first=end.first,
         second=end.second,
-        reached=sol.result == dfx.RESULTS.successful,
-        result=sol.result,
+        reached=result == dfx.RESULTS.successful,
+        result=result,
     )
 
 
