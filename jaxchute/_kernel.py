@@ -130,7 +130,7 @@ def _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoi
     # Inputs that are not finite (a lane masked with NaN, an invalid lane) integrate over
     # no interval: under `vmap` such a lane's steps, all rejected, ran to `max_steps` in
     # lock-step with the others (a thick state's continuation beside a thin lane masked
-    # with NaN: 20 s instead of 0.2 s after compilation). Its state stays the NaN start.
+    # with NaN: 20 s instead of 0.2 s after compilation). Its state stays the start.
     zeta1 = jnp.where(jnp.all(jnp.isfinite(pi)), zeta1, zeta0)
     return dfx.diffeqsolve(
         dfx.ODETerm(_augmented_rhs(problem, order, velocity)),

@@ -8,6 +8,7 @@ per test run."""
 import math
 import os
 
+import diffrax as dfx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -148,6 +149,29 @@ def test_a_pair_narrower_than_the_scan_is_found_at_its_hump_top(fold_22):
     # (2.1e-12 apart on jax 0.12.1, whose XLA fuses the iterations otherwise; < 1e-12 on 0.10.2)
     np.testing.assert_allclose(float(pd.tH[0]), tH[stable][0], rtol=1e-11)
     assert np.all(np.asarray(pd.every_root_sought))
+
+
+def test_a_lane_of_non_finite_inputs_is_reported_failed_and_spares_the_others():
+    """Under `vmap`, a lane of the kernel whose inputs are NaN (a masked lane) reports its
+    steps exhausted, as when it ran on to `max_steps`, its state the start (it now integrates
+    over no interval: 20 s -> 0.06 s for a continuation beside such a lane, docs/benchmarks.md),
+    and the finite lane's answer is the unbatched one."""
+    from jaxchute import _kernel, _shooting
+
+    options, params = jc.Options(), jc.Params()
+    pi = _shooting.pack(jnp.log(1.7), 40.0, jnp.deg2rad(22.5), params)
+    problem = _shooting.TopProblem(params.momentum)
+
+    def run(q):
+        return _kernel.integrate(problem, q, None, 0.0, 1.0, options, order=0)
+
+    jets = jax.vmap(run)(jnp.stack([pi, pi.at[0].set(jnp.nan)]))
+    one = run(pi)
+    np.testing.assert_allclose(np.asarray(jets.y[0]), np.asarray(one.y), rtol=1e-13)
+    assert bool(jets.reached[0]) == bool(one.reached)
+    assert not bool(jets.reached[1])
+    np.testing.assert_array_equal(np.asarray(jets.y[1]), np.asarray(problem(pi)[0]))
+    assert int(jets.result._value[1]) == int(dfx.RESULTS.max_steps_reached._value)
 
 
 def test_roots_are_finite_up_to_n_roots_and_nan_beyond(matrix_states):
