@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
+from differences import central_difference
 
 import jaxchute as jc
 from jaxchute._shooting import bracketed_newton
@@ -259,12 +260,9 @@ def test_profiles_derivatives_match_central_differences(paper):
 
     x = (1.7, 22.5, 1.3)
     jac = jax.jacrev(obs, argnums=(0, 1, 2))(*x)
-    for i, x0 in enumerate(x):
+    for i in range(3):
         # (v's derivative in theta: steps of 1e-5 still leave 2.6e-6 of truncation)
-        h = 1e-6 * x0
-        up, down = list(x), list(x)
-        up[i], down[i] = x0 + h, x0 - h
-        fd = (np.asarray(obs(*up)) - np.asarray(obs(*down))) / (2 * h)
+        fd = central_difference(obs, x, i, 1e-6)
         np.testing.assert_allclose(np.asarray(jac[i]), fd, rtol=1e-6, err_msg=str(i))
 
 

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
+from differences import central_difference
 from fit_region import FITTED
 from scipy.optimize import brentq
 
@@ -183,11 +184,8 @@ def test_thick_gradients_match_finite_differences(paper):
 
     x = (22.0, 1.3, 0.5)
     jac = jax.jacrev(obs, argnums=(0, 1, 2))(*x)
-    for i, x0 in enumerate(x):
-        h = 1e-5 * x0
-        up, down = list(x), list(x)
-        up[i], down[i] = x0 + h, x0 - h
-        fd = (np.asarray(obs(*up)) - np.asarray(obs(*down))) / (2 * h)
+    for i in range(3):
+        fd = central_difference(obs, x, i, 1e-5)
         # measured 1e-11 to 6e-9 relative (the differences' own error)
         np.testing.assert_allclose(np.asarray(jac[i]), fd, rtol=1e-7, err_msg=str(i))
 
