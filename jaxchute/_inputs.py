@@ -38,6 +38,18 @@ def check_scalar(value, label, batch):
         raise ValueError(f"{label} must be a scalar, got shape {shape}: for a batch use {batch}")
 
 
+def refuse_traced(where: str, instead: str, *trees):
+    """Raise `TypeError` where a host-level driver (it runs its own compiled chunks or
+    walk, and reads their answers in Python) is called on traced values, under the user's
+    `jax.jit`, `jax.vmap` or `jax.grad`: one line naming it and `instead`, what to use
+    there, before anything is traced (it failed inside with JAX's conversion error)."""
+    if any(not is_concrete(x) for x in jax.tree_util.tree_leaves(trees)):
+        raise TypeError(
+            f"{where} runs outside jax.jit, jax.vmap and jax.grad (it drives compiled "
+            f"programs from Python and reads their answers): {instead}"
+        )
+
+
 def check_params(params):
     if not isinstance(params, Params):
         raise TypeError(f"Argument `params` must be a jaxchute.Params, got {type(params)}")

@@ -12,7 +12,7 @@ from tqdm import tqdm
 from . import _missed_states
 from . import _programs as programs
 from ._bulk import theta_inf_rad
-from ._inputs import inputs_valid, prepare
+from ._inputs import inputs_valid, prepare, refuse_traced
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
@@ -199,8 +199,15 @@ def phase_diagram(
       False keeps the scan's verdicts, which can miss a narrow pair of roots.
 
     **Returns:** a `PhaseDiagram` of the broadcast shape. Never raises on a failed point: its
-    `result` says what happened.
+    `result` says what happened. Called under `jax.jit`, `jax.vmap` or `jax.grad`, raises
+    `TypeError` (it places and reads its chunks from Python): there map
+    `jaxchute.flowing_states` or `jaxchute.solve` over the points with `jax.vmap`.
     """
+    refuse_traced(
+        "phase_diagram",
+        "under them map jaxchute.flowing_states or jaxchute.solve with jax.vmap",
+        H, theta_deg, params,
+    )  # fmt: skip
     H, theta_deg, params = prepare(H, theta_deg, params)
     H, theta_deg = jnp.broadcast_arrays(H, theta_deg)
     shape = H.shape

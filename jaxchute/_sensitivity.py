@@ -9,7 +9,7 @@ from jaxtyping import Array, Float
 from . import _programs as programs
 from ._config import as_float64
 from ._folds import implicit_fold
-from ._inputs import check_theta, prepare_params
+from ._inputs import check_theta, prepare_params, refuse_traced
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS
@@ -57,7 +57,9 @@ def sensitivity(
     for every model parameter that H_stop depends on (a, b, beta, alpha0, z0; not k), and
     dH_stop/dtheta. H_stop comes from `hstop_curve`; the derivatives from the implicit
     function theorem on the fold system at each point (exact, not finite differences).
-    Returns a `Sensitivity`."""
+    Returns a `Sensitivity`. Under `jax.jit`, `jax.vmap` or `jax.grad` it raises `TypeError`
+    (it reads the curve's statuses in Python): there take `jax.grad` of `jaxchute.h_stop`."""
+    refuse_traced("sensitivity", "under them take jax.grad of jaxchute.h_stop", theta_deg, params)
     params = prepare_params(params)
     theta_deg = as_float64(theta_deg)
     if theta_deg.ndim != 1:

@@ -968,7 +968,9 @@ def hstop_curve(
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(args)):
         out = _by_h_stop(out, np.asarray(args[0]), params, options)
     out = jax.tree_util.tree_map(lambda a: a.reshape(shape), out)
-    if throw:
+    if throw and not is_concrete(out.result._value):  # under the user's jit or vmap
+        out = eqx.tree_at(lambda o: o.result, out, _check(out.result, throw, "hstop_curve"))
+    elif throw:
         res = np.asarray(out.result._value)
         bad = np.isin(res, [RESULTS.not_converged._value, RESULTS.invalid_input._value])
         if bad.any():
@@ -1036,17 +1038,26 @@ def theta_c(
     Differentiable w.r.t. every `Params` leaf (implicit function theorem).
     """
     params = prepare_params(params)
+    if is_concrete(H):  # (checked before `as_float64`, whose array is a tracer under jit)
+        _check_chain_thicknesses(H, options)
+    elif len(jnp.shape(H)) != 1 or jnp.shape(H)[0] < 2:
+        raise ValueError(f"Argument `H` must hold at least 2 ascending thicknesses, got {H}")
     H = as_float64(H)
-    H_ = np.asarray(H)  # (the checks in numpy: each eager jax operation is a compilation)
+    return thick_layer_limit(theta_stop_chain(H, params, options), H, params)
+
+
+def _check_chain_thicknesses(H, options):
+    """`theta_c`'s `H`, concrete: at least 2 ascending thicknesses beyond fold_H_switch
+    (in numpy: each eager jax operation is a compilation)."""
+    H_ = np.asarray(H, dtype=float)
     if H_.ndim != 1 or H_.shape[0] < 2 or not np.all(np.diff(H_) > 0):
         raise ValueError(f"Argument `H` must hold at least 2 ascending thicknesses, got {H}")
     if not H_[0] > options.fold_H_switch:
         raise ValueError(
-            f"Argument `H` = {np.asarray(H).tolist()}: every thickness must exceed "
+            f"Argument `H` = {H_.tolist()}: every thickness must exceed "
             f"Options.fold_H_switch = {options.fold_H_switch}"
         )
-    check_H(H)
-    return thick_layer_limit(theta_stop_chain(H, params, options), H, params)
+    check_H(H_)
 
 
 @eqx.filter_jit  # one small compilation; op by op, about 45 (0.7 s in a fresh process)

@@ -45,7 +45,7 @@ from jaxtyping import Array, Bool, Float
 
 from . import _programs as programs
 from ._fold_walk import THETA_SCALE, Walked, is_birth, walk
-from ._inputs import check_H, prepare_params
+from ._inputs import check_H, prepare_params, refuse_traced
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS, raise_if_failed
@@ -235,8 +235,11 @@ def threshold_curve(
     start's own status. With `throw` a `not_converged` or `invalid_input` curve raises.
 
     Points are computed, not differentiated: for gradients use `theta_stop` or `h_stop`,
-    which agree with this curve. Not for use under `jax.jit`.
+    which agree with this curve. Under `jax.jit`, `jax.vmap` or `jax.grad` it raises
+    `TypeError`.
     """
+    instead = "for derivatives use jaxchute.theta_stop or jaxchute.h_stop"
+    refuse_traced("threshold_curve", instead, params, H)
     params = prepare_params(params)
     H_first, H_last = _check_range(H)
     if not (isinstance(n_thick, int) and n_thick >= 1):

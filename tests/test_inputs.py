@@ -99,3 +99,41 @@ def test_an_array_given_to_a_one_point_function_is_refused_before_any_computatio
     instead of a broadcasting error from deep inside the solver after tracing it."""
     with pytest.raises(ValueError, match=match):
         call()
+
+
+# the drivers that place and read compiled programs from Python, called on traced values
+_DRIVERS_UNDER_TRANSFORMATIONS = [
+    (lambda: jax.jit(lambda h: jc.phase_diagram(h, 22.0).tH)(jnp.array([40.0])), "phase_diagram"),
+    (lambda: jax.vmap(lambda h: jc.phase_diagram(h, 22.0).tH)(jnp.ones(2)), "phase_diagram"),
+    (
+        lambda: jax.grad(lambda a: jc.phase_diagram(40.0, 22.0, jc.Params(a=a)).tH.sum())(1.3),
+        "phase_diagram",
+    ),
+    (
+        lambda: jax.grad(lambda a: jc.threshold_curve(jc.Params(a=a)).theta_stop_deg[0])(1.3),
+        "threshold_curve",
+    ),
+    (lambda: jax.jit(lambda t: jc.sensitivity(t).H_stop)(jnp.array([22.0])), "sensitivity"),
+]
+
+
+@pytest.mark.parametrize("call,name", _DRIVERS_UNDER_TRANSFORMATIONS)
+def test_a_driver_under_jit_vmap_or_grad_says_so_in_one_line(call, name):
+    """`phase_diagram`, `threshold_curve` and `sensitivity` drive their compiled chunks,
+    walk or curve from Python; on traced values they failed deep inside with JAX's
+    array-conversion error.
+    Now: a one-line TypeError naming the function and what to use instead, before
+    anything is traced."""
+    with pytest.raises(TypeError, match=rf"^{name} runs outside jax.jit.*: (under|for) ") as e:
+        call()
+    assert "\n" not in str(e.value)
+
+
+def test_hstop_curve_under_the_users_trace_keeps_its_status_check():
+    """`hstop_curve` is meant for the user's jit and vmap (its docstring); with the
+    default `throw=True` its check read the traced status with numpy and failed. Traced,
+    the check is equinox's runtime error, as for `h_stop` (traced only: nothing compiles)."""
+    jaxpr = jax.make_jaxpr(lambda t: jc.hstop_curve(t))(jnp.array([22.0, 23.0]))
+    assert "callback" in str(jaxpr)
+    quiet = jax.make_jaxpr(lambda t: jc.hstop_curve(t, throw=False))(jnp.array([22.0, 23.0]))
+    assert "callback" not in str(quiet)

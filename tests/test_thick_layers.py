@@ -283,6 +283,16 @@ def test_thick_theta_stop_gradient_matches_finite_differences(paper):
         assert abs(float(getattr(g, name)) - fd) < 1e-7 * abs(fd), name
 
 
+@pytest.mark.slow  # 40 s: theta_c's chain traced and compiled inside the caller's jit
+def test_theta_c_under_jit_equals_the_concrete_call(paper):
+    """Under the caller's `jit` theta_c is one program (its anchor and chain traced
+    there); its checks of `H` read the array that `as_float64` made, a tracer under jit,
+    with numpy, and failed before any computation. The same answer as the concrete call."""
+    traced = jax.jit(lambda a: jc.theta_c(eqx.tree_at(lambda p: p.a, paper, a)).theta_c_deg)
+    concrete = float(jc.theta_c(paper).theta_c_deg)
+    np.testing.assert_allclose(float(traced(paper.a)), concrete, rtol=1e-13)
+
+
 def test_theta_c(thick_thresholds, paper):
     lim = jc.theta_c(paper)
     assert lim.result == jc.RESULTS.successful
