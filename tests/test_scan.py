@@ -1,10 +1,14 @@
 """Batched phase-diagram scans: equal to pointwise solves, broadcasting, padding."""
 
+import math
+
 import jax.numpy as jnp
 import numpy as np
 import oracle
 import pytest
-from fit_region import FITTED
+from fit_region import FIT_REGION, FITTED, region_settings
+from hypothesis import given
+from hypothesis import strategies as st
 
 import jaxchute as jc
 
@@ -109,3 +113,48 @@ def test_phase_diagram_of_thick_layers_matches_pointwise_solves(paper):
         assert not bool(jc.solve(float(H[i]), float(theta[i]), paper, throw=False).flowing)
     sol = jc.solve(160.0, 25.0, paper, throw=False)
     np.testing.assert_allclose(float(below.tH[5]), float(sol.tH), rtol=1e-9)
+
+
+# phase_diagram's own path (the roots visited from the largest down, the sign of the
+# spectrum alone) over the region that fits explore: 4 points a draw, the 4-point program
+# of the tests above; new draws every run (`JAXCHUTE_REGION_EXAMPLES` for more).
+@region_settings(2)
+@given(**FIT_REGION, seed=st.integers(0, 2**32 - 1))
+def test_phase_diagram_verdicts_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, seed):
+    """Each point's verdict with a good status is the oracle's, and a flowing point's tH
+    is the largest stable root: the oracle's to 1e-9 where its 400-point scan finds it.
+    Where that scan finds no stable root but jaxchute does (a pair narrower than the scan's
+    spacing, found at its hump top: 5 of 312 random points of this region on 2026-12-25,
+    each confirmed so), the state is checked instead: a sign change of the oracle's F
+    within 1e-7 of it, stable by the oracle's spectrum, above every root the oracle found.
+    Any other status must say that the answer is incomplete."""
+    par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
+    params = jc.Params(**par)
+    theta_inf = float(jc.theta_inf(params))
+    rng = np.random.default_rng(seed)
+    H = np.exp(rng.uniform(math.log(2.0), math.log(40.0), 4))  # (thin: shared programs)
+    theta = theta_inf + rng.uniform(0.02, 8.0, 4)
+    if theta.max() >= 89.0:
+        return
+    pd = jc.phase_diagram(jnp.asarray(H), jnp.asarray(theta), params)
+    names = jc.result_names(pd.result)
+    for i in range(4):
+        th = math.radians(theta[i])
+        if names[i] not in ("successful", "jammed", "too_many_roots"):  # no verdict: say why
+            assert names[i] in ("not_converged", "ill_conditioned"), names[i]
+            continue
+        found = oracle.roots(H[i], th, par, n=400)
+        lam = np.array([oracle.leading_eigenvalue(r, H[i], th, par) for r in found])
+        where = (H[i], theta[i], found, lam)
+        if not bool(pd.flowing[i]):
+            assert np.all(lam > -1e-6), where  # (the sign at 128 cells and at 400 nodes)
+            continue
+        x = float(pd.tH[i])
+        assert np.all(lam[found > x * (1 + 1e-9)] > -1e-6), (x, where)  # none larger
+        near = found[np.abs(found / x - 1) < 1e-6]
+        if near.size:
+            np.testing.assert_allclose(x, near[0], rtol=1e-9)
+        else:  # a sign change of the oracle's F within 1e-7 of x, refined by its brentq
+            near = oracle.roots(H[i], th, par, n=3, lo=(1 - 1e-7) * x, hi=(1 + 1e-7) * x)
+            assert near.size and abs(near[0] / x - 1) < 1e-8, (x, near, where)
+        assert oracle.leading_eigenvalue(x, H[i], th, par) < 1e-6, (x, where)
