@@ -17,7 +17,14 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from ._options import Options
-from ._shooting import ResidualScan, ShotIteration, iterate
+from ._shooting import (
+    ResidualScan,
+    Root,
+    ShotIteration,
+    iterate,
+    newton_iteration,
+    newton_root,
+)
 
 
 class HumpTop(eqx.Module):
@@ -160,14 +167,79 @@ def _dips(scan: ResidualScan, k: int):
 def root_brackets(scan: ResidualScan, H, theta, params, options: Options, max_roots: int):
     """The `max_roots` largest brackets of roots: the scan's sign changes, and the pairs
     found at the tops of the `options.hump_tops` dips of |F| closest to zero (`_dips`)."""
-    xs, f, usable = scan.x, scan.value, scan.usable
-    change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
-    idx, n_change = _largest_sign_changes(change, max_roots)
-    lane = jnp.arange(max_roots) < n_change
+    xs = scan.x
     j, dip = _dips(scan, options.hump_tops)
     top = jax.vmap(lambda lo, hi, on: hump_top(lo, hi, H, theta, params, options, active=on))(
         xs[j - 1], xs[j + 1], dip
     )
+    return _assembled(scan, j, dip, top, max_roots)
+
+
+class _Refinement(eqx.Module):
+    """Loop state of `brackets_and_roots`: the next pass (0: the hump tops, 1: Newton on
+    every bracket), the brackets (from pass 0) and their roots (from pass 1)."""
+
+    stage: Array
+    brackets: Brackets
+    roots: Root
+
+
+def brackets_and_roots(scan: ResidualScan, H, theta, params, options: Options, max_roots: int):
+    """`root_brackets` and every bracket's root by Newton (`_shooting.bracketed_newton`),
+    the roots of the census (`Root`s, padding lanes not converged): both by one vmapped
+    call of `_shooting.iterate`, in the two passes of one loop (the hump tops' regula
+    falsi, then Newton). A call site of the order-one shot is a diffrax solve compiled: with
+    the hump tops' and Newton's own, the census program traced 1.1 s and compiled 1.2 s
+    longer (of about 3 s and 5 s). The same points are evaluated, so the same answers."""
+    lanes = max(max_roots, options.hump_tops)
+
+    def padded(a, fill):
+        return jnp.concatenate([a, jnp.full(lanes - a.shape[0], fill, a.dtype)])
+
+    def kept(tree, n):
+        return jax.tree_util.tree_map(lambda a: a[:n], tree)
+
+    j, dip = _dips(scan, options.hump_tops)
+    humps = (padded(scan.x[j - 1], 0.0), padded(scan.x[j + 1], 1.0), padded(dip, False))
+
+    def one_pass(c: _Refinement) -> _Refinement:
+        first = c.stage == 0
+        b = c.brackets
+        fill = (0.0, 1.0, 1.0, -1.0, False)
+        roots = tuple(padded(a, v) for a, v in zip((b.lo, b.hi, b.f_lo, b.f_hi, b.on), fill))
+
+        def lane(lo, hi, f_lo, f_hi, on, h_lo, h_hi, h_on):
+            newton = newton_iteration(lo, hi, f_lo, f_hi, active=on & ~first)
+            falsi = hump_iteration(h_lo, h_hi, active=h_on & first)
+            return iterate((newton, falsi), first.astype(int), H, theta, params, options)
+
+        newton, falsi = jax.vmap(lane)(*roots, *humps)
+        top = kept(jax.vmap(hump_answer)(falsi), options.hump_tops)
+        brackets = _assembled(scan, j, dip, top, max_roots)
+        found = kept(jax.vmap(newton_root)(newton), max_roots)
+        return _Refinement(
+            c.stage + 1,
+            jax.tree_util.tree_map(lambda n, o: jnp.where(first, n, o), brackets, c.brackets),
+            jax.tree_util.tree_map(lambda n, o: jnp.where(first, o, n), found, c.roots),
+        )
+
+    nan, no = jnp.full(max_roots, jnp.nan), jnp.zeros(max_roots, dtype=bool)
+    start = _Refinement(
+        jnp.asarray(0),
+        Brackets(nan, nan, nan, nan, no, jnp.asarray(0)),
+        Root(nan, nan, nan, no, no),
+    )
+    end = jax.lax.while_loop(lambda c: c.stage < 2, one_pass, start)
+    return end.brackets, end.roots
+
+
+def _assembled(scan: ResidualScan, j, dip, top: HumpTop, max_roots: int) -> Brackets:
+    """The brackets from the scan's sign changes and the hump tops `top` of its dips `j`
+    (where `dip`): each top whose F has crossed zero is a pair, one root either side."""
+    xs, f, usable = scan.x, scan.value, scan.usable
+    change = usable[:-1] & usable[1:] & (jnp.sign(f[:-1]) != jnp.sign(f[1:]))
+    idx, n_change = _largest_sign_changes(change, max_roots)
+    lane = jnp.arange(max_roots) < n_change
     pair = dip & top.converged & (jnp.sign(top.value) != jnp.sign(f[j]))
     lo = jnp.concatenate([xs[idx], xs[j - 1], top.x])
     hi = jnp.concatenate([xs[idx + 1], top.x, xs[j + 1]])

@@ -242,7 +242,11 @@ def iterate(iterations, which, H, theta, params, options: Options):
         return (k < options.newton_iters) & ~done
 
     def body(states):
-        shot = shoot(chosen([s.x for s in states]), H, theta, params, options)
+        # Under `vmap` the body runs on every lane while any goes on, and a finished lane's
+        # new state is dropped: its shot is of NaN, which the kernel integrates over no
+        # interval (a finished Newton lane beside one still iterating cost a whole shot).
+        x = jnp.where(cond(states), chosen([s.x for s in states]), jnp.nan)
+        shot = shoot(x, H, theta, params, options)
         return tuple(
             jax.tree_util.tree_map(
                 lambda n, o, i=i: jnp.where(which == i, n, o), it.update(s, shot), s

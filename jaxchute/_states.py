@@ -12,7 +12,7 @@ from jaxtyping import Array, Bool, Float, Int
 from . import _missed_states
 from . import _multiple_shooting as ms
 from . import _programs as programs
-from ._brackets import root_brackets
+from ._brackets import brackets_and_roots, root_brackets
 from ._config import as_float64, is_concrete
 from ._inputs import check_range, check_scalar, inputs_valid, prepare, safe_inputs
 from ._model import density, shear_stress, top_pressure
@@ -120,15 +120,9 @@ def _states_and_nodes(
     theta = jnp.deg2rad(theta_deg)
     thick, H_a, theta_a = _single_shooting_start(H, theta, options, switch)
     scan = scan_residual(H_a, theta_a, params, options)
-    br = root_brackets(scan, H_a, theta_a, params, options, max_roots)
+    # (the padding lanes, beyond the brackets found, are not refined)
+    br, roots = brackets_and_roots(scan, H_a, theta_a, params, options, max_roots)
     lane = br.on
-
-    # the padding lanes (beyond the brackets found) are not refined
-    roots = jax.vmap(
-        lambda lo, hi, f_lo, f_hi, on: bracketed_newton(
-            lo, hi, f_lo, f_hi, H_a, theta_a, params, options, active=on
-        )
-    )(br.lo, br.hi, br.f_lo, br.f_hi, lane)
     good = lane & roots.converged & roots.reached_bottom & valid
     lam = _spectra(roots.x, good, H_a, theta_a, params, options)
     stable = good & (lam < 0)
