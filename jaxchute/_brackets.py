@@ -143,7 +143,7 @@ def _largest_sign_changes(change, max_roots):
 _DIP_SCORE = 0.9
 
 
-def _dips(scan: ResidualScan, k: int):
+def dips(scan: ResidualScan, k: int):
     """The `k` scan points where |F| dips closest to zero between two neighbours of its
     sign, and whether each is one worth a search. "Closest" is the value at the vertex of
     the parabola through the three points over the middle one (exact for the quadratic top
@@ -166,13 +166,13 @@ def _dips(scan: ResidualScan, k: int):
 
 def root_brackets(scan: ResidualScan, H, theta, params, options: Options, max_roots: int):
     """The `max_roots` largest brackets of roots: the scan's sign changes, and the pairs
-    found at the tops of the `options.hump_tops` dips of |F| closest to zero (`_dips`)."""
+    found at the tops of the `options.hump_tops` dips of |F| closest to zero (`dips`)."""
     xs = scan.x
-    j, dip = _dips(scan, options.hump_tops)
+    j, dip = dips(scan, options.hump_tops)
     top = jax.vmap(lambda lo, hi, on: hump_top(lo, hi, H, theta, params, options, active=on))(
         xs[j - 1], xs[j + 1], dip
     )
-    return _assembled(scan, j, dip, top, max_roots)
+    return brackets_of(scan, j, dip, top, max_roots)
 
 
 class _Refinement(eqx.Module):
@@ -199,7 +199,7 @@ def brackets_and_roots(scan: ResidualScan, H, theta, params, options: Options, m
     def kept(tree, n):
         return jax.tree_util.tree_map(lambda a: a[:n], tree)
 
-    j, dip = _dips(scan, options.hump_tops)
+    j, dip = dips(scan, options.hump_tops)
     humps = (padded(scan.x[j - 1], 0.0), padded(scan.x[j + 1], 1.0), padded(dip, False))
 
     def one_pass(c: _Refinement) -> _Refinement:
@@ -215,7 +215,7 @@ def brackets_and_roots(scan: ResidualScan, H, theta, params, options: Options, m
 
         newton, falsi = jax.vmap(lane)(*roots, *humps)
         top = kept(jax.vmap(hump_answer)(falsi), options.hump_tops)
-        brackets = _assembled(scan, j, dip, top, max_roots)
+        brackets = brackets_of(scan, j, dip, top, max_roots)
         found = kept(jax.vmap(newton_root)(newton), max_roots)
         return _Refinement(
             c.stage + 1,
@@ -233,7 +233,7 @@ def brackets_and_roots(scan: ResidualScan, H, theta, params, options: Options, m
     return end.brackets, end.roots
 
 
-def _assembled(scan: ResidualScan, j, dip, top: HumpTop, max_roots: int) -> Brackets:
+def brackets_of(scan: ResidualScan, j, dip, top: HumpTop, max_roots: int) -> Brackets:
     """The brackets from the scan's sign changes and the hump tops `top` of its dips `j`
     (where `dip`): each top whose F has crossed zero is a pair, one root either side."""
     xs, f, usable = scan.x, scan.value, scan.usable

@@ -12,7 +12,15 @@ from jaxtyping import Array, Bool, Float, Int
 from . import _missed_states
 from . import _multiple_shooting as ms
 from . import _programs as programs
-from ._brackets import brackets_and_roots, root_brackets
+from ._brackets import (
+    Brackets,
+    HumpTop,
+    brackets_and_roots,
+    brackets_of,
+    dips,
+    hump_answer,
+    hump_iteration,
+)
 from ._config import as_float64, is_concrete
 from ._inputs import check_range, check_scalar, inputs_valid, prepare, safe_inputs
 from ._model import density, shear_stress, top_pressure
@@ -20,7 +28,14 @@ from ._multiple_shooting import implicit_nodes
 from ._options import Options
 from ._params import Params
 from ._results import RESULTS, raise_if_failed
-from ._shooting import bracketed_newton, implicit_root, scan_residual, trajectory
+from ._shooting import (
+    implicit_root,
+    iterate,
+    newton_iteration,
+    newton_root,
+    scan_residual,
+    trajectory,
+)
 from ._stability import leading_eigenvalue_on_cells, steady_temperature_on_cells
 from ._typing import Scalar
 
@@ -224,10 +239,14 @@ def _continued(x, start, end, params, options: Options, active, sign_only=False)
 
 
 class _Visit(eqx.Module):
-    """`stable_state`'s walk down the roots: the next root's index `j`, and the last root
-    refined (`x` = log tH, its `slope`), whether it is `stable`, whether any Newton `failed`."""
+    """`stable_state`'s walk: the hump tops of the scan's dips first, one a pass (`step` <
+    `Options.hump_tops`: `tops`, then the `brackets`), then the roots from the largest down
+    (`step - hump_tops` is the next root's index). The last root refined (`x` = log tH,
+    its `slope`), whether it is `stable`, whether any Newton `failed`."""
 
-    j: jax.Array
+    step: jax.Array
+    tops: HumpTop
+    brackets: Brackets
     stable: jax.Array
     x: jax.Array
     slope: jax.Array
@@ -302,34 +321,71 @@ class _TopRoot(eqx.Module):
 
 
 def _largest_stable_root(H, theta, params, options, max_roots, valid) -> _TopRoot:
-    """The roots of the scan visited from the largest down until a stable one is found."""
+    """The roots of the scan visited from the largest down until a stable one is found,
+    after the hump tops of its dips (`_brackets.root_brackets`): the tops' regula falsi
+    and each root's Newton are one call of `_shooting.iterate`, in one loop (a phase-diagram
+    chunk compiles the order-one shot once, not once for each)."""
     scan = scan_residual(H, theta, params, options)
-    br = root_brackets(scan, H, theta, params, options, max_roots)
-    n_change = br.n_found
+    k = options.hump_tops
+    j, dip = dips(scan, k)
+    nan, no = jnp.full(k, jnp.nan), jnp.zeros(k, dtype=bool)
+    tops = HumpTop(nan, nan, no)
+    brackets = brackets_of(scan, j, dip, tops, max_roots)  # (before the tops: shapes)
 
     def cond(v: _Visit):
-        return (v.j < jnp.minimum(n_change, max_roots)) & ~v.stable & valid
+        n = jnp.minimum(v.brackets.n_found, max_roots)
+        return valid & ((v.step < k) | ((v.step - k < n) & ~v.stable))
 
     def body(v: _Visit):  # the brackets are descending: the largest root first
-        j = v.j
-        root = bracketed_newton(
-            br.lo[j], br.hi[j], br.f_lo[j], br.f_hi[j], H, theta, params, options
+        on_top = v.step < k
+        h, r = jnp.minimum(v.step, k - 1), jnp.clip(v.step - k, 0, max_roots - 1)
+        b = v.brackets
+        newton = newton_iteration(b.lo[r], b.hi[r], b.f_lo[r], b.f_hi[r], active=~on_top)
+        if k:  # (static: `Options.hump_tops` 0 searches no dip)
+            falsi = hump_iteration(scan.x[j[h] - 1], scan.x[j[h] + 1], active=on_top & dip[h])
+        else:
+            falsi = hump_iteration(0.0, 1.0, active=False)
+        s_newton, s_falsi = iterate((newton, falsi), on_top.astype(int), H, theta, params, options)
+        top = hump_answer(s_falsi)
+        tops = v.tops
+        if k:
+            tops = jax.tree_util.tree_map(
+                lambda a, t: a.at[h].set(jnp.where(on_top, t, a[h])), v.tops, top
+            )
+        last_top = v.step == k - 1
+        brackets = jax.tree_util.tree_map(
+            lambda n, o: jnp.where(last_top, n, o), brackets_of(scan, j, dip, tops, max_roots), b
         )
-        good = root.converged & root.reached_bottom
-        t = steady_temperature_on_cells(root.x, H, theta, params, options)
-        lam = leading_eigenvalue_on_cells(t, H, theta, params, sign_only=True)  # sign alone
+        root = newton_root(s_newton)
+        good = ~on_top & root.converged & root.reached_bottom
+        lam = jax.lax.cond(
+            on_top,
+            lambda: jnp.asarray(jnp.inf),
+            lambda: _sign_of_spectrum(root.x, H, theta, params, options),
+        )
+        keep = lambda n, o: jnp.where(on_top, o, n)  # noqa: E731
         return _Visit(
-            j=v.j + 1,
+            step=v.step + 1,
+            tops=tops,
+            brackets=brackets,
             stable=good & (lam < 0),
-            x=root.x,
-            slope=root.slope,
-            failed=v.failed | ~root.converged,
+            x=keep(root.x, v.x),
+            slope=keep(root.slope, v.slope),
+            failed=v.failed | (~on_top & ~root.converged),
         )
 
-    zero, no = jnp.asarray(0.0), jnp.asarray(False)
-    v = jax.lax.while_loop(cond, body, _Visit(jnp.asarray(0), no, zero, zero, no))
+    zero, false = jnp.asarray(0.0), jnp.asarray(False)
+    start = _Visit(jnp.asarray(0), tops, brackets, false, zero, zero, false)
+    v = jax.lax.while_loop(cond, body, start)
     all_usable = scan.all_usable()
+    n_change = v.brackets.n_found
     return _TopRoot(v.stable, v.x, v.slope, v.failed | ~all_usable, all_usable, n_change)
+
+
+def _sign_of_spectrum(x, H, theta, params, options):
+    """The leading eigenvalue at the root log tH = x, where its sign alone is exact."""
+    t = steady_temperature_on_cells(x, H, theta, params, options)
+    return leading_eigenvalue_on_cells(t, H, theta, params, sign_only=True)
 
 
 def all_states(H, theta_deg, params, options, max_roots, thick_path=True):

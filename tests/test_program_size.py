@@ -7,7 +7,8 @@ program. On 2026-12-24 the threshold programs held 11 to 13 inlined solves (the 
 test, the continuation's Newton and the root scan's batch of shots each had two call
 sites) and compiled in 18-27 s; with one call site each, 6 solves and 9-15 s; with the
 hump-top bisections' regula falsi and the root's Newton in one loop on shots
-(`_shooting.iterate`), 5 (docs/benchmarks.md, "One call site per kernel"). These tests
+(`_shooting.iterate`), 5 (docs/benchmarks.md, "One call site per kernel"); the census
+and a phase-diagram chunk 4 -> 3 the same way (2026-12-25: the hump tops and Newton). These tests
 lower the programs (no compilation) and count the copies (`_programs.inlined_copies`), so
 that a change which adds a second call site fails here, not a week later in a latency
 rerun. The bound is
@@ -19,7 +20,7 @@ import jax.numpy as jnp
 import pytest
 
 import jaxchute as jc
-from jaxchute import _programs, _threshold
+from jaxchute import _programs, _scan, _states, _threshold
 
 OPTIONS = jc.Options()
 
@@ -42,8 +43,24 @@ def test_inlined_copies_counts_every_call_path():
 
 
 @pytest.mark.parametrize(
-    "name, fn, args, bound",
+    "name, fn, args, distinct",
     [
+        # the census of a thin layer (flowing_states, solve's first program): the root
+        # scan, the order-1 shot (the hump tops, then Newton on every bracket), the roots'
+        # stability profiles; 4 before the hump tops and Newton shared a call (2026-12-25)
+        (
+            "census",
+            lambda H, t, p: _states._census(H, t, p, jnp.asarray(80.0), OPTIONS, 8, False),
+            (jnp.asarray(40.0), jnp.asarray(22.5), jc.Params()),
+            3,
+        ),
+        # a phase-diagram chunk (4 thin points, lanes sequential): the same three
+        (
+            "phase_chunk",
+            lambda h, t, r, p: _scan._chunk_of(h, t, r, p, OPTIONS, 8, False, 1),
+            (jnp.full(4, 20.0), jnp.full(4, 22.0), jnp.full(4, True), jc.Params()),
+            3,
+        ),
         # the search in H: root scan, the order-1 shot (Newton on a root, the hump tops),
         # the root's stability profile, the fold Newton, the fold error at other tolerances
         (
@@ -63,7 +80,7 @@ def test_inlined_copies_counts_every_call_path():
         ),
     ],
 )
-def test_each_solve_is_inlined_once_per_call_site_needed(name, fn, args, bound):
+def test_each_solve_is_inlined_once_per_call_site_needed(name, fn, args, distinct):
     copies = _copies(fn, *args)
-    assert len(copies) == 5, (name, copies)  # five distinct integrations
-    assert sum(copies.values()) <= bound, (name, copies)
+    assert len(copies) == distinct, (name, copies)  # the distinct integrations
+    assert sum(copies.values()) == distinct, (name, copies)  # each compiled once
