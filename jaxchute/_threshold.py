@@ -954,7 +954,9 @@ def hstop_curve(
     fails or jumps branch falls back to the full bracketing search. Single shooting answers
     up to `Options.fold_H_switch`; an angle whose H_stop lies beyond it (or where the
     continuation fails) is answered by `h_stop` (its fold curve, by multiple shooting) on
-    concrete inputs, and is `not_converged` (NaN) under `jax.jit` or `jax.vmap`.
+    concrete inputs, and is `not_converged` (NaN) under `jax.jit` or `jax.vmap` (there
+    `throw=True` raises through equinox's runtime error, as `h_stop` does: pass
+    `throw=False` to mask on the statuses instead).
 
     **Arguments:** `theta_deg`, an array of angles in degrees (any shape); others as in
     `h_stop`. **Returns:** an array of H_stop of the same shape (or a `Threshold`).
