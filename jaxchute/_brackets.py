@@ -188,9 +188,10 @@ def brackets_and_roots(scan: ResidualScan, H, theta, params, options: Options, m
     """`root_brackets` and every bracket's root by Newton (`_shooting.bracketed_newton`),
     the roots of the census (`Root`s, padding lanes not converged): both by one vmapped
     call of `_shooting.iterate`, in the two passes of one loop (the hump tops' regula
-    falsi, then Newton). A call site of the order-one shot is a diffrax solve compiled: with
-    the hump tops' and Newton's own, the census program traced 1.1 s and compiled 1.2 s
-    longer (of about 3 s and 5 s). The same points are evaluated, so the same answers."""
+    falsi, then Newton). Each call site of the order-one shot is a diffrax solve compiled:
+    with one for the hump tops and one for Newton the census held 4 solves, now 3 (traced
+    in 1.9 s instead of 2.5 s, compiled in 4.1-4.9 s instead of 5.1 s: docs/benchmarks.md).
+    The same points are evaluated, so the same answers."""
     lanes = max(max_roots, options.hump_tops)
 
     def padded(a, fill):
