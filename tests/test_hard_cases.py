@@ -415,8 +415,9 @@ def test_the_verdict_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, H
         if not (near.size and np.min(np.abs(near / x - 1)) < 1e-8):
             # a pair narrower than that scan's spacing: is x a root of the oracle's F? A
             # sign change of F within 1e-7 of x says so (and brentq then refines it); this
-            # checks the answer, it does not start a search from it
-            near = oracle.roots(H, th, par, n=3, lo=(1 - 1e-7) * x, hi=(1 + 1e-7) * x)
+            # checks the answer, it does not start a search from it (the two ends alone: a
+            # scan point at x itself, within the scan's error of zero, may take either sign)
+            near = oracle.roots(H, th, par, n=2, lo=(1 - 1e-7) * x, hi=(1 + 1e-7) * x)
         assert near.size and np.min(np.abs(near / x - 1)) < 1e-8, (x, near)
         # the sign near a fold, where the marginal mode is the branch's own derivative, is
         # the same on 128 cells (jaxchute) and 400 nodes (the oracle)

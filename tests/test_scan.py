@@ -7,7 +7,7 @@ import numpy as np
 import oracle
 import pytest
 from fit_region import FIT_REGION, FITTED, region_settings
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 import jaxchute as jc
@@ -117,9 +117,21 @@ def test_phase_diagram_of_thick_layers_matches_pointwise_solves(paper):
 
 # phase_diagram's own path (the roots visited from the largest down, the sign of the
 # spectrum alone) over the region that fits explore: 4 points a draw, the 4-point program
-# of the tests above; new draws every run (`JAXCHUTE_REGION_EXAMPLES` for more).
-@region_settings(2)
+# of the tests above; a new draw every run besides the named one
+# (`JAXCHUTE_REGION_EXAMPLES` for more).
+@region_settings(1)
 @given(**FIT_REGION, seed=st.integers(0, 2**32 - 1))
+# a draw of 2026-12-25 (theta_inf = 60.9 deg): the oracle's scan steps over the top pair
+# of the fourth point (tH 0.361, 0.368), and the check of x against the oracle's F put a
+# scan point on x itself, whose F (-4.7e-8) the scan's tolerance can turn positive
+@example(
+    a=0.3159512713086879,
+    b=0.5883046299437658,
+    beta=1.5,
+    alpha0=0.20000027315697347,
+    z0=0.08781508477717025,
+    seed=176,
+)
 def test_phase_diagram_verdicts_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, seed):
     """Each point's verdict with a good status is the oracle's, and a flowing point's tH
     is the largest stable root: the oracle's to 1e-9 where its 400-point scan finds it.
@@ -155,6 +167,8 @@ def test_phase_diagram_verdicts_over_the_region_that_fits_explore(a, b, beta, al
         if near.size:
             np.testing.assert_allclose(x, near[0], rtol=1e-9)
         else:  # a sign change of the oracle's F within 1e-7 of x, refined by its brentq
-            near = oracle.roots(H[i], th, par, n=3, lo=(1 - 1e-7) * x, hi=(1 + 1e-7) * x)
+            # (the two ends alone: a scan point at x itself, where F is within the scan's
+            # error of zero, may take the wrong sign, and brentq then raises)
+            near = oracle.roots(H[i], th, par, n=2, lo=(1 - 1e-7) * x, hi=(1 + 1e-7) * x)
             assert near.size and abs(near[0] / x - 1) < 1e-8, (x, near, where)
         assert oracle.leading_eigenvalue(x, H[i], th, par) < 1e-6, (x, where)
