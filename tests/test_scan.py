@@ -135,10 +135,11 @@ def test_phase_diagram_of_thick_layers_matches_pointwise_solves(paper):
 def test_phase_diagram_verdicts_over_the_region_that_fits_explore(a, b, beta, alpha0, z0, seed):
     """Each point's verdict with a good status is the oracle's, and a flowing point's tH
     is the largest stable root: the oracle's to 1e-9 where its 400-point scan finds it.
-    Where that scan finds no stable root but jaxchute does (a pair narrower than the scan's
-    spacing, found at its hump top: 5 of 312 random points of this region on 2026-12-25,
-    each confirmed so), the state is checked instead: a sign change of the oracle's F
-    within 1e-7 of it, stable by the oracle's spectrum, above every root the oracle found.
+    Where that scan finds no stable root but jaxchute does (a top pair narrower than that
+    scan's spacing, which jaxchute's refined scan brackets: 5 of 312 random points of this
+    region on 2026-12-25, each confirmed so), the state is checked instead: a sign change
+    of the oracle's F within 1e-7 of it, stable by the oracle's spectrum, above every root
+    the oracle found.
     Any other status must say that the answer is incomplete."""
     par = dict(a=a, b=b, beta=beta, alpha0=alpha0, z0=z0)
     params = jc.Params(**par)
