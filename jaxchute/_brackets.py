@@ -3,7 +3,7 @@
 Two kinds, both read off the residual scan (`_shooting.scan_residual`):
 - a sign change of F between neighbouring scan points;
 - a pair at a hump top. Where |F| dips towards zero at a scan point between two
-  neighbours of the same sign, the extremum of F between those neighbours (`hump_top`)
+  neighbours of the same sign, the extremum of F between those neighbours (`hump_iteration`)
   decides: if F has the other sign there, the hump holds a pair of roots, one on either
   side of the extremum. This is how the census sees the pair that a fold has just created,
   narrower than any scan spacing: a grid alone could not promise it, the extremum can.
@@ -28,7 +28,7 @@ from ._shooting import (
 
 
 class HumpTop(eqx.Module):
-    """The extremum of F between two scan points (`hump_top`)."""
+    """The extremum of F between two scan points (`hump_iteration`, `hump_answer`)."""
 
     x: Float[Array, ""]  # log tH where dF/dx = 0
     value: Float[Array, ""]  # F there
@@ -36,7 +36,7 @@ class HumpTop(eqx.Module):
 
 
 class _FalsiState(eqx.Module):
-    """Regula falsi on dF/dx over [lo, hi] (`hump_top`); `x` is the point to evaluate next.
+    """Regula falsi on dF/dx over [lo, hi] (`hump_iteration`); `x` is the point to evaluate next.
     The first two passes evaluate the ends."""
 
     k: Array
@@ -80,7 +80,20 @@ def _falsi_update(s: _FalsiState, shot, xtol) -> _FalsiState:
 
 
 def hump_iteration(lo, hi, xtol=1e-12, active=True) -> ShotIteration:
-    """`hump_top`'s iteration, for `_shooting.iterate` (`hump_answer` reads its answer)."""
+    """Where F turns on [lo, hi], and its value there: the root of dF/dx by the Illinois
+    regula falsi on the kernel's first variational equation, as an iteration for
+    `_shooting.iterate` (`hump_answer` reads its answer).
+
+    A pair of roots born at a fold is narrower than any scan spacing just past it (2e-4 in
+    log tH 1e-8 above H_stop at 22 deg, where the refined scan's points lie 1.2e-3 apart);
+    there the scan sees only the hump of F dipping towards zero. Its top decides: where F at
+    the extremum has crossed zero the hump holds a pair, one root on either side of it,
+    however narrow the pair is. (Regula falsi rather than Newton on dF/dx: Newton would
+    need F'', the kernel's second order, compiled into every census for this one use. A
+    hand-written loop, as `bracketed_newton`: optimistix has no bracketed secant method,
+    and its `Bisection` converges linearly.)
+    `converged` is False where dF/dx does not change sign on [lo, hi] or an integration
+    fails; where not `active` nothing is evaluated."""
     lo, hi = jax.lax.stop_gradient((lo, hi))
     nan = jnp.asarray(jnp.nan)
     init = _FalsiState(
@@ -95,24 +108,6 @@ def hump_answer(s: _FalsiState) -> HumpTop:
         value=s.value,
         converged=s.done & s.bracketed & jnp.isfinite(s.value) & (s.k > 2),
     )
-
-
-def hump_top(lo, hi, H, theta, params, options: Options, xtol=1e-12, active=True) -> HumpTop:
-    """Where F turns on [lo, hi], and its value there: the root of dF/dx by the Illinois
-    regula falsi, on the kernel's first variational equation.
-
-    A pair of roots born at a fold is narrower than any scan spacing just past it (2e-4 in
-    log tH 1e-8 above H_stop at 22 deg, where the refined scan's points lie 1.2e-3 apart);
-    there the scan sees only the hump of F dipping towards zero. Its top decides: where F at
-    the extremum has crossed zero the hump holds a pair, one root on either side of it,
-    however narrow the pair is. (Regula falsi rather than Newton on dF/dx: Newton would
-    need F'', the kernel's second order, compiled into every census for this one use. A
-    hand-written loop, as `bracketed_newton`: optimistix has no bracketed secant method,
-    and its `Bisection` converges linearly.)
-    `converged` is False where dF/dx does not change sign on [lo, hi] or an integration
-    fails; where not `active` nothing is evaluated."""
-    (s,) = iterate((hump_iteration(lo, hi, xtol, active),), 0, H, theta, params, options)
-    return hump_answer(s)
 
 
 class Brackets(eqx.Module):
@@ -164,17 +159,6 @@ def dips(scan: ResidualScan, k: int):
     return idx + 1, -neg < _DIP_SCORE
 
 
-def root_brackets(scan: ResidualScan, H, theta, params, options: Options, max_roots: int):
-    """The `max_roots` largest brackets of roots: the scan's sign changes, and the pairs
-    found at the tops of the `options.hump_tops` dips of |F| closest to zero (`dips`)."""
-    xs = scan.x
-    j, dip = dips(scan, options.hump_tops)
-    top = jax.vmap(lambda lo, hi, on: hump_top(lo, hi, H, theta, params, options, active=on))(
-        xs[j - 1], xs[j + 1], dip
-    )
-    return brackets_of(scan, j, dip, top, max_roots)
-
-
 class _Refinement(eqx.Module):
     """Loop state of `brackets_and_roots`: the next pass (0: the hump tops, 1: Newton on
     every bracket), the brackets (from pass 0) and their roots (from pass 1)."""
@@ -185,8 +169,10 @@ class _Refinement(eqx.Module):
 
 
 def brackets_and_roots(scan: ResidualScan, H, theta, params, options: Options, max_roots: int):
-    """`root_brackets` and every bracket's root by Newton (`_shooting.bracketed_newton`),
-    the roots of the census (`Root`s, padding lanes not converged): both by one vmapped
+    """The `max_roots` largest brackets of roots (the scan's sign changes, and the pairs
+    found at the tops of the `options.hump_tops` dips of |F| closest to zero: `dips`) and
+    every bracket's root by Newton (as `_shooting.bracketed_newton`), the roots of the
+    census (`Root`s, padding lanes not converged): both by one vmapped
     call of `_shooting.iterate`, in the two passes of one loop (the hump tops' regula
     falsi, then Newton). Each call site of the order-one shot is a diffrax solve compiled:
     with one for the hump tops and one for Newton the census held 4 solves, now 3 (traced

@@ -177,7 +177,7 @@ def _top_pair(H, theta, params, options, known=None, hump=False) -> _PairTest:
     of the pair). With `known` = (lo, hi, use): where `use`, the root refined is instead the
     one in [lo, hi] (F > 0 at lo, < 0 at hi, in about the ratio 1 : -4: a pair's upper
     root). Where `hump` (traced; with `use`), [lo, hi] is a hump's extent and only its top
-    is found (`_brackets.hump_top`'s regula falsi, the bisections' test): no root, no
+    is found (`_brackets.hump_iteration`'s regula falsi, the bisections' test): no root, no
     spectrum. The root's Newton and the hump's regula falsi are one loop with one call of
     the kernel (`_shooting.iterate`), so a search compiles the order-one shot once."""
     use = jnp.asarray(False) if known is None else known[2]
@@ -259,7 +259,7 @@ def _halved(b: _Bisection, y, top: HumpTop, options) -> tuple:
     pair found at y_hi: the next bracket, and whether another halving follows.
 
     Whether the pair exists at the midpoint y is the sign of F at the top of its hump
-    (`top`: `_brackets.hump_top` over the hump's extent at the sweep's y_hi): a few shots,
+    (`top`: `_brackets.hump_iteration` over the hump's extent at the sweep's y_hi): a few shots,
     where a scan for every root, Newton on the largest and its stability cost 5-20 times
     more. The pair is followed, not found again: below y_hi it shrinks towards its fold,
     which is what the bisections bracket. (Where the hump's top cannot be found, bisection

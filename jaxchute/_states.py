@@ -262,7 +262,7 @@ def stable_state(H, theta_deg, params: Params, options: Options, max_roots: int,
     descending order, by a `lax.while_loop`) only while no stable one has been found. The
     stable state is the largest root almost everywhere, so a flowing point costs one Newton
     solve and one eigenvalue problem instead of `max_roots` of each. `n_roots` counts the
-    brackets of roots (`_brackets.root_brackets`: the sign changes of the continuous
+    brackets of roots (`_brackets.brackets_of`: the sign changes of the continuous
     residual and the pairs at the tops of its dips).
 
     With `thick_path` (static), a layer thicker than `Options.H_switch` is solved as in
@@ -322,7 +322,7 @@ class _TopRoot(eqx.Module):
 
 def _largest_stable_root(H, theta, params, options, max_roots, valid) -> _TopRoot:
     """The roots of the scan visited from the largest down until a stable one is found,
-    after the hump tops of its dips (`_brackets.root_brackets`): the tops' regula falsi
+    after the hump tops of its dips (`_brackets.dips`): the tops' regula falsi
     and each root's Newton are one call of `_shooting.iterate`, in one loop (a phase-diagram
     chunk compiles the order-one shot once, not once for each)."""
     scan = scan_residual(H, theta, params, options)

@@ -126,7 +126,7 @@ def test_a_hair_either_side_of_the_fold(side, fold_22):
 def test_a_pair_narrower_than_the_scan_is_found_at_its_hump_top(fold_22):
     """1e-8 above the fold the pair is 2e-4 wide in log tH, inside one interval of the
     refined scan (1.2e-3): the scan sees no sign change, only F dipping towards zero. The
-    extremum of F there (`_brackets.hump_top`) crosses zero: both roots are found, and the
+    extremum of F there (`_brackets.hump_iteration`) crosses zero: both roots are found, and the
     count is complete, in `flowing_states` and in `phase_diagram`."""
     tH_fold, H_fold = fold_22
     H = H_fold * (1 + 1e-8)
@@ -290,7 +290,7 @@ def test_a_pair_beside_a_root_is_found_at_its_hump_top():
     """Once a known limit of the scan (found by fuzzing): a pair at tH = 0.1320, 0.1325
     beside the root 0.1292, inside one interval of jaxchute's scan and of the oracle's
     400-point one, was missed with a good status. The top of the hump of F between the
-    root and the pair (`_brackets.hump_top`) crosses zero. Ten roots exist: the eight
+    root and the pair (`_brackets.hump_iteration`) crosses zero. Ten roots exist: the eight
     largest are reported, and the status says so."""
     case = dict(a=1.587, b=0.1204, beta=2.41, alpha0=0.02, z0=0.1254, H=44.29, dtheta=13.88)
     sol, th, par = _solve_at(**case)
