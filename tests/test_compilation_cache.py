@@ -13,6 +13,7 @@ sees compilations.
 import json
 import os
 import random
+import re
 import subprocess
 import sys
 import textwrap
@@ -101,32 +102,42 @@ def test_stored_program_equals_traced_and_is_keyed_by_options(paper):
     np.testing.assert_allclose(np.asarray(stored_loose.t), np.asarray(stored.t), rtol=1e-4)
 
 
+def _host_kernels(serialized: bytes) -> set:
+    """The names of host-only kernels in a serialized exported program: LAPACK's
+    non-symmetric eigensolver `geev` and host callbacks. Read from the bytes: the MLIR
+    bytecode keeps a custom call's target as a plain string (no deserialisation and no
+    text of the module, ~0.5 s a large program)."""
+    return set(re.findall(rb"\w*(?:geev|callback)\w*", serialized))
+
+
 def test_no_stored_program_needs_the_host():
     """No program of an entry point calls a kernel that only the host has: no
     non-symmetric eigensolver (LAPACK's `geev`, which JAX runs on the CPU even on a GPU:
-    stability comes from `_spectral_abscissa` instead) and no host callback. Read from the
-    StableHLO of every program the run stored (CPU's: the other backends' LAPACK calls are
-    their own solvers, and `geev` is the one JAX has no accelerator kernel for)."""
+    stability comes from `_spectral_abscissa` instead) and no host callback. Read from
+    every program the run stored (CPU's: the other backends' LAPACK calls are their own
+    solvers, and `geev` is the one JAX has no accelerator kernel for); a program that
+    does call `eigvals` shows that the check sees it."""
     import pathlib
-    import re
+    import pickle
 
     import jax
+    import jax.numpy as jnp
 
-    from jaxchute import _programs
-
+    spec = jax.ShapeDtypeStruct((3, 3), jnp.float64)
+    eig = jax.export.export(jax.jit(jnp.linalg.eigvals))(spec)
+    assert _host_kernels(bytes(eig.serialize())) == {b"lapack_dgeev_ffi"}
     for f in CALLS.values():
         jax.block_until_ready(f())
     paths = sorted(pathlib.Path(CACHE, "programs").glob("*.jaxexport"))
-    one_each = {p.name.rsplit("-", 1)[0]: p for p in paths}  # one program per entry point
+    names = {p.name.rsplit("-", 1)[0] for p in paths}
     # (`solve` is the programs of `flowing_states` and `profiles`; `grad h_stop` is h_stop's
     # and the derivatives at its fold, `h_stop-tangent`)
     expected = {"flowing_states", "profiles", "h_stop", "h_stop-tangent", "theta_stop"}
     expected |= {"phase_diagram"}
-    assert expected <= set(one_each)
-    for path in one_each.values():
-        text = _programs._load(path)[0].mlir_module()
-        targets = set(re.findall(r"custom_call @(\w+)", text))
-        assert not any("geev" in t or "callback" in t for t in targets), (path.name, targets)
+    assert expected <= names
+    for path in paths:
+        program = bytes(pickle.loads(path.read_bytes())["program"])
+        assert not _host_kernels(program), (path.name, _host_kernels(program))
 
 
 def _probe_program(x, scale):

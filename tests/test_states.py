@@ -101,12 +101,13 @@ def test_gradients_match_finite_differences(paper):
 
     # tH of the stable state, v at the top, phi and t at the bottom, the smallest root (an
     # unstable state: its derivative is its own implicit-function-theorem one) and z
-    def obs(H, theta, params, **kwargs):
-        sol = jc.solve(H, theta, params, **kwargs)
+    def obs(H, theta, params):
+        sol = jc.solve(H, theta, params)
         i = sol.z.shape[0] // 2
         return jnp.stack([sol.tH, sol.v[-1], sol.phi[0], sol.t[0], sol.states.tH[0], sol.z[i]])
 
-    jac = jax.jacrev(lambda *a: obs(*a, n_points=21), argnums=(0, 1, 2))(H, theta, paper)
+    # (default n_points: the tangent program of test_second_look.py's derivatives too)
+    jac = jax.jacrev(obs, argnums=(0, 1, 2))(H, theta, paper)
     named = {"H": (jac[0], H), "theta": (jac[1], theta)}
     for name in names:
         named[name] = (getattr(jac[2], name), float(getattr(paper, name)))
@@ -116,8 +117,7 @@ def test_gradients_match_finite_differences(paper):
         h = (1e-4 if name == "beta" else 1e-5) * abs(x0)
 
         # the differences by the default program (the one of `fig2_solutions`, compiled
-        # already): for a concrete H = 40 it is single shooting too, and the observed
-        # values (tH, the top and bottom of the profiles) do not depend on n_points
+        # already): for a concrete H = 40 it is single shooting too
         def f(x, name=name):
             if name == "H":
                 return np.asarray(obs(x, theta, paper))
