@@ -26,6 +26,16 @@ pair (F, F').
 Where the temperature reaches zero inside the interval, a boolean event stops the
 integration at the end of that step (no nested root find: the depth of t = 0 is never
 needed, only the fact and the positive flux there; see `_shooting`).
+
+Every solve runs over the constant interval [0, 1] of sigma = (zeta - zeta0) / (zeta1 -
+zeta0), the vector field multiplied by zeta1 - zeta0, not over [zeta0, zeta1] itself.
+diffrax (0.7.1 and later) starts each solve by stepping its end back 100 ULPs, one
+`nextafter` at a time: with a traced end, 100 operations in every inlined copy of every
+solve, inside the loops that call it, which XLA's loop passes then work through. With the
+constant end XLA folds them: h_stop's program compiled in 8-12 s of CPU instead of 12-18 s
+(2026-12-25), and the default test run took 7.0 min of CPU instead of 9.3-9.9. Over [0, 1]
+(single shooting) sigma is zeta and the trajectory is zeta's; a segment's steps are its
+zeta steps scaled, the same trajectory to rounding.
 """
 
 import functools as ft
@@ -75,9 +85,7 @@ def _augmented_rhs(problem: Callable, order: int, velocity: bool):
     """The vector field of `JetState` for inputs pi and directions U (rows)."""
     f = _field(velocity)
 
-    def rhs(zeta, s: JetState, args):
-        pi, U = args
-
+    def in_zeta(zeta, s: JetState, pi, U) -> JetState:
         def g(y, p):
             return f(zeta, y, problem(p)[1])
 
@@ -98,6 +106,12 @@ def _augmented_rhs(problem: Callable, order: int, velocity: bool):
 
         dZ = jax.vmap(d2)(s.first, U, s.second)
         return JetState(dy, dY, dZ)
+
+    def rhs(sigma, s: JetState, args):
+        """d(state)/d sigma = length * d(state)/d zeta at zeta = zeta0 + sigma * length."""
+        pi, U, zeta0, length = args
+        ds = in_zeta(zeta0 + sigma * length, s, pi, U)
+        return jax.tree_util.tree_map(lambda d: length * d, ds)
 
     return rhs
 
@@ -127,25 +141,42 @@ def _controller(options: Options):
 
 
 def _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint):
+    """diffrax's solve of the augmented ODE from zeta0 to zeta1, in the variable
+    sigma = (zeta - zeta0) / (zeta1 - zeta0) over the constant interval [0, 1] (the
+    `_kernel` docstring says why); its `ts` are sigma's."""
     # Inputs that are not finite (a lane masked with NaN, an invalid lane) integrate over
-    # no interval: under `vmap` such a lane's steps, all rejected, ran to `max_steps` in
+    # no interval (length 0, from finite stand-in inputs: their state stays put, each step
+    # accepted): under `vmap` such a lane's steps, all rejected, ran to `max_steps` in
     # lock-step with the others (a thick state's continuation beside a thin lane masked
-    # with NaN: 20 s instead of 0.2 s after compilation). Its state stays the start.
-    zeta1 = jnp.where(jnp.all(jnp.isfinite(pi)), zeta1, zeta0)
+    # with NaN: 20 s instead of 0.2 s after compilation). `_as_if_not_integrated` gives
+    # them their start.
+    finite = jnp.all(jnp.isfinite(pi))
+    length = jnp.where(finite, zeta1 - zeta0, 0.0)
+    pi = jnp.where(jnp.isfinite(pi), pi, 0.0)
     return dfx.diffeqsolve(
         dfx.ODETerm(_augmented_rhs(problem, order, velocity)),
         options.solver,
-        t0=zeta0,
-        t1=zeta1,
+        t0=0.0,
+        t1=1.0,
         dt0=None,
         y0=_initial(problem, pi, U, order),
-        args=(pi, U),
+        args=(pi, U, zeta0, length),
         saveat=saveat,
         stepsize_controller=_controller(options),
         event=dfx.Event(_t_zero),
         max_steps=options.max_steps,
         adjoint=dfx.ForwardMode() if adjoint is None else adjoint,
         throw=False,
+    )
+
+
+def _as_if_not_integrated(state, problem, pi, U, order):
+    """`state` where the inputs `pi` are finite, else the start from `pi` itself (what an
+    integration over no interval gives), broadcast over `state`'s leading axes."""
+    finite = jnp.all(jnp.isfinite(pi))
+    start = _initial(problem, pi, U, order)
+    return jax.tree_util.tree_map(
+        lambda a, b: jnp.where(finite, a, jnp.broadcast_to(b, a.shape)), state, start
     )
 
 
@@ -177,7 +208,9 @@ def integrate(
         raise ValueError("derivatives need directions U")
     saveat = dfx.SaveAt(t1=True)
     sol = _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint)
-    end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+    end = _as_if_not_integrated(
+        jax.tree_util.tree_map(lambda a: a[-1], sol.ys), problem, pi, U, order
+    )
     # (not finite inputs, integrated over no interval by `_solve`: reported as the steps
     # exhausted, as they were when such a lane ran on to `max_steps`)
     finite = jnp.all(jnp.isfinite(pi))
@@ -207,9 +240,9 @@ def sample(
     not stored in JAX's persistent cache). Past an early stop the last state is held."""
     saveat = dfx.SaveAt(dense=True, t1=True)
     sol = _solve(problem, pi, None, 0.0, 1.0, options, 0, saveat, velocity, adjoint)
-    t_end = sol.ts[-1]
-    y = jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)).y)(ts)
-    return y
+    t_end = sol.ts[-1]  # (sigma = zeta over [0, 1])
+    states = jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)))(ts)
+    return _as_if_not_integrated(states, problem, pi, None, 0).y
 
 
 @ft.partial(jax.jit, static_argnames=("problem", "options", "velocity"))
@@ -226,5 +259,6 @@ def sample_jet(
     `ts` (`first` of shape (n_save, k, n)), from the dense output of the augmented ODE."""
     saveat = dfx.SaveAt(dense=True, t1=True)
     sol = _solve(problem, pi, U, 0.0, 1.0, options, 1, saveat, velocity, None)
-    t_end = sol.ts[-1]
-    return jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)))(ts)
+    t_end = sol.ts[-1]  # (sigma = zeta over [0, 1])
+    states = jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)))(ts)
+    return _as_if_not_integrated(states, problem, pi, U, 1)
