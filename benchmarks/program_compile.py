@@ -144,14 +144,16 @@ def main():
         lowered = traced.lower()
         t2 = time.perf_counter()
         text = lowered.as_text()
+        cpu = time.process_time()  # (CPU time: steadier than the wall clock on a busy machine)
         lowered.compile(_programs.compiler_options())
-        t3 = time.perf_counter()
+        t3, cpu = time.perf_counter(), time.process_time() - cpu
         solves = _programs.inlined_copies(text)
         row = dict(
             program=name,
             trace_s=round(t1 - t0, 2),
             lower_s=round(t2 - t1, 2),
             compile_s=round(t3 - t2, 2),
+            compile_cpu_s=round(cpu, 2),
             stablehlo_chars=len(text),
             while_loops=text.count("stablehlo.while"),
             inlined_solves=sum(solves.values()),
@@ -159,7 +161,7 @@ def main():
         rows.append(row)
         print(
             f"{name}: trace {row['trace_s']:.2f} s, lower {row['lower_s']:.2f} s, "
-            f"compile {row['compile_s']:.2f} s; StableHLO {len(text)} characters, "
+            f"compile {row['compile_s']:.2f} s ({row['compile_cpu_s']:.2f} s CPU); StableHLO {len(text)} characters, "
             f"{row['while_loops']} while loops, {row['inlined_solves']} inlined diffrax "
             f"solves ({len(solves)} distinct)",
             flush=True,
