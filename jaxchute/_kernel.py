@@ -140,27 +140,31 @@ def _controller(options: Options):
     )
 
 
-def _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint):
-    """diffrax's solve of the augmented ODE from zeta0 to zeta1, in the variable
-    sigma = (zeta - zeta0) / (zeta1 - zeta0) over the constant interval [0, 1] (the
-    `_kernel` docstring says why); its `ts` are sigma's."""
+def _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint, unit):
+    """diffrax's solve of the augmented ODE from zeta0 to zeta1. Where `unit` (static: the
+    interval is single shooting's [0, 1], given as constants), over the constant interval
+    itself (the `_kernel` docstring says why), else over [zeta0, zeta1] (a segment); the
+    vector field is written for sigma = (zeta - zeta0) / length, length 1 or 0 here."""
     # Inputs that are not finite (a lane masked with NaN, an invalid lane) integrate over
-    # no interval (length 0, from finite stand-in inputs: their state stays put, each step
-    # accepted): under `vmap` such a lane's steps, all rejected, ran to `max_steps` in
+    # no interval: under `vmap` such a lane's steps, all rejected, ran to `max_steps` in
     # lock-step with the others (a thick state's continuation beside a thin lane masked
-    # with NaN: 20 s instead of 0.2 s after compilation). `_as_if_not_integrated` gives
-    # them their start.
+    # with NaN: 20 s instead of 0.2 s after compilation). Over the constant interval its
+    # length is 0 instead, from finite stand-in inputs (its state stays put, each step
+    # accepted); `_as_if_not_integrated` gives such a lane its start.
     finite = jnp.all(jnp.isfinite(pi))
-    length = jnp.where(finite, zeta1 - zeta0, 0.0)
-    pi = jnp.where(jnp.isfinite(pi), pi, 0.0)
+    if unit:
+        t0, t1, length = 0.0, 1.0, jnp.where(finite, 1.0, 0.0)
+        pi = jnp.where(jnp.isfinite(pi), pi, 0.0)
+    else:
+        t0, t1, length = zeta0, jnp.where(finite, zeta1, zeta0), jnp.ones(())
     return dfx.diffeqsolve(
         dfx.ODETerm(_augmented_rhs(problem, order, velocity)),
         options.solver,
-        t0=0.0,
-        t1=1.0,
+        t0=t0,
+        t1=t1,
         dt0=None,
         y0=_initial(problem, pi, U, order),
-        args=(pi, U, zeta0, length),
+        args=(pi, U, jnp.zeros(()), length),
         saveat=saveat,
         stepsize_controller=_controller(options),
         event=dfx.Event(_t_zero),
@@ -180,8 +184,26 @@ def _as_if_not_integrated(state, problem, pi, U, order):
     )
 
 
-@ft.partial(jax.jit, static_argnames=("problem", "options", "order", "velocity", "adjoint"))
-def integrate(
+def _is_unit(zeta0, zeta1) -> bool:
+    """Whether the interval is the constants 0 and 1 (single shooting's)."""
+    constants = all(isinstance(z, (int, float)) for z in (zeta0, zeta1))
+    return constants and zeta0 == 0.0 and zeta1 == 1.0
+
+
+def integrate(problem, pi, U, zeta0, zeta1, options, *, order, velocity=False, adjoint=None):
+    """`_integrate`, over single shooting's constant interval where zeta0 and zeta1 are the
+    Python numbers 0 and 1, else over the traced [zeta0, zeta1]."""
+    unit = _is_unit(zeta0, zeta1)
+    return _integrate(
+        problem, pi, U, zeta0, zeta1, options,
+        order=order, velocity=velocity, adjoint=adjoint, unit=unit,
+    )  # fmt: skip
+
+
+@ft.partial(
+    jax.jit, static_argnames=("problem", "options", "order", "velocity", "adjoint", "unit")
+)
+def _integrate(
     problem: Callable,
     pi: Float[Array, " m"],
     U: Float[Array, "k m"] | None,
@@ -192,6 +214,7 @@ def integrate(
     order: int,
     velocity: bool = False,
     adjoint: dfx.AbstractAdjoint | None = None,
+    unit: bool = False,
 ) -> Jet:
     """Integrate the problem `problem(pi) -> (y0, (H, theta, params, w_scale))` over zeta in
     [zeta0, zeta1] with the derivatives of `order` (0, 1 or 2) along the rows of U; returns
@@ -207,7 +230,7 @@ def integrate(
     if order != 0 and U is None:
         raise ValueError("derivatives need directions U")
     saveat = dfx.SaveAt(t1=True)
-    sol = _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint)
+    sol = _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint, unit)
     end = _as_if_not_integrated(
         jax.tree_util.tree_map(lambda a: a[-1], sol.ys), problem, pi, U, order
     )
@@ -239,7 +262,7 @@ def sample(
     compile host callbacks that check the save times, and programs with host callbacks are
     not stored in JAX's persistent cache). Past an early stop the last state is held."""
     saveat = dfx.SaveAt(dense=True, t1=True)
-    sol = _solve(problem, pi, None, 0.0, 1.0, options, 0, saveat, velocity, adjoint)
+    sol = _solve(problem, pi, None, 0.0, 1.0, options, 0, saveat, velocity, adjoint, True)
     t_end = sol.ts[-1]  # (sigma = zeta over [0, 1])
     states = jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)))(ts)
     return _as_if_not_integrated(states, problem, pi, None, 0).y
@@ -258,7 +281,7 @@ def sample_jet(
     """`sample` with the first derivatives along the rows of U: the `JetState` at each of
     `ts` (`first` of shape (n_save, k, n)), from the dense output of the augmented ODE."""
     saveat = dfx.SaveAt(dense=True, t1=True)
-    sol = _solve(problem, pi, U, 0.0, 1.0, options, 1, saveat, velocity, None)
+    sol = _solve(problem, pi, U, 0.0, 1.0, options, 1, saveat, velocity, None, True)
     t_end = sol.ts[-1]  # (sigma = zeta over [0, 1])
     states = jax.vmap(lambda t: sol.evaluate(jnp.minimum(t, t_end)))(ts)
     return _as_if_not_integrated(states, problem, pi, U, 1)

@@ -70,13 +70,13 @@ def test_inlined_copies_counts_every_call_path():
             5,
         ),
         # the curve: the same search, the continuation's Newton being the search's own
-        # (slow: 7-9 s of tracing a second program in CI's budget; run with -m slow)
-        pytest.param(
+        # (slow until 2026-12-25; 4-9 s of tracing, in CI's budget since the programs'
+        # compilation fell by a third)
+        (
             "hstop_curve",
             lambda th, p: _threshold._hstop_curve(th, p, OPTIONS),
             (jnp.array([22.0, 23.0]), jc.Params()),
             5,
-            marks=pytest.mark.slow,
         ),
     ],
 )

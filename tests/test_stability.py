@@ -31,7 +31,7 @@ def test_leading_eigenvalue_of_every_root_matches_the_oracle(H, theta, paper):
     assert int(jnp.sum(states.stable)) == 1  # one stable state (the largest tH) at each
 
 
-@pytest.mark.slow  # 6 s of compilation (three grids): the default run is at its budget
+# (three grids, three small programs: slow until 2026-12-25, when the default run had room)
 def test_the_verdict_does_not_depend_on_the_weight_or_the_grid(paper):
     """The dynamics are phi dt/dtime = E(t): diag(phi)^-1 J is their linearisation, J alone
     (the weight "one") another matrix with other eigenvalues. docs/numerics.md says that

@@ -52,7 +52,8 @@ def test_exactly_one_stable_state_at_fig2_angles(fig2_solutions):
         np.testing.assert_allclose(float(sol.tH), float(sol.states.tH[n - 1]), rtol=1e-14)
 
 
-@pytest.mark.slow  # `momentum` is static: a census program of its own (~10 s of CI)
+# (`momentum` is static: a phase-diagram program of its own, ~5-7 s of CI since the
+# programs' compilation fell by a third; slow before 2026-12-25)
 def test_printed_momentum_equation_does_not_flow_at_fig2_angle():
     """The paper prints t/(p+t) in the momentum balance (`momentum="printed"`); as printed, H = 40
     does not flow at 20.55 deg, where the paper's Fig. 2 shows a flowing state."""
