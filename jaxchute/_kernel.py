@@ -27,15 +27,16 @@ Where the temperature reaches zero inside the interval, a boolean event stops th
 integration at the end of that step (no nested root find: the depth of t = 0 is never
 needed, only the fact and the positive flux there; see `_shooting`).
 
-Every solve runs over the constant interval [0, 1] of sigma = (zeta - zeta0) / (zeta1 -
-zeta0), the vector field multiplied by zeta1 - zeta0, not over [zeta0, zeta1] itself.
-diffrax (0.7.1 and later) starts each solve by stepping its end back 100 ULPs, one
-`nextafter` at a time: with a traced end, 100 operations in every inlined copy of every
-solve, inside the loops that call it, which XLA's loop passes then work through. With the
-constant end XLA folds them: h_stop's program compiled in 8-12 s of CPU instead of 12-18 s
-(2026-12-25), and the default test run took 7.0 min of CPU instead of 9.3-9.9. Over [0, 1]
-(single shooting) sigma is zeta and the trajectory is zeta's; a segment's steps are its
-zeta steps scaled, the same trajectory to rounding.
+Single shooting's solves (the interval [0, 1], given as the Python constants 0 and 1)
+run over that constant interval, not over traced ends. diffrax (0.7.1 and later) starts
+each solve by stepping its end back 100 ULPs, one `nextafter` at a time: with a traced
+end, 100 operations in every inlined copy of every solve, inside the loops that call it,
+which XLA's loop passes then work through. With the constant end XLA folds them: h_stop's
+program compiled in 8-12 s of CPU instead of 12-18 s (2026-12-25), and the default test run
+took 7.0 min of CPU instead of 9.3-9.9. Multiple-shooting segments keep their traced
+[zeta0, zeta1]: mapped onto [0, 1] (the vector field scaled by the length), diffrax's
+choice of the first step, which is not covariant under that change of variable, made a
+thick fold's residual 170 times rougher in H (rounding: 2.5e-13 relative against 1.5e-15).
 """
 
 import functools as ft
