@@ -42,14 +42,15 @@ def test_ill_conditioned_single_shooting_is_flagged_and_raises():
         jc.flowing_states(STEEP_H, STEEP_THETA, STEEP)
 
 
-# (13-20 s of a worker in CI: the census compiled again for STARVED; slow from 2026-12-24
-# for margin, back in CI on 2026-12-25 once single shooting's programs compiled in a third
-# less time, `.ci/run` 4 min 40 s without it). No input at
+# slow (13-20 s of a worker in CI: the census compiled again for STARVED; kept out for
+# margin: in CI on 2026-12-25 `.ci/run` took 5 min 22 s with it, 4 min 40 s without it 6
+# minutes earlier, and 5 min 25 s and 6 min 03 s on 2026-12-24). No input at
 # the default options was found that exhausts the integrator's steps (H 0.5-79, theta
 # 1-89.9 deg, each parameter pushed a decade), so this is the only real input that
 # produces `integration_failed`. `not_converged` is produced in CI by test_second_look.py
 # and test_threshold_curve.py, the raise path by the tests of `ill_conditioned` above and
 # of `jammed` (never raised) in test_second_look.py.
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "H,theta,status",
     [(40.0, 22.5, jc.RESULTS.integration_failed), (2.0, 40.0, jc.RESULTS.not_converged)],
