@@ -161,7 +161,8 @@ def main():
         rows.append(row)
         print(
             f"{name}: trace {row['trace_s']:.2f} s, lower {row['lower_s']:.2f} s, "
-            f"compile {row['compile_s']:.2f} s ({row['compile_cpu_s']:.2f} s CPU); StableHLO {len(text)} characters, "
+            f"compile {row['compile_s']:.2f} s ({row['compile_cpu_s']:.2f} s CPU); "
+            f"StableHLO {len(text)} characters, "
             f"{row['while_loops']} while loops, {row['inlined_solves']} inlined diffrax "
             f"solves ({len(solves)} distinct)",
             flush=True,

@@ -43,8 +43,9 @@ def test_ill_conditioned_single_shooting_is_flagged_and_raises():
 
 
 # slow (13-20 s of a worker in CI: the census compiled again for STARVED; kept out for
-# margin: in CI on 2026-12-25 `.ci/run` took 5 min 22 s with it, 4 min 40 s without it 6
-# minutes earlier, and 5 min 25 s and 6 min 03 s on 2026-12-24). No input at
+# margin: on 2026-12-25 `.ci/run` took 5 min 22 s with it and 5 min 21 s without it right
+# after, 4 min 40 s without it a quarter of an hour before: the machine's drift is larger
+# than the test, and the margin to 6 minutes is under a minute in a slow hour). No input at
 # the default options was found that exhausts the integrator's steps (H 0.5-79, theta
 # 1-89.9 deg, each parameter pushed a decade), so this is the only real input that
 # produces `integration_failed`. `not_converged` is produced in CI by test_second_look.py

@@ -1,22 +1,35 @@
-import sys, time, json
-import jax, numpy as np
+"""Run times after compilation, at one checkout (`PYTHONPATH=CHECKOUT python
+runtime_probe.py CACHE_DIR`): medians of 5 calls each, printed as JSON (ms). The probe
+behind docs/benchmarks.md's "A constant end for every solve". Not a test."""
+
+import json
+import sys
+import time
+
+import jax
+import numpy as np
+
 jax.config.update("jax_enable_x64", True)
-import jaxchute as jc
+import jaxchute as jc  # noqa: E402
+
 jc.enable_compilation_cache(sys.argv[1])
 rng = np.random.default_rng(0)
-H = rng.uniform(20, 80, 32); th = rng.uniform(21, 26, 32)
-calls = {
-  "solve(40,22.5)": lambda: jc.solve(40.0, 22.5).tH,
-  "solve(300,22)": lambda: jc.solve(300.0, 22.0).tH,
-  "h_stop(22)": lambda: jc.h_stop(22.0),
-  "theta_stop(300)": lambda: jc.theta_stop(300.0),
-  "phase_diagram 32 pts": lambda: jc.phase_diagram(H, th, grid=False).flowing if 'grid' in jc.phase_diagram.__code__.co_varnames else jc.phase_diagram(H[:, None], th).flowing,
+H, th = rng.uniform(20, 80, 32), rng.uniform(21, 26, 32)
+CALLS = {
+    "solve(40,22.5)": lambda: jc.solve(40.0, 22.5).tH,
+    "solve(300,22)": lambda: jc.solve(300.0, 22.0).tH,
+    "h_stop(22)": lambda: jc.h_stop(22.0),
+    "theta_stop(300)": lambda: jc.theta_stop(300.0),
+    # a 32 x 32 grid (the H column against every angle)
+    "phase_diagram 32 pts": lambda: jc.phase_diagram(H[:, None], th).flowing,
 }
 out = {}
-for name, f in calls.items():
+for name, f in CALLS.items():
     jax.block_until_ready(f())
-    ts = []
+    times = []
     for _ in range(5):
-        t = time.perf_counter(); jax.block_until_ready(f()); ts.append(time.perf_counter() - t)
-    out[name] = round(float(np.median(ts)) * 1e3, 1)
+        t = time.perf_counter()
+        jax.block_until_ready(f())
+        times.append(time.perf_counter() - t)
+    out[name] = round(float(np.median(times)) * 1e3, 1)
 print(json.dumps(out))
