@@ -232,9 +232,9 @@ def _integrate(
         raise ValueError("derivatives need directions U")
     saveat = dfx.SaveAt(t1=True)
     sol = _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoint, unit)
-    end = _as_if_not_integrated(
-        jax.tree_util.tree_map(lambda a: a[-1], sol.ys), problem, pi, U, order
-    )
+    end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+    if unit:  # (a segment's lane with non-finite inputs integrated over no interval)
+        end = _as_if_not_integrated(end, problem, pi, U, order)
     # (not finite inputs, integrated over no interval by `_solve`: reported as the steps
     # exhausted, as they were when such a lane ran on to `max_steps`)
     finite = jnp.all(jnp.isfinite(pi))
