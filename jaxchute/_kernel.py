@@ -33,10 +33,14 @@ each solve by stepping its end back 100 ULPs, one `nextafter` at a time: with a 
 end, 100 operations in every inlined copy of every solve, inside the loops that call it,
 which XLA's loop passes then work through. With the constant end XLA folds them: h_stop's
 program compiled in 8-12 s of CPU instead of 12-18 s (2026-12-25), and the default test run
-took 7.0 min of CPU instead of 9.3-9.9. Multiple-shooting segments keep their traced
-[zeta0, zeta1]: mapped onto [0, 1] (the vector field scaled by the length), diffrax's
-choice of the first step, which is not covariant under that change of variable, made a
-thick fold's residual 170 times rougher in H (rounding: 2.5e-13 relative against 1.5e-15).
+took 7.0 min of CPU instead of 9.3-9.9. A multiple-shooting segment [zeta0, zeta1] (traced
+ends) is shifted, not scaled: it runs over sigma = zeta - zeta1 + 1, from 1 - (zeta1 -
+zeta0) to the constant end 1 (single shooting's end, with the same rounding near it), in
+zeta's time unit. Mapped onto [0, 1] instead (the vector field scaled by the length),
+diffrax's choice of the first step, which is not covariant under a change of scale, made a
+thick fold's residual 170 times rougher in H (rounding: 2.5e-13 relative against 1.5e-15);
+a shift leaves every step diffrax takes the same (the field does not depend on zeta) up to
+the rounding of the times.
 """
 
 import functools as ft
@@ -109,9 +113,9 @@ def _augmented_rhs(problem: Callable, order: int, velocity: bool):
         return JetState(dy, dY, dZ)
 
     def rhs(sigma, s: JetState, args):
-        """d(state)/d sigma = length * d(state)/d zeta at zeta = zeta0 + sigma * length."""
-        pi, U, zeta0, length = args
-        ds = in_zeta(zeta0 + sigma * length, s, pi, U)
+        """d(state)/d sigma = length * d(state)/d zeta at zeta = origin + sigma * length."""
+        pi, U, origin, length = args
+        ds = in_zeta(origin + sigma * length, s, pi, U)
         return jax.tree_util.tree_map(lambda d: length * d, ds)
 
     return rhs
@@ -145,19 +149,23 @@ def _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoi
     """diffrax's solve of the augmented ODE from zeta0 to zeta1. Where `unit` (static: the
     interval is single shooting's [0, 1], given as constants), over the constant interval
     itself (the `_kernel` docstring says why), else over [zeta0, zeta1] (a segment); the
-    vector field is written for sigma = (zeta - zeta0) / length, length 1 or 0 here."""
+    vector field is written for sigma = (zeta - origin) / length."""
     # Inputs that are not finite (a lane masked with NaN, an invalid lane) integrate over
     # no interval: under `vmap` such a lane's steps, all rejected, ran to `max_steps` in
     # lock-step with the others (a thick state's continuation beside a thin lane masked
     # with NaN: 20 s instead of 0.2 s after compilation). Over the constant interval its
     # length is 0 instead, from finite stand-in inputs (its state stays put, each step
     # accepted); `_as_if_not_integrated` gives such a lane its start.
+    # A segment runs over sigma = zeta - zeta1 + 1 in [1 - (zeta1 - zeta0), 1]: its end is the
+    # constant 1 (the `_kernel` docstring says why), its time unit zeta's, so diffrax chooses
+    # the same steps as over [zeta0, zeta1] (the field does not depend on zeta) up to rounding.
     finite = jnp.all(jnp.isfinite(pi))
     if unit:
-        t0, t1, length = 0.0, 1.0, jnp.where(finite, 1.0, 0.0)
+        t0, t1, origin, length = 0.0, 1.0, 0.0, jnp.where(finite, 1.0, 0.0)
         pi = jnp.where(jnp.isfinite(pi), pi, 0.0)
     else:
-        t0, t1, length = zeta0, jnp.where(finite, zeta1, zeta0), jnp.ones(())
+        t0 = jnp.where(finite, 1.0 - (zeta1 - zeta0), 1.0)
+        t1, origin, length = 1.0, zeta1 - 1.0, 1.0
     return dfx.diffeqsolve(
         dfx.ODETerm(_augmented_rhs(problem, order, velocity)),
         options.solver,
@@ -165,7 +173,7 @@ def _solve(problem, pi, U, zeta0, zeta1, options, order, saveat, velocity, adjoi
         t1=t1,
         dt0=None,
         y0=_initial(problem, pi, U, order),
-        args=(pi, U, jnp.zeros(()), length),
+        args=(pi, U, jnp.asarray(origin, float), jnp.asarray(length, float)),
         saveat=saveat,
         stepsize_controller=_controller(options),
         event=dfx.Event(_t_zero),
