@@ -106,7 +106,11 @@ def test_thick_fold_jacobian_matches_differences_of_the_exact_system(paper):
     for c in (0, 1, 2, 3, 95, m - 1, m, m + 4, 2 * m - 1, 2 * m):
         h = 1e-6 * max(1.0, abs(float(w[c])))
         fd = (exact(w.at[c].add(h)) - exact(w.at[c].add(-h))) / (2 * h)
-        # central differences at h = 1e-6: truncation and rounding errors near 1e-10
+        # central differences at h = 1e-6. Measured (2026-12-25) 4e-11 to 3.3e-9 of the
+        # scale over these columns, 9e-10 to 8.4e-9 in H and the parameters below: the
+        # adaptive solver's steps move with the inputs, the Jacobian is the discrete map's
+        # along fixed steps, and they differ by about the integration tolerance (a
+        # fourth-order stencil at 1e-4 or 1e-3 does no better: 2.9e-8, 5.4e-9)
         scale = float(jnp.max(jnp.abs(fd)))
         assert float(jnp.max(jnp.abs(J[:, c] - fd))) < 1e-8 * scale, c
 
