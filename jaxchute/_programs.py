@@ -83,6 +83,12 @@ def _source_hash():
     return _state["source"]
 
 
+def _dtype(x):
+    """x's dtype without waiting for it: `np.asarray` of a jax array still being computed
+    (a previous program's output) blocks until it is ready and copies it to the host."""
+    return x.dtype if isinstance(x, (jax.Array, np.ndarray)) else np.asarray(x).dtype
+
+
 def _key(name, static, treedef, leaves):
     import jaxlib
 
@@ -97,7 +103,7 @@ def _key(name, static, treedef, leaves):
         name,
         repr(static),
         str(treedef),
-        repr([(np.shape(x), str(np.asarray(x).dtype)) for x in leaves]),
+        repr([(np.shape(x), str(_dtype(x))) for x in leaves]),
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
@@ -115,7 +121,7 @@ def _export(fn, static, treedef, leaves):
         out_tree.append(tree)
         return out_leaves
 
-    specs = [jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for x in leaves]
+    specs = [jax.ShapeDtypeStruct(np.shape(x), _dtype(x)) for x in leaves]
     exported = jax.export.export(jax.jit(flat))(*specs)
     return exported, out_tree[0]
 
