@@ -174,6 +174,31 @@ def test_a_lane_of_non_finite_inputs_is_reported_failed_and_spares_the_others():
     assert int(jets.result._value[1]) == int(dfx.RESULTS.max_steps_reached._value)
 
 
+def test_a_segment_over_traced_ends_takes_the_unit_intervals_steps():
+    """A multiple-shooting segment's interval (traced ends: shifted onto the constant end
+    1, `_kernel._solve`) integrates as single shooting's constant [0, 1] does when it is
+    that interval, and a lane of non-finite inputs there reports its steps exhausted with
+    its start as its state, beside a finite lane that keeps the unbatched answer."""
+    from jaxchute import _kernel, _shooting
+
+    options, params = jc.Options(), jc.Params()
+    pi = _shooting.pack(jnp.log(1.7), 40.0, jnp.deg2rad(22.5), params)
+    problem = _shooting.TopProblem(params.momentum)
+    unit = _kernel.integrate(problem, pi, None, 0.0, 1.0, options, order=0)
+
+    def segment(q, z0, z1):
+        return _kernel.integrate(problem, q, None, z0, z1, options, order=0)
+
+    zeros, ones = jnp.zeros(2), jnp.ones(2)
+    jets = jax.vmap(segment)(jnp.stack([pi, pi.at[0].set(jnp.nan)]), zeros, ones)
+    # the same steps over sigma in [0, 1]: equal to rounding (the times are the same)
+    np.testing.assert_allclose(np.asarray(jets.y[0]), np.asarray(unit.y), rtol=1e-13)
+    assert bool(jets.reached[0]) == bool(unit.reached)
+    assert not bool(jets.reached[1])
+    np.testing.assert_array_equal(np.asarray(jets.y[1]), np.asarray(problem(pi)[0]))
+    assert int(jets.result._value[1]) == int(dfx.RESULTS.max_steps_reached._value)
+
+
 def test_roots_are_finite_up_to_n_roots_and_nan_beyond(matrix_states):
     """Every case of the matrix has a finite, status-consistent answer: roots up to
     n_roots, NaN padding beyond (NaN never escapes into a reported root)."""
