@@ -259,7 +259,14 @@ def _track_newton(u0, fixed, params, options, mode):
 
 def _tracked(params, us, fixed, options, mode):
     """Continue every point's fold from `us` to `params`: (u, ok) per point, u carrying
-    implicit-function-theorem derivatives w.r.t. params."""
+    implicit-function-theorem derivatives w.r.t. params.
+
+    The points one after the other (`lax.map`), not in `vmap`'s lock-step lanes: each
+    point's Newton stops when it has converged, where the lanes ran every point to the
+    slowest one's iterations, and no while loop is batched (JAX batches a loop body again
+    until the batched carries settle). A fit of 18 points (forterre 2003): empty cache 43.8
+    -> 35.0 s, a second fit 2.8 -> 1.9 s, warm 8.3 -> 6.6 s; the step's program traced in
+    2.5-2.9 s instead of 3.4-4.7 and compiled in 28 % less CPU (2026-12-25)."""
 
     def one(u0, f):
         # the iterations carry no derivatives (under the step's `jacfwd` they would carry
@@ -270,7 +277,7 @@ def _tracked(params, us, fixed, options, mode):
         ok = conv & birth
         return implicit_fold(jnp.where(ok, u, u0), f, params, options, mode, ok), ok
 
-    return jax.vmap(one)(us, fixed)
+    return jax.lax.map(lambda a: one(*a), (us, fixed))
 
 
 def _weighted(u, ok, target, scale, weight, mode):
